@@ -1,0 +1,42 @@
+"""ament_python package tp_gmm_core (colcon build, or pip install -e for development)."""
+from glob import glob
+import os
+
+from setuptools import find_packages, setup
+
+package_name = 'tp_gmm_core'
+
+
+def share_files(folder):
+    """Install every file of a source folder into share/<pkg>/<folder> (globbed, so new files need no edit here)."""
+    files = [f for f in glob(os.path.join(folder, '**', '*'), recursive=True) if os.path.isfile(f)]
+    by_dir = {}
+    for f in files:
+        by_dir.setdefault(os.path.join('share', package_name, os.path.dirname(f)), []).append(f)
+    return sorted(by_dir.items())
+
+
+setup(
+    name=package_name,
+    version='0.1.0',
+    packages=find_packages(exclude=['test', 'tests']),
+    package_data={package_name: ['py.typed']},
+    data_files=[
+        ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
+        ('share/' + package_name, ['package.xml']),
+    ] + share_files('launch') + share_files('config') + share_files('urdf'),
+    install_requires=['setuptools'],
+    zip_safe=False,
+    maintainer='TP-GMM suite maintainers',
+    maintainer_email='maintainers@tp-gmm-suite.invalid',
+    description='TP-GMM, GMR, baselines and benchmarks (pure numpy).',
+    license='Apache-2.0',
+    extras_require={'test': ['pytest']},
+    entry_points={
+        'console_scripts': [
+            'tp-gmm = tp_gmm_core.cli:main',
+            'tp-gmm-bench-core = tp_gmm_core.bench_core:main',
+            'tp-gmm-bench-paper = tp_gmm_core.bench_paper:main',
+        ],
+    },
+)

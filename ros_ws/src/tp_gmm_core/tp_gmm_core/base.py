@@ -1,0 +1,131 @@
+"""What every task-parameterized model shares: input checks, the reproduce contract, files.
+
+A model is fitted on datapoints ``X`` (N, D) with time in column 0 and task parameters
+``A`` (N, P, D, D), ``b`` (N, P, D) (one set of P frames per datapoint), and reproduces the
+non-time dimensions given time and new frames. TP-GMM and the three baselines all follow
+it, so the same nodes can train, save, load and serve any of them.
+"""
+from __future__ import annotations
+
+import os
+from pathlib import Path
+from typing import Any, ClassVar, Mapping, Sequence
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from ._validation import as_float_array, check_lengths
+from .frames import validate_frames
+from . import model_io
+
+__all__ = ['TaskParameterizedModel', 'default_dim_names']
+
+
+def default_dim_names(n_dims: int) -> list[str]:
+    """``['t', 'x', 'y', 'z']`` for D = 4, ``['t', 'x1', ...]`` otherwise."""
+    if n_dims == 4:
+        return ['t', 'x', 'y', 'z']
+    return ['t'] + [f'x{i}' for i in range(1, n_dims)]
+
+
+class TaskParameterizedModel:
+    """Base class of TP-GMM and the baselines (not used directly)."""
+
+    model_type: ClassVar[str] = ''
+    dim_names_: list[str]
+    training_metadata_: dict[str, Any]
+
+    # ------------------------------------------------------------------ inputs
+    @staticmethod
+    def _check_fit_inputs(X: ArrayLike, A: ArrayLike, b: ArrayLike, lengths: ArrayLike | None,
+                          n_components: int,
+                          ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64], NDArray[np.int64]]:
+        """Cast and check ``X`` (N, D), ``A`` (N, P, D, D) or (P, D, D), ``b`` likewise, lengths."""
+        X = as_float_array(X, 'X', ndim=2)
+        n, d = X.shape
+        if d < 2:
+            raise ValueError(f'X must have time in column 0 and at least one more column, got D = {d}')
+        A_arr = as_float_array(A, 'A', ndim=(3, 4))
+        b_arr = as_float_array(b, 'b', ndim=(2, 3))
+        if A_arr.ndim == 3:  # constant frames for every datapoint
+            A_arr = np.broadcast_to(A_arr, (n, *A_arr.shape))
+        if b_arr.ndim == 2:
+            b_arr = np.broadcast_to(b_arr, (n, *b_arr.shape))
+        if A_arr.shape[0] != n or b_arr.shape[0] != n:
+            raise ValueError(f'A and b must have one set of frames per datapoint: X has {n} rows, '
+                             f'A has {A_arr.shape[0]}, b has {b_arr.shape[0]}')
+        A_arr, b_arr = validate_frames(A_arr, b_arr, n_dims=d)
+        lengths_arr = check_lengths(lengths, n)
+        if n < n_components:
+            raise ValueError(f'{n} datapoints are fewer than n_components={n_components}; '
+                             'record more data or lower n_components')
+        if np.ptp(X[:, 0]) == 0:
+            raise ValueError('the time column X[:, 0] is constant; column 0 must hold time (or phase)')
+        return X, A_arr, b_arr, lengths_arr
+
+    def _check_reproduce_inputs(self, t: ArrayLike, A: ArrayLike, b: ArrayLike,
+                                ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+        """``t`` (T,), ``A`` (P, D, D) or (T, P, D, D), ``b`` (P, D) or (T, P, D) -> per-step frames."""
+        self._check_fitted()
+        _, p, d = self._dims()
+        t_arr = as_float_array(t, 't', ndim=(0, 1)).reshape(-1)
+        A_arr, b_arr = validate_frames(A, b, n_dims=d, n_frames=p)
+        steps = t_arr.shape[0]
+        if A_arr.ndim == 3:
+            A_arr = np.broadcast_to(A_arr, (steps, p, d, d))
+        elif A_arr.shape[0] != steps:
+            raise ValueError(f'per-step frames A must have T = {steps} rows to match t, got {A_arr.shape[0]}')
+        if b_arr.ndim == 2:
+            b_arr = np.broadcast_to(b_arr, (steps, p, d))
+        elif b_arr.shape[0] != steps:
+            raise ValueError(f'per-step frames b must have T = {steps} rows to match t, got {b_arr.shape[0]}')
+        return t_arr, A_arr, b_arr
+
+    @staticmethod
+    def _check_dim_names(dim_names: Sequence[str] | None, n_dims: int) -> list[str]:
+        if dim_names is None:
+            return default_dim_names(n_dims)
+        names = [str(n) for n in dim_names]
+        if len(names) != n_dims:
+            raise ValueError(f'dim_names must give {n_dims} names (time first), got {len(names)}')
+        return names
+
+    def _check_fitted(self) -> None:
+        if not hasattr(self, 'dim_names_'):
+            raise ValueError(f'this {type(self).__name__} is not fitted yet; call fit(X, A, b) or load a model file')
+
+    # --------------------------------------------------------------- subclass API
+    def _dims(self) -> tuple[int, int, int]:
+        """(K, P, D) of the fitted model."""
+        raise NotImplementedError
+
+    def _get_state(self) -> tuple[dict[str, Any], dict[str, Any], dict[str, NDArray[np.float64]]]:
+        """(params, fit info, arrays) to write to a model file."""
+        raise NotImplementedError
+
+    @classmethod
+    def _from_state(cls, header: Mapping[str, Any], arrays: Mapping[str, NDArray[np.float64]]) -> Any:
+        """Rebuild and validate a fitted model from a file's header and arrays."""
+        raise NotImplementedError
+
+    def fit(self, X: ArrayLike, A: ArrayLike, b: ArrayLike, *, lengths: ArrayLike | None = None) -> Any:
+        raise NotImplementedError
+
+    def reproduce(self, t: ArrayLike, A: ArrayLike, b: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        raise NotImplementedError
+
+    # ------------------------------------------------------------------- files
+    def save(self, path: str | os.PathLike[str], *, training: Mapping[str, Any] | None = None) -> Path:
+        """Write the model file atomically (see :mod:`tp_gmm_core.model_io` for the format)."""
+        self._check_fitted()
+        return model_io.save_model(self, path, training=training)
+
+    def to_bytes(self, *, training: Mapping[str, Any] | None = None) -> bytes:
+        """The model file's bytes (for the model topic)."""
+        self._check_fitted()
+        return model_io.model_to_bytes(self, training=training)
+
+    @classmethod
+    def load(cls, source: str | os.PathLike[str] | bytes) -> Any:
+        """Load a model of this class from a file path or bytes; :class:`ValueError` on a bad file."""
+        return model_io.load_model(source, expected_type=cls)

@@ -1,0 +1,274 @@
+"""The model file: plain arrays in an ``.npz`` plus a versioned JSON header. Never pickled.
+
+Layout of a model file (a zip archive written by :func:`numpy.savez`)::
+
+    header            uint8 array: UTF-8 JSON (see below)
+    <array name>      float64 arrays of the model, as listed in header["arrays"]
+
+Header (JSON object)::
+
+    format            "tp_gmm_core.model"
+    format_version    1
+    model_type        "TPGMM", "GPRTrajectoryModels", "MultiStreamGMR" or "ParametricGMM"
+    n_components      K;  n_frames  P;  n_dims  D (time included)
+    dim_names         list of D names, time first
+    arrays            {name: shape} of every array in the file
+    params            the estimator's options (reg_covar, max_iter, ...)
+    fit               fitted scalars (converged, n_iter, lower_bound, ...)
+    training          free metadata (bags, dates, ...), JSON values only
+    created           ISO 8601 time of writing;  library_version
+
+Files are written atomically (temporary file in the same folder, fsync, rename), so a
+reader sees either the old file or the new one, never a half-written one. Loading uses
+``allow_pickle=False`` and checks every array against the header; anything else is
+rejected with a :class:`ValueError` that names the file and the problem.
+"""
+from __future__ import annotations
+
+import datetime as _dt
+import io
+import json
+import os
+import tempfile
+import zipfile
+from pathlib import Path
+from typing import IO, Any, Mapping
+
+import numpy as np
+from numpy.typing import NDArray
+
+__all__ = [
+    'FORMAT_NAME',
+    'FORMAT_VERSION',
+    'MAX_FILE_BYTES',
+    'load_model',
+    'model_from_bytes',
+    'model_to_bytes',
+    'read_header',
+    'register_model_type',
+    'save_model',
+]
+
+FORMAT_NAME = 'tp_gmm_core.model'
+FORMAT_VERSION = 1
+MAX_FILE_BYTES = 256 * 1024 * 1024
+"""Larger files are refused before being read (a model of K=100, P=10, D=20 is ~3 MB)."""
+
+_REGISTRY: dict[str, type] = {}
+
+
+def register_model_type(cls: type) -> type:
+    """Class decorator: make ``cls`` loadable by :func:`load_model` under ``cls.model_type``."""
+    _REGISTRY[cls.model_type] = cls  # type: ignore[attr-defined]
+    return cls
+
+
+def _json_safe(value: Any, where: str) -> Any:
+    try:
+        return json.loads(json.dumps(value, allow_nan=False))
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f'{where} must hold JSON values only (finite numbers, strings, lists, '
+                         f'dicts): {exc}') from None
+
+
+def model_to_bytes(model: Any, *, training: Mapping[str, Any] | None = None) -> bytes:
+    """The model file's bytes (what :func:`save_model` writes and the model topic carries)."""
+    from . import __version__
+    params, fit_info, arrays = model._get_state()
+    k, p, d = model._dims()
+    header = {
+        'format': FORMAT_NAME,
+        'format_version': FORMAT_VERSION,
+        'model_type': model.model_type,
+        'n_components': int(k),
+        'n_frames': int(p),
+        'n_dims': int(d),
+        'dim_names': list(model.dim_names_),
+        'arrays': {name: list(np.shape(a)) for name, a in arrays.items()},
+        'params': _json_safe(params, 'params'),
+        'fit': _json_safe(fit_info, 'fit'),
+        'training': _json_safe(dict(training or getattr(model, 'training_metadata_', {}) or {}),
+                               'training metadata'),
+        'created': _dt.datetime.now(_dt.timezone.utc).isoformat(timespec='seconds'),
+        'library_version': __version__,
+    }
+    if 'header' in arrays:
+        raise ValueError("'header' is reserved and cannot be an array name")
+    buf = io.BytesIO()
+    header_bytes = np.frombuffer(json.dumps(header, sort_keys=True).encode('utf-8'), dtype=np.uint8)
+    np.savez(buf, header=header_bytes,
+             **{name: np.ascontiguousarray(a, dtype=np.float64) for name, a in arrays.items()})
+    return buf.getvalue()
+
+
+def save_model(model: Any, path: str | os.PathLike[str], *,
+               training: Mapping[str, Any] | None = None) -> Path:
+    """Write ``model`` to ``path`` atomically; returns the path.
+
+    The bytes go to a temporary file in the destination folder, are flushed to disk, then
+    the file is renamed over ``path``: a crash leaves the previous file intact.
+    """
+    path = Path(path)
+    data = model_to_bytes(model, training=training)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp_name = tempfile.mkstemp(prefix=f'.{path.name}.', suffix='.tmp', dir=path.parent)
+    try:
+        with os.fdopen(fd, 'wb') as tmp:
+            tmp.write(data)
+            tmp.flush()
+            os.fsync(tmp.fileno())
+        os.replace(tmp_name, path)
+    except BaseException:
+        try:
+            os.unlink(tmp_name)
+        except FileNotFoundError:
+            pass
+        raise
+    try:
+        dir_fd = os.open(path.parent, os.O_RDONLY)
+        try:
+            os.fsync(dir_fd)
+        finally:
+            os.close(dir_fd)
+    except OSError:  # pragma: no cover - fsync of a folder is not supported everywhere
+        pass
+    return path
+
+
+def _open(source: str | os.PathLike[str] | bytes, what: str) -> IO[bytes]:
+    if isinstance(source, (bytes, bytearray, memoryview)):
+        data = bytes(source)
+    else:
+        try:
+            size = os.path.getsize(source)
+        except OSError as exc:
+            raise ValueError(f'{what}: cannot read ({exc.strerror or exc})') from None
+        if size > MAX_FILE_BYTES:
+            raise ValueError(f'{what}: {size} bytes is larger than the {MAX_FILE_BYTES} accepted')
+        try:
+            with open(source, 'rb') as f:
+                data = f.read()
+        except OSError as exc:
+            raise ValueError(f'{what}: cannot read ({exc.strerror or exc})') from None
+    if len(data) > MAX_FILE_BYTES:
+        raise ValueError(f'{what}: {len(data)} bytes is larger than the {MAX_FILE_BYTES} accepted')
+    if not data.startswith(b'PK'):
+        raise ValueError(f'{what}: not a model file (not an .npz archive; pickled or other '
+                         'content is never loaded)')
+    return io.BytesIO(data)
+
+
+def _read(source: str | os.PathLike[str] | bytes) -> tuple[dict[str, Any], dict[str, NDArray[np.float64]], str]:
+    what = 'model bytes' if isinstance(source, (bytes, bytearray, memoryview)) else f'model file {os.fspath(source)!r}'
+    stream = _open(source, what)
+    try:
+        with np.load(stream, allow_pickle=False) as npz:
+            names = list(npz.files)
+            if 'header' not in names:
+                raise ValueError(f'{what}: no header; not a tp_gmm_core model file')
+            raw_header = npz['header']
+            if raw_header.dtype != np.uint8 or raw_header.ndim != 1:
+                raise ValueError(f'{what}: the header must be a 1-D uint8 array of JSON text')
+            try:
+                header = json.loads(raw_header.tobytes().decode('utf-8'))
+            except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+                raise ValueError(f'{what}: the header is not valid JSON ({exc})') from None
+            _check_header(header, what)
+            declared = header['arrays']
+            extra = sorted(set(names) - set(declared) - {'header'})
+            missing = sorted(set(declared) - set(names))
+            if extra or missing:
+                raise ValueError(f'{what}: arrays do not match the header (missing {missing}, '
+                                 f'unexpected {extra})')
+            arrays: dict[str, NDArray[np.float64]] = {}
+            for name, shape in declared.items():
+                arr = npz[name]
+                if arr.dtype != np.float64:
+                    raise ValueError(f'{what}: array {name!r} has dtype {arr.dtype}, expected float64')
+                if list(arr.shape) != list(shape):
+                    raise ValueError(f'{what}: array {name!r} has shape {arr.shape}, the header '
+                                     f'says {tuple(shape)}')
+                if not np.all(np.isfinite(arr)):
+                    raise ValueError(f'{what}: array {name!r} contains NaN or infinite values')
+                arrays[name] = arr
+    except ValueError as exc:
+        msg = str(exc)
+        if not msg.startswith(what):
+            msg = f'{what}: {msg}'
+        raise ValueError(msg) from None
+    except (zipfile.BadZipFile, EOFError, OSError, KeyError, MemoryError, RuntimeError,
+            NotImplementedError, TypeError, AttributeError, OverflowError, IndexError,
+            UnicodeDecodeError, SyntaxError, zipfile.LargeZipFile) as exc:
+        raise ValueError(f'{what}: damaged or truncated ({type(exc).__name__}: {exc})') from None
+    return header, arrays, what
+
+
+def _check_header(header: Any, what: str) -> None:
+    if not isinstance(header, dict):
+        raise ValueError(f'{what}: the header must be a JSON object')
+    if header.get('format') != FORMAT_NAME:
+        raise ValueError(f'{what}: format {header.get("format")!r} is not {FORMAT_NAME!r}')
+    version = header.get('format_version')
+    if version != FORMAT_VERSION:
+        raise ValueError(f'{what}: format version {version!r} is not supported (this library reads '
+                         f'version {FORMAT_VERSION}); retrain or convert the model')
+    for key in ('n_components', 'n_frames', 'n_dims'):
+        v = header.get(key)
+        if isinstance(v, bool) or not isinstance(v, int) or v < 1 or v > 100_000:
+            raise ValueError(f'{what}: header field {key!r} must be a positive integer, got {v!r}')
+    names = header.get('dim_names')
+    if not isinstance(names, list) or len(names) != header['n_dims'] \
+            or not all(isinstance(n, str) for n in names):
+        raise ValueError(f'{what}: dim_names must list {header["n_dims"]} strings')
+    arrays = header.get('arrays')
+    if not isinstance(arrays, dict) or not all(
+            isinstance(s, list) and all(isinstance(x, int) and not isinstance(x, bool) and x >= 0 for x in s)
+            for s in arrays.values()):
+        raise ValueError(f'{what}: header field "arrays" must map names to shapes')
+    for key in ('params', 'fit', 'training'):
+        if not isinstance(header.get(key, {}), dict):
+            raise ValueError(f'{what}: header field {key!r} must be a JSON object')
+    if not isinstance(header.get('model_type'), str):
+        raise ValueError(f'{what}: header field "model_type" is missing')
+
+
+def read_header(source: str | os.PathLike[str] | bytes) -> dict[str, Any]:
+    """The validated JSON header of a model file (arrays checked too)."""
+    header, _, _ = _read(source)
+    return header
+
+
+def load_model(source: str | os.PathLike[str] | bytes, *, expected_type: type | None = None) -> Any:
+    """Load any registered model from a file path or the file's bytes.
+
+    Parameters
+    ----------
+    source : path or bytes
+        A model file written by :func:`save_model`, or its bytes (the model topic).
+    expected_type : type, optional
+        Refuse a file holding another model type.
+
+    Raises
+    ------
+    ValueError
+        If the file is missing, truncated, pickled, of another format version, or holds
+        arrays of the wrong shape, non-finite values or non-SPD covariances.
+    """
+    header, arrays, what = _read(source)
+    model_type = header['model_type']
+    cls = _REGISTRY.get(model_type)
+    if cls is None:
+        raise ValueError(f'{what}: unknown model type {model_type!r} (known: {sorted(_REGISTRY)})')
+    if expected_type is not None and not issubclass(cls, expected_type):
+        raise ValueError(f'{what}: holds a {model_type}, not a {expected_type.__name__}; '
+                         'use tp_gmm_core.load_model to load any model type')
+    try:
+        model = cls._from_state(header, arrays)
+    except ValueError as exc:
+        raise ValueError(f'{what}: {exc}') from None
+    return model
+
+
+def model_from_bytes(data: bytes, *, expected_type: type | None = None) -> Any:
+    """:func:`load_model` for the bytes of a model file (e.g. received on ``/tp_gmm/model``)."""
+    return load_model(bytes(data), expected_type=expected_type)

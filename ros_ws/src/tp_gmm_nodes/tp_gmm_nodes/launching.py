@@ -1,0 +1,174 @@
+"""Start and stop ROS 2 node processes without ``ros2 launch``.
+
+PyPI's ROS 2 has no ``launch`` package, so the demo and the integration tests start each
+node as its own process with this module. On a full ROS 2 install the launch files in
+``launch/`` do the same job.
+
+Each process gets its own process group (a background process in a non-interactive shell
+ignores SIGINT otherwise), its own log file, and is stopped with SIGINT, then SIGTERM, then
+SIGKILL, so bags and model files are closed on the normal path.
+"""
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Mapping, Sequence
+
+__all__ = ['NodeProcess', 'ProcessGroup', 'node_command', 'ros_environment']
+
+
+def ros_environment(domain_id: int, log_dir: str | os.PathLike[str] | None = None,
+                    base: Mapping[str, str] | None = None) -> dict[str, str]:
+    """Environment for a node isolated on one DDS domain, discovery kept on this host.
+
+    Parameters
+    ----------
+    domain_id : int
+        ``ROS_DOMAIN_ID`` (0-101 is safe on Linux).
+    log_dir : path, optional
+        ``ROS_LOG_DIR``; ROS logs go to ``~/.ros/log`` otherwise.
+    base : mapping, optional
+        Environment to start from (default: ``os.environ``).
+    """
+    env = dict(os.environ if base is None else base)
+    env['ROS_DOMAIN_ID'] = str(int(domain_id))
+    env.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+    env['PYTHONUNBUFFERED'] = '1'
+    if log_dir is not None:
+        env['ROS_LOG_DIR'] = str(log_dir)
+    return env
+
+
+def node_command(module: str, *, params: Mapping[str, object] | None = None,
+                 node_name: str | None = None,
+                 remaps: Mapping[str, str] | None = None,
+                 extra_args: Sequence[str] = ()) -> list[str]:
+    """Command line running ``python -m <module> --ros-args ...`` with this interpreter.
+
+    ``python -m`` works the same for an editable install and a colcon install, unlike
+    console scripts whose location depends on the installer.
+    """
+    cmd = [sys.executable, '-m', module, *extra_args]
+    ros_args: list[str] = []
+    for name, value in (params or {}).items():
+        if isinstance(value, bool):
+            text = 'true' if value else 'false'
+        elif isinstance(value, (list, tuple)):
+            text = '[' + ','.join(repr(v) if isinstance(v, str) else str(v) for v in value) + ']'
+        else:
+            text = str(value)
+        ros_args += ['-p', f'{name}:={text}']
+    if node_name:
+        ros_args += ['-r', f'__node:={node_name}']
+    for src, dst in (remaps or {}).items():
+        ros_args += ['-r', f'{src}:={dst}']
+    if ros_args:
+        cmd += ['--ros-args', *ros_args]
+    return cmd
+
+
+@dataclass
+class NodeProcess:
+    """One running node: its ``Popen`` and the file its output goes to."""
+
+    name: str
+    cmd: list[str]
+    log_path: Path
+    popen: subprocess.Popen[bytes] = field(repr=False)
+
+    @property
+    def running(self) -> bool:
+        return self.popen.poll() is None
+
+    def output(self) -> str:
+        """Everything the process printed so far (stdout and stderr)."""
+        try:
+            return self.log_path.read_text(errors='replace')
+        except OSError:
+            return ''
+
+    def signal(self, sig: int) -> None:
+        """Send ``sig`` to the process group (the node and anything it started)."""
+        if self.running:
+            try:
+                os.killpg(self.popen.pid, sig)
+            except ProcessLookupError:
+                pass
+
+    def stop(self, timeout: float = 10.0) -> int | None:
+        """SIGINT, then SIGTERM, then SIGKILL; returns the exit code."""
+        for sig, wait in ((signal.SIGINT, timeout), (signal.SIGTERM, 3.0), (signal.SIGKILL, 3.0)):
+            if not self.running:
+                break
+            self.signal(sig)
+            try:
+                self.popen.wait(wait)
+            except subprocess.TimeoutExpired:
+                continue
+        return self.popen.poll()
+
+    def wait_for_output(self, text: str, timeout: float = 20.0) -> bool:
+        """Wait until ``text`` appears in the output; False on timeout or exit."""
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            if text in self.output():
+                return True
+            if not self.running:
+                return text in self.output()
+            time.sleep(0.05)
+        return False
+
+
+class ProcessGroup:
+    """Nodes started together and stopped together (a context manager).
+
+    Parameters
+    ----------
+    env : mapping
+        Environment of every node (see :func:`ros_environment`).
+    log_dir : path
+        Folder for one ``<name>.log`` per node.
+    """
+
+    def __init__(self, env: Mapping[str, str], log_dir: str | os.PathLike[str]) -> None:
+        self.env = dict(env)
+        self.log_dir = Path(log_dir)
+        self.log_dir.mkdir(parents=True, exist_ok=True)
+        self.nodes: dict[str, NodeProcess] = {}
+
+    def start(self, name: str, cmd: Sequence[str], *, cwd: str | os.PathLike[str] | None = None,
+              env: Mapping[str, str] | None = None) -> NodeProcess:
+        """Start ``cmd`` as node ``name`` in its own session; output to ``<log_dir>/<name>.log``."""
+        if name in self.nodes and self.nodes[name].running:
+            raise ValueError(f'a process named {name!r} is already running')
+        log_path = self.log_dir / f'{name}.log'
+        full_env = dict(self.env)
+        full_env.update(env or {})
+        with open(log_path, 'ab') as log:
+            popen = subprocess.Popen(list(cmd), stdout=log, stderr=subprocess.STDOUT,
+                                     stdin=subprocess.DEVNULL, env=full_env, cwd=cwd,
+                                     start_new_session=True)
+        proc = NodeProcess(name, list(cmd), log_path, popen)
+        self.nodes[name] = proc
+        return proc
+
+    def stop(self, name: str, timeout: float = 10.0) -> int | None:
+        return self.nodes[name].stop(timeout)
+
+    def stop_all(self, timeout: float = 10.0) -> dict[str, int | None]:
+        """Stop every node, most recently started first."""
+        codes = {}
+        for name in reversed(list(self.nodes)):
+            codes[name] = self.nodes[name].stop(timeout)
+        return codes
+
+    def __enter__(self) -> 'ProcessGroup':
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop_all()
