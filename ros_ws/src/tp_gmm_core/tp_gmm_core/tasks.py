@@ -1,0 +1,234 @@
+"""The paper's task: rolling out a pizza dough (Section IV).
+
+The rolling pin moves from a start pose in the robot frame to the centre of the dough,
+rolls back and forth along the dough's minor axis, then lifts. The dough is an ellipse
+lying on the worktop (plane ``z = 0`` of the robot base frame). Positions are those of the
+tool point (centre of the pin's axis) in metres, time in seconds.
+
+Demonstrations get human-like variability from a seeded generator: start pose, stroke
+amplitude and count phase, timing (a smooth monotonic time warp) and a smooth tremor.
+
+The simulator's teacher (``wam_sim_bridge``) uses :func:`dough_rolling_demo` as the
+reference it pushes the robot along, so the synthetic and the simulated demonstrations
+share one definition of the task.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Sequence
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from .frames import object_frame, robot_frame, yaw_rotation
+
+__all__ = [
+    'DEFAULT_START',
+    'Demonstration',
+    'Dough',
+    'PIN_RADIUS',
+    'dataset_from_demos',
+    'dough_rolling_demo',
+    'normalize_yaw',
+    'task_frames',
+]
+
+DEFAULT_START = (0.40, 0.0, 0.40)
+"""Nominal start of the tool point in the robot frame (m)."""
+
+PIN_RADIUS = 0.03
+"""Radius of the rolling pin (m): the tool point rolls this high above the dough surface."""
+
+
+def normalize_yaw(yaw: float) -> float:
+    """Yaw of the dough's minor axis folded into (-pi/2, pi/2] (the ellipse is symmetric)."""
+    y = float(np.mod(yaw + np.pi / 2, np.pi) - np.pi / 2)
+    return np.pi / 2 if np.isclose(y, -np.pi / 2) else y
+
+
+@dataclass(frozen=True)
+class Dough:
+    """An elliptical dough on the worktop.
+
+    Parameters
+    ----------
+    x, y : float
+        Centre on the worktop, robot base frame (m).
+    yaw : float
+        Direction of the minor axis (the rolling direction) from the base x axis (rad);
+        stored folded into (-pi/2, pi/2].
+    minor, major : float
+        Full lengths of the ellipse's axes (m).
+    thickness : float
+        Height of the top surface above the worktop (m).
+    """
+
+    x: float
+    y: float
+    yaw: float
+    minor: float = 0.20
+    major: float = 0.30
+    thickness: float = 0.02
+
+    def __post_init__(self) -> None:
+        for name in ('x', 'y', 'yaw', 'minor', 'major', 'thickness'):
+            v = getattr(self, name)
+            if not np.isfinite(v):
+                raise ValueError(f'dough {name} must be finite, got {v!r}')
+        if not (0 < self.minor <= self.major):
+            raise ValueError(f'dough axes must satisfy 0 < minor <= major, got minor={self.minor}, major={self.major}')
+        if self.thickness < 0:
+            raise ValueError(f'dough thickness must be >= 0, got {self.thickness}')
+        object.__setattr__(self, 'yaw', normalize_yaw(self.yaw))
+
+    @property
+    def position(self) -> NDArray[np.float64]:
+        """Origin of the dough frame: centre of the top surface, shape (3,)."""
+        return np.array([self.x, self.y, self.thickness])
+
+    @property
+    def rotation(self) -> NDArray[np.float64]:
+        """Dough frame axes in the base frame (x along the minor axis, z up), shape (3, 3)."""
+        return yaw_rotation(self.yaw)
+
+    def frame(self, *, with_time: bool = True) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """The dough frame as task parameters ``A = blkdiag(1, R)``, ``b = [0, p]``."""
+        return object_frame(self.position, self.rotation, with_time=with_time)
+
+    def to_local(self, points: ArrayLike) -> NDArray[np.float64]:
+        """Points (N, 3) in the base frame -> dough frame coordinates (N, 3)."""
+        pts = np.asarray(points, dtype=np.float64)
+        return (pts - self.position) @ self.rotation
+
+    def contains_xy(self, points: ArrayLike) -> NDArray[np.bool_]:
+        """Which points (N, 2 or 3) lie over the ellipse (top view), shape (N,)."""
+        pts = np.asarray(points, dtype=np.float64)
+        local = self.to_local(np.c_[pts[:, :2], np.full(len(pts), self.thickness)])
+        return (local[:, 0] / (self.minor / 2)) ** 2 + (local[:, 1] / (self.major / 2)) ** 2 <= 1.0
+
+    def outline(self, n: int = 100) -> NDArray[np.float64]:
+        """Top-view outline of the ellipse in the base frame, shape (n, 2)."""
+        a = np.linspace(0, 2 * np.pi, n)
+        local = np.c_[self.minor / 2 * np.cos(a), self.major / 2 * np.sin(a), np.zeros(n)]
+        return (local @ self.rotation.T + self.position)[:, :2]
+
+
+@dataclass
+class Demonstration:
+    """One demonstration: times (T,), tool positions (T, 3) in the base frame, its dough."""
+
+    t: NDArray[np.float64]
+    x: NDArray[np.float64]
+    dough: Dough
+    start: NDArray[np.float64] = field(default_factory=lambda: np.asarray(DEFAULT_START, float))
+
+    @property
+    def data(self) -> NDArray[np.float64]:
+        """Datapoints ``[t, x, y, z]``, shape (T, 4)."""
+        return np.c_[self.t, self.x]
+
+
+def _min_jerk(s: NDArray[np.float64]) -> NDArray[np.float64]:
+    s = np.clip(s, 0.0, 1.0)
+    return s ** 3 * (10 - 15 * s + 6 * s * s)
+
+
+def _smooth_noise(t: NDArray[np.float64], rng: np.random.Generator, std: float, n_dims: int,
+                  max_freq: float = 1.5) -> NDArray[np.float64]:
+    """A smooth random signal: a few low-frequency sinusoids per dimension, std ~ ``std``."""
+    n_waves = 4
+    freqs = rng.uniform(0.2, max_freq, (n_waves, n_dims))
+    phases = rng.uniform(0, 2 * np.pi, (n_waves, n_dims))
+    amps = rng.normal(0, std * np.sqrt(2.0 / n_waves), (n_waves, n_dims))
+    return np.einsum('wd,twd->td', amps, np.sin(2 * np.pi * freqs * t[:, None, None] + phases))
+
+
+def dough_rolling_demo(dough: Dough, *, rng: np.random.Generator | None = None,
+                       duration: float = 8.0, rate: float = 50.0,
+                       start: Sequence[float] = DEFAULT_START, n_strokes: int = 1,
+                       pin_radius: float = PIN_RADIUS, variability: float = 1.0) -> Demonstration:
+    """A human-like demonstration of rolling out ``dough``.
+
+    Phases (fractions of ``duration``): approach from ``start`` to the dough centre (0-0.3),
+    ``n_strokes`` back-and-forth strokes along the minor axis (0.3-0.85), lift (0.85-1).
+
+    Parameters
+    ----------
+    dough : Dough
+    rng : numpy Generator, optional
+        Source of the variability (seed it for reproducible demonstrations).
+    duration : float
+        Length of the demonstration (s).
+    rate : float
+        Samples per second.
+    start : sequence of 3 floats
+        Nominal start of the tool point (robot frame, m); jittered by a few cm.
+    n_strokes : int
+        Back-and-forth strokes.
+    pin_radius : float
+        Height of the tool point above the dough surface while rolling (m).
+    variability : float
+        Scale of every random variation (0: the nominal motion).
+
+    Returns
+    -------
+    Demonstration
+    """
+    if duration <= 0 or rate <= 0:
+        raise ValueError(f'duration and rate must be positive, got {duration}, {rate}')
+    rng = np.random.default_rng() if rng is None else rng
+    v = float(variability)
+    n = int(round(duration * rate)) + 1
+    t = np.linspace(0.0, duration, n)
+    s = t / duration
+    # Smooth monotonic time warp: the teacher is sometimes early, sometimes late.
+    s = s + v * 0.02 * rng.uniform(-1, 1) * np.sin(2 * np.pi * s)
+    start_pt = np.asarray(start, dtype=np.float64) + v * rng.normal(0, [0.015, 0.015, 0.01])
+    roll_origin = dough.position + np.array([0.0, 0.0, pin_radius])
+    s1, s2 = 0.3, 0.85
+
+    # Approach: minimum-jerk line from the start to the dough centre, over a small arc.
+    sa = _min_jerk(s / s1)
+    x = start_pt + (roll_origin - start_pt) * sa[:, None]
+    x[:, 2] += 0.05 * np.sin(np.pi * np.clip(s / s1, 0, 1))
+
+    # Rolling: strokes along the minor axis with a smooth envelope at both ends.
+    sr = np.clip((s - s1) / (s2 - s1), 0.0, 1.0)
+    amp = (0.75 * dough.minor / 2) * (1 + v * 0.1 * rng.uniform(-1, 1))
+    envelope = _min_jerk(sr / 0.08) * _min_jerk((1 - sr) / 0.08)
+    u = amp * envelope * np.sin(2 * np.pi * n_strokes * sr)
+    rolling = (s > s1) & (s < s2)
+    local = np.zeros((n, 3))
+    local[:, 0] = np.where(rolling, u, 0.0)
+    x = x + local @ dough.rotation.T
+
+    # Lift straight up.
+    sl = _min_jerk((s - s2) / (1 - s2))
+    x[:, 2] += 0.15 * sl
+
+    # Tremor of the teacher's hand, mostly horizontal while on the dough.
+    tremor = _smooth_noise(t, rng, v * 0.003, 3)
+    tremor[:, 2] *= np.where(rolling, 0.2, 1.0)
+    x = x + tremor
+    return Demonstration(t=t, x=x, dough=dough, start=start_pt)
+
+
+def task_frames(dough: Dough, n: int) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """The paper's P = 2 frames for ``n`` datapoints: A (n, 2, 4, 4), b (n, 2, 4)."""
+    A1, b1 = robot_frame(4)
+    A2, b2 = dough.frame()
+    A = np.broadcast_to(np.stack([A1, A2]), (n, 2, 4, 4)).copy()
+    b = np.broadcast_to(np.stack([b1, b2]), (n, 2, 4)).copy()
+    return A, b
+
+
+def dataset_from_demos(demos: Sequence[Demonstration],
+                       ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64], NDArray[np.int64]]:
+    """Stack demonstrations into ``X`` (N, 4), ``A`` (N, 2, 4, 4), ``b`` (N, 2, 4), lengths (M,)."""
+    if not demos:
+        raise ValueError('at least one demonstration is needed')
+    X = np.concatenate([d.data for d in demos])
+    frames = [task_frames(d.dough, len(d.t)) for d in demos]
+    A = np.concatenate([f[0] for f in frames])
+    b = np.concatenate([f[1] for f in frames])
+    return X, A, b, np.array([len(d.t) for d in demos], dtype=np.int64)
