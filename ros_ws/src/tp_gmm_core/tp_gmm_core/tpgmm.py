@@ -418,6 +418,11 @@ class TPGMM(TaskParameterizedModel):
         means : ndarray, shape (T, D-1)
         covariances : ndarray, shape (T, D-1, D-1)
         """
+        if np.ndim(A) == 3 and np.ndim(b) == 2:
+            # Constant frames: one product (validated inside), then GMR over all steps.
+            self._check_fitted()
+            t_arr = as_float_array(t, 't', ndim=(0, 1)).reshape(-1)
+            return self.product(A, b).condition([0], t_arr[:, None], covariance=covariance)
         t_arr, A_arr, b_arr = self._check_reproduce_inputs(t, A, b)
         run, A_runs, b_runs = _frame_runs(A_arr, b_arr)
         if A_runs.shape[0] == 1:

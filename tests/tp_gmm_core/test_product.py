@@ -1,0 +1,92 @@
+"""Eq. 5 products against a direct, unvectorised computation."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from core_helpers import random_invertible, random_spd
+from tp_gmm_core import TPGMM, gaussian_product
+
+
+def _fitted_model(rng, k=4, p=3, d=4) -> TPGMM:
+    """A 'fitted' TPGMM with random parameters (what EM produces is irrelevant to Eq. 5)."""
+    model = TPGMM(k)
+    model.priors_ = rng.dirichlet(np.ones(k))
+    model.means_ = rng.standard_normal((k, p, d))
+    model.covariances_ = random_spd(rng, (k, p), d)
+    model.n_features_in_, model.n_frames_ = d, p
+    model.dim_names_ = ['t'] + [f'x{i}' for i in range(1, d)]
+    model._factors = None
+    return model
+
+
+def _direct_product(model, A, b):
+    """Eq. 5 literally: Sigma = (sum_j (A Z A^T)^-1)^-1, mu = Sigma sum_j (A Z A^T)^-1 (A Z^mu + b)."""
+    k, p, d = model.means_.shape
+    means, covs = np.zeros((k, d)), np.zeros((k, d, d))
+    for i in range(k):
+        lam, eta = np.zeros((d, d)), np.zeros(d)
+        for j in range(p):
+            sigma_j = A[j] @ model.covariances_[i, j] @ A[j].T
+            prec_j = np.linalg.inv(sigma_j)
+            lam += prec_j
+            eta += prec_j @ (A[j] @ model.means_[i, j] + b[j])
+        covs[i] = np.linalg.inv(lam)
+        means[i] = covs[i] @ eta
+    return means, covs
+
+
+@pytest.mark.parametrize('seed', range(5))
+def test_product_matches_direct_computation_for_scaled_sheared_frames(seed):
+    rng = np.random.default_rng(seed)
+    model = _fitted_model(rng)
+    A = random_invertible(rng, (3,), 4)
+    # Not orthonormal: the A Sigma A^-1 shortcut of some implementations would be wrong here.
+    assert np.abs(A[0].T @ A[0] - np.eye(4)).max() > 0.1
+    b = rng.standard_normal((3, 4))
+    mix = model.product(A, b)
+    means, covs = _direct_product(model, A, b)
+    np.testing.assert_allclose(mix.means, means, rtol=1e-8, atol=1e-10)
+    np.testing.assert_allclose(mix.covariances, covs, rtol=1e-8, atol=1e-12)
+    np.testing.assert_array_equal(mix.covariances, np.swapaxes(mix.covariances, -1, -2))
+    np.testing.assert_allclose(mix.weights, model.priors_)
+
+
+def test_batched_product_equals_per_step_products(rng):
+    model = _fitted_model(rng)
+    A = random_invertible(rng, (7, 3), 4)
+    b = rng.standard_normal((7, 3, 4))
+    batched = model.product(A, b)
+    assert batched.means.shape == (7, 4, 4) and batched.covariances.shape == (7, 4, 4, 4)
+    for s in range(7):
+        single = model.product(A[s], b[s])
+        np.testing.assert_allclose(batched.means[s], single.means, rtol=1e-10, atol=1e-12)
+        np.testing.assert_allclose(batched.covariances[s], single.covariances, rtol=1e-10, atol=1e-14)
+
+
+def test_gaussian_product_of_two_gaussians_closed_form():
+    # 1-D: N(0, 1) * N(2, 1) -> N(1, 0.5)
+    mean, cov = gaussian_product(np.array([[0.0], [2.0]]), np.array([[[1.0]], [[1.0]]]))
+    np.testing.assert_allclose(mean, [1.0])
+    np.testing.assert_allclose(cov, [[0.5]])
+
+
+@pytest.mark.parametrize('bad, match', [
+    (lambda A, b: (A[:2], b), 'frames must be'),
+    (lambda A, b: (A, b[:, :3]), 'frames must be'),
+    (lambda A, b: (np.where(np.eye(4, dtype=bool), np.nan, A), b), 'NaN'),
+    (lambda A, b: (A * np.array([1, 1, 1, 0.0])[None, None, :], b), 'singular'),
+    (lambda A, b: (A * np.array([1, 1, 1, 1e-13])[None, None, :], b), 'singular'),
+])
+def test_product_rejects_bad_frames(rng, bad, match):
+    model = _fitted_model(rng)
+    A = random_invertible(rng, (3,), 4)
+    b = rng.standard_normal((3, 4))
+    A_bad, b_bad = bad(A, b)
+    with pytest.raises(ValueError, match=match):
+        model.product(A_bad, b_bad)
+
+
+def test_product_before_fit_says_so():
+    with pytest.raises(ValueError, match='not fitted'):
+        TPGMM(3).product(np.eye(2)[None], np.zeros((1, 2)))
