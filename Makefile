@@ -35,7 +35,7 @@ test: $(STAMP)
 	$(PY) -m pytest $(PYTEST_ARGS)
 
 demo: $(STAMP)
-	$(PY) -m tp_gmm_core.examples.reproduce_example
+	$(PY) -m tp_gmm_core.examples.dough_rolling
 
 bench-core: $(STAMP)
 	$(VENV)/bin/tp-gmm-bench-core

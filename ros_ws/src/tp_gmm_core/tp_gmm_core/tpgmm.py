@@ -505,9 +505,10 @@ class TPGMM(TaskParameterizedModel):
                           ('reg_covar', 'max_iter', 'tol', 'init', 'n_init', 'random_state', 'e_step', 'chunk_size')
                           if key in params})
         fit_info = header.get('fit', {})
-        model.priors_ = priors / priors.sum()
+        # Kept bit-for-bit as stored: a loaded model reproduces exactly what the saved one did.
+        model.priors_ = priors
         model.means_ = arrays['means']
-        model.covariances_ = 0.5 * (covs + np.swapaxes(covs, -1, -2))
+        model.covariances_ = covs
         model.converged_ = bool(fit_info.get('converged', False))
         model.n_iter_ = int(fit_info.get('n_iter', 0))
         model.lower_bound_ = float(fit_info.get('lower_bound', np.nan))

@@ -1,0 +1,67 @@
+"""The tp-gmm command line tool, run as a real process."""
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import numpy as np
+
+from tp_gmm_core import TPGMM
+from tp_gmm_core.tasks import Dough, task_frames
+
+
+def _run(*args, cwd):
+    return subprocess.run([sys.executable, '-m', 'tp_gmm_core.cli', *args], cwd=cwd,
+                          capture_output=True, text=True, timeout=120)
+
+
+def test_fit_then_reproduce(tmp_path, dough_data):
+    X, A, b, lengths = dough_data
+    np.savez(tmp_path / 'demos.npz', X=X, A=A, b=b, lengths=lengths, dim_names=np.array(['t', 'x', 'y', 'z']))
+    fit = _run('fit', 'demos.npz', '-o', 'model.npz', '-k', '6', cwd=tmp_path)
+    assert fit.returncode == 0, fit.stderr
+    assert 'iteration   1  mean log-likelihood' in fit.stderr        # progress on stderr
+    assert 'K=6 converged=True' in fit.stderr
+    model = TPGMM.load(tmp_path / 'model.npz')
+    assert model.dim_names_ == ['t', 'x', 'y', 'z']
+
+    A_new, b_new = task_frames(Dough(0.8, 0.3, 1.2), 1)
+    np.savez(tmp_path / 'frames.npz', A=A_new[0], b=b_new[0], t=np.linspace(0, 8, 50))
+    rep = _run('reproduce', 'model.npz', 'frames.npz', '-o', 'out.npz', cwd=tmp_path)
+    assert rep.returncode == 0, rep.stderr
+    with np.load(tmp_path / 'out.npz') as out:
+        ref, _ = model.reproduce(out['t'], A_new[0], b_new[0])
+        np.testing.assert_allclose(out['means'], ref)
+        assert out['covariances'].shape == (50, 3, 3)
+    csv = _run('reproduce', 'model.npz', 'frames.npz', cwd=tmp_path)
+    assert csv.returncode == 0 and len(csv.stdout.strip().splitlines()) == 50
+
+    info = _run('info', 'model.npz', cwd=tmp_path)
+    assert info.returncode == 0 and '"model_type": "TPGMM"' in info.stdout
+
+
+def test_bic_selection_from_the_command_line(tmp_path, dough_data):
+    X, A, b, lengths = dough_data
+    np.savez(tmp_path / 'demos.npz', X=X, A=A, b=b, lengths=lengths)
+    fit = _run('fit', 'demos.npz', '-o', 'model.npz', '--bic', '3..5', cwd=tmp_path)
+    assert fit.returncode == 0, fit.stderr
+    assert 'K=  3  BIC=' in fit.stderr and 'K=  5  BIC=' in fit.stderr
+
+
+def test_errors_are_one_clear_line_and_exit_2(tmp_path, dough_data):
+    X, A, b, lengths = dough_data
+    X = X.copy()
+    X[3, 1] = np.nan
+    np.savez(tmp_path / 'bad.npz', X=X, A=A, b=b)
+    res = _run('fit', 'bad.npz', '-o', 'model.npz', cwd=tmp_path)
+    assert res.returncode == 2
+    assert 'tp-gmm fit: error: X contains 1 NaN' in res.stderr and 'Traceback' not in res.stderr
+    res = _run('fit', 'missing.npz', '-o', 'model.npz', cwd=tmp_path)
+    assert res.returncode == 2 and 'no such file' in res.stderr
+    np.savez(tmp_path / 'noA.npz', X=X)
+    res = _run('fit', 'noA.npz', '-o', 'model.npz', cwd=tmp_path)
+    assert res.returncode == 2 and "missing array(s) ['A', 'b']" in res.stderr
+    (tmp_path / 'notamodel.npz').write_bytes(b'garbage')
+    res = _run('reproduce', 'notamodel.npz', 'bad.npz', cwd=tmp_path)
+    assert res.returncode == 2 and 'not a model file' in res.stderr
+    assert not (tmp_path / 'model.npz').exists()
