@@ -1,0 +1,152 @@
+"""The reproducer as a real process over DDS: products, commands, driver loss, bad frames."""
+from __future__ import annotations
+
+import threading
+import time
+
+import numpy as np
+import pytest
+from geometry_msgs.msg import PoseStamped
+from std_msgs.msg import Float64MultiArray, String, UInt8MultiArray
+from std_srvs.srv import Trigger
+
+from ros_helpers import LATCHED, RosClient, wait_for
+from tp_gmm_core import TPGMM
+from tp_gmm_core.frames import rotation_to_quaternion, yaw_rotation
+from tp_gmm_core.tasks import Dough, dataset_from_demos, dough_rolling_demo, task_frames
+from tp_gmm_nodes.launching import node_command
+from tp_gmm_nodes.messages import arrays_to_pose, decode_impedance, decode_products
+
+pytestmark = pytest.mark.ros
+
+
+@pytest.fixture(scope='module')
+def model_file(tmp_path_factory):
+    rng = np.random.default_rng(3)
+    doughs = [Dough(0.55, -0.12, 0.3), Dough(0.65, 0.10, -0.5), Dough(0.50, 0.15, 1.0), Dough(0.70, -0.05, 0.0)]
+    demos = [dough_rolling_demo(d, rng=rng, duration=8.0, rate=25) for d in doughs]
+    X, A, b, lengths = dataset_from_demos(demos)
+    model = TPGMM(6).fit(X, A, b, lengths=lengths)
+    path = tmp_path_factory.mktemp('model') / 'model.npz'
+    model.save(path, training={'t_max': 8.0})
+    return path, model
+
+
+def _dough_pose(x, y, yaw, z=0.02, stamp=None):
+    return arrays_to_pose([x, y, z], rotation_to_quaternion(yaw_rotation(yaw)), 'wam_base', stamp)
+
+
+class FakeDriverPoses:
+    """Publishes /wam/tool_pose at 100 Hz from the test, until paused (a driver going silent)."""
+
+    def __init__(self, client):
+        self.pub = client.publisher('/wam/tool_pose', PoseStamped)
+        self.running = True
+        self.alive = True
+        self.thread = threading.Thread(target=self._run, daemon=True)
+        self.thread.start()
+
+    def _run(self):
+        while self.running:
+            if self.alive:
+                self.pub.publish(arrays_to_pose([0.4, 0, 0.4], [1, 0, 0, 0], 'wam_base'))
+            time.sleep(0.01)
+
+    def stop(self):
+        self.running = False
+        self.thread.join(1.0)
+
+
+def test_products_commands_driver_loss_and_bad_frames(processes, ros_context, model_file):
+    path, model = model_file
+    proc = processes.start('reproducer', node_command('tp_gmm_nodes.reproducer', params={
+        'model_path': str(path), 'control_rate': 100.0, 'duration': 3.0, 'driver_timeout': 0.3}))
+    client = RosClient(ros_context)
+    products = client.collect('/tp_gmm/products', Float64MultiArray, LATCHED)
+    commands = client.collect('/wam/impedance_command', Float64MultiArray)
+    modes = client.collect('/wam/mode', String)
+    status = client.collect('/reproducer/status', String, LATCHED)
+    dough_pub = client.publisher('/dough/pose', PoseStamped)
+    driver = FakeDriverPoses(client)
+    try:
+        assert wait_for(lambda: status.last is not None and 'model loaded' in status.last.data, 30), proc.output()
+        # Start without a dough frame: refused with a reason.
+        res = client.call(Trigger, '/reproducer/start')
+        assert not res.success and 'no valid dough frame' in res.message
+
+        dough = Dough(0.8, 0.3, 1.2)
+        assert wait_for(lambda: (dough_pub.publish(_dough_pose(dough.x, dough.y, dough.yaw)), len(products) > 0)[1], 10)
+        got = decode_products(products.last)
+        A, b = task_frames(dough, 1)
+        ref = model.product(A[0], b[0])
+        np.testing.assert_allclose(got.means, ref.means, atol=1e-9)
+        np.testing.assert_allclose(got.covariances, ref.covariances, atol=1e-12)
+        first_seq = got.frames_seq
+
+        # A NaN pose and a non-unit quaternion are rejected: no new products, the node stays up.
+        bad = _dough_pose(np.nan, 0.0, 0.0)
+        dough_pub.publish(bad)
+        bad = _dough_pose(0.7, 0.0, 0.0)
+        bad.pose.orientation.w = 3.0
+        dough_pub.publish(bad)
+        assert proc.wait_for_output('rejected dough pose', 5)
+        time.sleep(0.3)
+        assert decode_products(products.last).frames_seq == first_seq and proc.running
+
+        res = client.call(Trigger, '/reproducer/start')
+        assert res.success, res.message
+        assert wait_for(lambda: len(commands) > 30, 10)
+        assert modes.messages[0].data == 'impedance'
+        cmds = [decode_impedance(m) for m in list(commands.messages)]
+        for c in cmds:
+            assert np.all(np.isfinite(c.position)) and np.all(np.isfinite(c.stiffness))
+            eig = np.linalg.eigvalsh(c.stiffness)
+            assert eig.min() >= 100 - 1e-6 and eig.max() <= 2000 + 1e-6
+
+        # The driver goes silent: commands stop, the movement pauses, and resumes afterwards.
+        driver.alive = False
+        assert proc.wait_for_output('robot driver silent', 5)
+        time.sleep(0.2)
+        n_silent = len(commands)
+        time.sleep(0.6)
+        assert len(commands) == n_silent
+        driver.alive = True
+        assert proc.wait_for_output('robot driver is back', 5)
+        assert wait_for(lambda: len(commands) > n_silent + 10, 5)
+
+        # Moving the dough during the movement: new products at once, the attractor follows.
+        moved = Dough(0.6, -0.2, -0.8)
+        dough_pub.publish(_dough_pose(moved.x, moved.y, moved.yaw))
+        assert wait_for(lambda: decode_products(products.last).frames_seq > first_seq, 5)
+        A2, b2 = task_frames(moved, 1)
+        np.testing.assert_allclose(decode_products(products.last).means, model.product(A2[0], b2[0]).means, atol=1e-9)
+
+        assert wait_for(lambda: status.last.data == 'done', 15), status.last.data
+        assert modes.last.data == 'hold'
+        final = decode_impedance(commands.last)
+        expected, _ = model.reproduce([3.0], A2[0], b2[0])
+        assert np.linalg.norm(final.position - expected[0]) < 0.05
+        assert proc.running
+    finally:
+        driver.stop()
+        client.close()
+    assert processes.stop('reproducer') == 0, proc.output()
+
+
+def test_model_from_the_topic_and_rejected_models(processes, ros_context, model_file, tmp_path):
+    path, model = model_file
+    broken = tmp_path / 'broken.npz'
+    broken.write_bytes(path.read_bytes()[:200])
+    proc = processes.start('reproducer', node_command('tp_gmm_nodes.reproducer', params={'model_path': str(broken)}))
+    client = RosClient(ros_context)
+    try:
+        status = client.collect('/reproducer/status', String, LATCHED)
+        assert proc.wait_for_output('rejected model_path', 30), proc.output()
+        model_pub = client.publisher('/tp_gmm/model', UInt8MultiArray, LATCHED)
+        model_pub.publish(UInt8MultiArray(data=b'not a model at all'))
+        assert proc.wait_for_output('rejected the model from /tp_gmm/model', 10)
+        model_pub.publish(UInt8MultiArray(data=path.read_bytes()))
+        assert wait_for(lambda: status.last is not None and status.last.data == 'idle: model loaded', 10), proc.output()
+        assert proc.running
+    finally:
+        client.close()

@@ -1,0 +1,135 @@
+"""Reproduction logic without ROS: frames, stiffness policy, movement time, message layouts."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from tp_gmm_core import TPGMM
+from tp_gmm_core.frames import quaternion_to_rotation, rotation_to_quaternion, yaw_rotation
+from tp_gmm_core.tasks import Dough, dataset_from_demos, dough_rolling_demo
+from tp_gmm_nodes.messages import (decode_impedance, decode_products, encode_impedance, encode_products,
+                                   mixture_markers, path_message)
+from tp_gmm_nodes.reproduction import (ImpedancePolicy, Movement, TaskFrames, check_model, model_duration,
+                                       tool_orientation)
+
+
+def _q(yaw):
+    return rotation_to_quaternion(yaw_rotation(yaw))
+
+
+def test_task_frames_follow_the_dough_and_ignore_jitter():
+    frames = TaskFrames(position_threshold=0.001, angle_threshold=math.radians(0.5))
+    assert not frames.ready
+    assert frames.update([0.6, 0.1, 0.02], _q(0.3))
+    np.testing.assert_allclose(frames.A[0], np.eye(4))
+    np.testing.assert_allclose(frames.A[1, 1:, 1:], yaw_rotation(0.3), atol=1e-12)
+    np.testing.assert_allclose(frames.b[1], [0, 0.6, 0.1, 0.02])
+    assert not frames.update([0.6003, 0.1, 0.02], _q(0.3 + math.radians(0.2)))   # jitter
+    assert frames.updates == 1
+    assert frames.update([0.603, 0.1, 0.02], _q(0.3))                               # moved 3 mm
+    assert frames.update([0.603, 0.1, 0.02], _q(0.32))                              # turned 1.1 deg
+    assert frames.updates == 3
+
+
+@pytest.mark.parametrize('position, quaternion, match', [
+    ([np.nan, 0, 0], [0, 0, 0, 1], 'finite'),
+    ([0.5, 0, 0], [0, 0, 0, 2], 'not unit length'),
+    ([0.5, 0, 0], [0, 0, np.nan, 1], 'NaN'),
+    ([5.0, 0, 0], [0, 0, 0, 1], 'outside the workspace'),
+])
+def test_bad_dough_poses_are_rejected_and_the_last_frames_kept(position, quaternion, match):
+    frames = TaskFrames()
+    frames.update([0.6, 0.1, 0.02], _q(0.3))
+    A, b = frames.A.copy(), frames.b.copy()
+    with pytest.raises(ValueError, match=match):
+        frames.update(position, quaternion)
+    np.testing.assert_array_equal(frames.A, A)
+    np.testing.assert_array_equal(frames.b, b)
+
+
+def test_stiffness_is_the_clipped_scaled_precision():
+    policy = ImpedancePolicy(stiffness_scale=0.01, stiffness_min=100, stiffness_max=2000)
+    R = yaw_rotation(0.4)
+    cov = R @ np.diag([(0.003) ** 2, (0.03) ** 2, (0.0005) ** 2]) @ R.T
+    K = policy.stiffness(cov)
+    eig, vec = np.linalg.eigh(K)
+    np.testing.assert_allclose(sorted(eig), [100.0, 0.01 / 0.003 ** 2, 2000.0], rtol=1e-9)
+    # principal directions kept: the stiffest axis is the least variable one (z)
+    assert abs(vec[:, np.argmax(eig)] @ [0, 0, 1]) > 0.999
+    np.testing.assert_array_equal(K, K.T)
+    with pytest.raises(ValueError, match='positive definite'):
+        policy.stiffness(-np.eye(3))
+    with pytest.raises(ValueError, match='finite'):
+        policy.stiffness(np.full((3, 3), np.nan))
+
+
+def test_movement_time_pauses_while_the_driver_is_silent():
+    mv = Movement(2.0)
+    assert mv.advance(10.0, driver_alive=True) == 0.0
+    assert mv.advance(10.5, driver_alive=True) == pytest.approx(0.5)
+    assert mv.advance(11.5, driver_alive=False) == pytest.approx(0.5)   # silent second: no progress
+    assert mv.advance(11.7, driver_alive=True) == pytest.approx(0.7)
+    assert not mv.done
+    assert mv.advance(20.0, driver_alive=True) == 2.0 and mv.done
+    with pytest.raises(ValueError):
+        Movement(0.0)
+
+
+def test_model_checks_and_duration():
+    rng = np.random.default_rng(0)
+    demos = [dough_rolling_demo(Dough(0.6, y, yaw), rng=rng, duration=6.0, rate=10) for y, yaw in
+             [(-0.1, 0.2), (0.1, -0.4), (0.0, 0.9)]]
+    X, A, b, lengths = dataset_from_demos(demos)
+    model = TPGMM(5).fit(X, A, b, lengths=lengths)
+    check_model(model)
+    assert 5.0 < model_duration(model) < 7.5
+    model.training_metadata_ = {'t_max': 6.0}
+    assert model_duration(model) == 6.0
+    with pytest.raises(ValueError, match='not a fitted'):
+        check_model(TPGMM(3))
+    one_frame = TPGMM(3).fit(X, A[:, :1], b[:, :1])
+    with pytest.raises(ValueError, match='P = 1'):
+        check_model(one_frame)
+
+
+def test_tool_orientation_points_down_with_the_pin_along_the_major_axis():
+    R_dough = yaw_rotation(0.7)
+    R_tool = quaternion_to_rotation(tool_orientation(R_dough))
+    np.testing.assert_allclose(R_tool[:, 2], [0, 0, -1], atol=1e-12)       # tool z down
+    np.testing.assert_allclose(abs(R_tool[:, 1] @ R_dough[:, 1]), 1.0, atol=1e-12)   # pin axis
+
+
+def test_products_and_impedance_layouts_round_trip(rng):
+    k, d = 3, 4
+    w = rng.dirichlet(np.ones(k))
+    mu = rng.standard_normal((k, d))
+    cov = np.stack([np.eye(d) * (i + 1) for i in range(k)])
+    msg = encode_products(w, mu, cov, frames_stamp=12.5, frames_seq=7)
+    assert msg.layout.data_offset == 2 and [dm.size for dm in msg.layout.dim] == [3, 21]
+    back = decode_products(msg)
+    np.testing.assert_allclose(back.weights, w)
+    np.testing.assert_allclose(back.means, mu)
+    np.testing.assert_allclose(back.covariances, cov)
+    assert back.frames_stamp == 12.5 and back.frames_seq == 7
+
+    K = np.diag([500.0, 600.0, 700.0])
+    cmd = encode_impedance([0.5, 0, 0.1], [0, 0, 0, 1], K, [0.1, 0, 0])
+    assert cmd.layout.dim[0].label == 'impedance_v1' and len(cmd.data) == 19
+    back = decode_impedance(cmd)
+    np.testing.assert_allclose(back.stiffness, K)
+    np.testing.assert_allclose(back.position, [0.5, 0, 0.1])
+    with pytest.raises(ValueError, match='NaN'):
+        encode_impedance([np.nan, 0, 0], [0, 0, 0, 1], K)
+
+
+def test_markers_and_path(rng):
+    mu = rng.standard_normal((4, 4))
+    cov = np.stack([np.diag([1.0, 0.01, 0.04, 0.0001])] * 4)
+    markers = mixture_markers(np.full(4, 0.25), mu, cov, frame_id='wam_base')
+    assert len(markers.markers) == 5 and markers.markers[0].action == markers.markers[0].DELETEALL
+    m = markers.markers[1]
+    assert sorted([m.scale.x, m.scale.y, m.scale.z]) == pytest.approx([0.04, 0.4, 0.8])
+    path = path_message(rng.standard_normal((10, 3)), [0, 0, 0, 1], frame_id='wam_base')
+    assert len(path.poses) == 10 and path.header.frame_id == 'wam_base'
