@@ -55,6 +55,7 @@ PARAMETERS = [
     Param('position_threshold', 0.001, 'dough moves below this (m) keep the current products'),
     Param('angle_threshold_deg', 0.5, 'dough rotations below this (deg) keep the current products'),
     Param('path_steps', 100, 'points of the published planned path'),
+    Param('visualisation_rate', 10.0, 'highest rate of marker and path updates (Hz); products are never delayed'),
     Param('use_clock', 'ros', "time base of the movement: 'ros' (node clock, follows use_sim_time) or 'wall'"),
 ]
 
@@ -99,6 +100,8 @@ class Reproducer(Node):
         self.create_service(Trigger, '~/stop', self._on_stop)
         self.period = 1.0 / float(self.p['control_rate'])
         self.create_timer(self.period, self._on_tick)
+        self.visualisation_due = False
+        self.create_timer(1.0 / float(self.p['visualisation_rate']), self._on_visualisation)
         if self.p['model_path']:
             self._load_file(Path(self.p['model_path']))
         self._status('idle: ' + ('model loaded' if self.model else 'waiting for a model'))
@@ -175,22 +178,36 @@ class Reproducer(Node):
             self.get_logger().warning(f'detector reports {msg.data!r}: {held}')
 
     def _publish_products(self) -> None:
-        """Eq. 5 products for the current frames, then the markers and the planned path."""
+        """Eq. 5 products for the current frames, published at once.
+
+        The markers and the planned path follow on the visualisation timer: they cost a
+        millisecond or more and must not delay the products or the control loop.
+        """
         if self.model is None or not self.frames.ready:
             return
         if hasattr(self.model, 'product'):
-            self.products = self.model.product(self.frames.A, self.frames.b)
+            self.products = self.model.product(self.frames.A, self.frames.b, validate=False)
             mix = self.products
             self.pub_products.publish(encode_products(mix.weights, mix.means, mix.covariances,
                                                       frames_stamp=self.frames_stamp,
                                                       frames_seq=self.frames.updates))
+        else:
+            self.products = None
+        self.visualisation_due = True
+
+    def _on_visualisation(self) -> None:
+        if not self.visualisation_due or self.model is None or not self.frames.ready:
+            return
+        self.visualisation_due = False
+        stamp = self.get_clock().now().to_msg()
+        if self.products is not None:
+            mix = self.products
             self.pub_markers.publish(mixture_markers(mix.weights, mix.means, mix.covariances,
-                                                     frame_id=self.p['base_frame'],
-                                                     stamp=self.get_clock().now().to_msg()))
+                                                     frame_id=self.p['base_frame'], stamp=stamp))
         t = np.linspace(0.0, self._duration(), int(self.p['path_steps']))
         means, _ = self._retrieve(t)
         self.pub_path.publish(path_message(means, tool_orientation(self.frames.rotation),
-                                           frame_id=self.p['base_frame'], stamp=self.get_clock().now().to_msg()))
+                                           frame_id=self.p['base_frame'], stamp=stamp))
 
     def _retrieve(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """GMR at times ``t`` for the current frames (cached products for TP-GMM)."""
