@@ -1,0 +1,424 @@
+"""Bags -> demonstrations -> TP-GMM datapoints ``X`` and task parameters ``A``, ``b``.
+
+One bag is one demonstration. From it:
+
+* **datapoints** ``[t, x, y, z]``: the tool point's position (``tool_pose_topic``, in
+  ``wam_base``) and ``t`` the time since the demonstration's first tool pose, in seconds;
+  optionally resampled at ``resample_rate`` Hz on a uniform grid from 0 to the duration by
+  linear interpolation (0 keeps every recorded pose);
+* **frames** (docs/interfaces.md): frame 1 = robot (``A = I``, ``b = 0``), frame 2 = dough
+  (``A = blkdiag(1, R)``, ``b = [0, p]``) from ``dough_pose_topic``. ``dough_frame``:
+
+  ``'start'`` (default, the paper's setting): one dough frame for the whole demonstration,
+  the latest dough pose at or before the first datapoint, or the first one after it if
+  none came before (the detector may see the dough only once the recording runs);
+  ``'latest'``: per datapoint, the latest dough pose at or before it (datapoints before the
+  first dough pose use the first one).
+
+Times come from the messages' ``header.stamp`` (``time_source='header'``, default: the
+driver's and the detector's clocks, sim time in simulation) or from the bag's receive
+timestamps (``'bag'``). If a pose on either topic has a zero stamp (an unstamped driver),
+the bag's timestamps are used for both topics and the demonstration's notes say so.
+Poses are sorted by time; repeated times are dropped.
+
+A bag is **rejected** with a reason (:class:`~tp_gmm_nodes.bag_io.BagError`, message
+``'<bag>: <reason>'``) when: it is unreadable or damaged, interrupted (unless
+``use_incomplete_bags``), being recorded, lacks one of the two topics or has no messages on
+it, has a topic of another type than ``pose_type``, has a NaN/inf tool position, a NaN/inf
+or non-unit dough pose ("frames with NaN"), has a non-positive duration, or too few
+datapoints (``min_demo_datapoints``). Across bags, a demonstration whose duration differs
+from the median duration by more than ``max_duration_ratio`` (either way) is rejected.
+"""
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Callable, Sequence
+
+import numpy as np
+from numpy.typing import NDArray
+
+from tp_gmm_core.frames import quaternion_to_rotation
+
+from .bag_io import BagError, BagMessage, read_bag
+
+__all__ = [
+    'DOUGH_FRAME_MODES',
+    'DemoOptions',
+    'DemoSet',
+    'POSE_TYPES',
+    'PoseSeries',
+    'RecordedDemo',
+    'TIME_SOURCES',
+    'build_dataset',
+    'load_demonstration',
+    'load_demonstrations',
+    'normalize_pose_type',
+    'poses_from_messages',
+]
+
+POSE_TYPES = ('geometry_msgs/msg/PoseStamped', 'geometry_msgs/msg/PoseWithCovarianceStamped',
+              'geometry_msgs/msg/TransformStamped')
+TIME_SOURCES = ('header', 'bag')
+DOUGH_FRAME_MODES = ('start', 'latest')
+DIM_NAMES = ['t', 'x', 'y', 'z']
+
+
+def normalize_pose_type(name: str) -> str:
+    """Full type name of a supported pose type; accepts ``PoseStamped``, ``geometry_msgs/PoseStamped``."""
+    text = str(name).strip()
+    for full in POSE_TYPES:
+        short = full.rsplit('/', 1)[1]
+        if text in (full, short, f'geometry_msgs/{short}', f'geometry_msgs.msg.{short}'):
+            return full
+    raise ValueError(f'pose type {name!r} is not supported; use one of {", ".join(POSE_TYPES)}')
+
+
+@dataclass(frozen=True)
+class DemoOptions:
+    """How bags become demonstrations (see the module docstring). Validated on creation."""
+
+    tool_pose_topic: str = '/wam/tool_pose'
+    dough_pose_topic: str = '/dough/pose'
+    pose_type: str = 'geometry_msgs/msg/PoseStamped'
+    dough_pose_type: str = ''
+    """Type of the dough pose topic; empty: same as ``pose_type``."""
+    time_source: str = 'header'
+    dough_frame: str = 'start'
+    resample_rate: float = 50.0
+    min_demo_datapoints: int = 10
+    max_duration_ratio: float = 3.0
+    """0 disables the duration check."""
+    use_incomplete_bags: bool = False
+
+    def __post_init__(self) -> None:
+        for name in ('tool_pose_topic', 'dough_pose_topic'):
+            v = getattr(self, name)
+            if not isinstance(v, str) or not v.startswith('/') or v.strip() != v or len(v) < 2:
+                raise ValueError(f'{name} must be an absolute topic name like /wam/tool_pose, got {v!r}')
+        if self.tool_pose_topic == self.dough_pose_topic:
+            raise ValueError('tool_pose_topic and dough_pose_topic must differ')
+        object.__setattr__(self, 'pose_type', normalize_pose_type(self.pose_type))
+        object.__setattr__(self, 'dough_pose_type', normalize_pose_type(self.dough_pose_type)
+                           if self.dough_pose_type else self.pose_type)
+        if self.time_source not in TIME_SOURCES:
+            raise ValueError(f"time_source must be one of {TIME_SOURCES}, got {self.time_source!r}")
+        if self.dough_frame not in DOUGH_FRAME_MODES:
+            raise ValueError(f"dough_frame must be one of {DOUGH_FRAME_MODES}, got {self.dough_frame!r}")
+        rate = self.resample_rate
+        if isinstance(rate, bool) or not isinstance(rate, (int, float)) or not np.isfinite(rate) or rate < 0:
+            raise ValueError(f'resample_rate must be >= 0 Hz (0: keep every pose), got {rate!r}')
+        m = self.min_demo_datapoints
+        if isinstance(m, bool) or not isinstance(m, (int, np.integer)) or m < 2:
+            raise ValueError(f'min_demo_datapoints must be an integer >= 2, got {m!r}')
+        r = self.max_duration_ratio
+        if isinstance(r, bool) or not isinstance(r, (int, float)) or not np.isfinite(r) or (r != 0 and r < 1):
+            raise ValueError(f'max_duration_ratio must be 0 (off) or >= 1, got {r!r}')
+
+
+@dataclass
+class PoseSeries:
+    """Poses of one topic: header stamps and bag times (ns, int64, (n,)), positions (n, 3), quaternions (n, 4) ``(x, y, z, w)``."""
+
+    stamp_ns: NDArray[np.int64]
+    bag_ns: NDArray[np.int64]
+    position: NDArray[np.float64]
+    quaternion: NDArray[np.float64]
+
+    def __len__(self) -> int:
+        return int(self.stamp_ns.shape[0])
+
+
+def _pose_fields(msg: object, msgtype: str) -> tuple[object, object, object]:
+    if msgtype == 'geometry_msgs/msg/PoseStamped':
+        return msg.header.stamp, msg.pose.position, msg.pose.orientation  # type: ignore[attr-defined]
+    if msgtype == 'geometry_msgs/msg/PoseWithCovarianceStamped':
+        return msg.header.stamp, msg.pose.pose.position, msg.pose.pose.orientation  # type: ignore[attr-defined]
+    if msgtype == 'geometry_msgs/msg/TransformStamped':
+        return msg.header.stamp, msg.transform.translation, msg.transform.rotation  # type: ignore[attr-defined]
+    raise ValueError(f'unsupported pose type {msgtype!r}')
+
+
+def poses_from_messages(messages: Sequence[BagMessage]) -> PoseSeries:
+    """Stamps, positions and orientations of pose messages (any of :data:`POSE_TYPES`)."""
+    n = len(messages)
+    stamps = np.empty(n, dtype=np.int64)
+    bag = np.empty(n, dtype=np.int64)
+    values = np.empty((n, 7))
+    for i, m in enumerate(messages):
+        stamp, p, q = _pose_fields(m.msg, m.msgtype)
+        stamps[i] = int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)  # type: ignore[attr-defined]
+        bag[i] = m.timestamp
+        values[i] = (p.x, p.y, p.z, q.x, q.y, q.z, q.w)  # type: ignore[attr-defined]
+    return PoseSeries(stamps, bag, values[:, :3], values[:, 3:])
+
+
+@dataclass
+class RecordedDemo:
+    """One demonstration read from a bag.
+
+    Attributes
+    ----------
+    bag : Path
+    name : str
+        Display name used in messages (e.g. ``'bags/demo_20250101_120000_001'``).
+    t : ndarray, shape (T,)
+        Seconds since the first tool pose.
+    x : ndarray, shape (T, 3)
+        Tool point positions in ``wam_base`` (m).
+    dough_position : ndarray, shape (M, 3)
+    dough_rotation : ndarray, shape (M, 3, 3)
+        The M distinct dough frames used.
+    frame_index : ndarray of int, shape (T,)
+        Which dough frame each datapoint uses.
+    start_ns : int
+        Absolute time of ``t = 0`` (ns, in the chosen time source).
+    time_source : str
+        ``'header'`` or ``'bag'`` (what was actually used).
+    state : str
+        The bag's state (``'complete'``, or ``'interrupted'``/``'damaged'`` if allowed).
+    notes : list of str
+        Things worth reporting (fallbacks, dropped repeated times, recovered bag).
+    """
+
+    bag: Path
+    name: str
+    t: NDArray[np.float64]
+    x: NDArray[np.float64]
+    dough_position: NDArray[np.float64]
+    dough_rotation: NDArray[np.float64]
+    frame_index: NDArray[np.intp]
+    start_ns: int
+    time_source: str
+    state: str = 'complete'
+    notes: list[str] = field(default_factory=list)
+
+    @property
+    def n(self) -> int:
+        return int(self.t.shape[0])
+
+    @property
+    def duration(self) -> float:
+        return float(self.t[-1] - self.t[0]) if self.n else 0.0
+
+    @property
+    def data(self) -> NDArray[np.float64]:
+        """Datapoints ``[t, x, y, z]``, shape (T, 4)."""
+        return np.c_[self.t, self.x]
+
+    def frames(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """Task parameters ``A`` (T, 2, 4, 4) and ``b`` (T, 2, 4): robot frame, dough frame."""
+        T = self.n
+        A = np.zeros((T, 2, 4, 4))
+        A[:, 0] = np.eye(4)
+        A[:, 1, 0, 0] = 1.0
+        A[:, 1, 1:, 1:] = self.dough_rotation[self.frame_index]
+        b = np.zeros((T, 2, 4))
+        b[:, 1, 1:] = self.dough_position[self.frame_index]
+        return A, b
+
+
+def _reject(bag: Path, reason: str) -> BagError:
+    return BagError(bag, reason)
+
+
+def _first_bad_time(bad: NDArray[np.bool_], times_ns: NDArray[np.int64], start_ns: int) -> str:
+    i = int(np.flatnonzero(bad)[0])
+    return f'{(times_ns[i] - start_ns) * 1e-9:.3f} s'
+
+
+def load_demonstration(bag: str | os.PathLike[str], options: DemoOptions | None = None, *,
+                       name: str | None = None) -> RecordedDemo:
+    """Read one bag into a :class:`RecordedDemo`.
+
+    Parameters
+    ----------
+    bag : path
+        A bag folder or file.
+    options : DemoOptions, optional
+    name : str, optional
+        Display name in messages (default: the path as given).
+
+    Raises
+    ------
+    BagError
+        With the reason the bag cannot be used (see the module docstring); ``str(exc)``
+        starts with ``name``.
+    """
+    opts = options or DemoOptions()
+    bag = Path(bag)
+    label = name or os.fspath(bag)
+    try:
+        read = read_bag(bag, [opts.tool_pose_topic, opts.dough_pose_topic])
+    except BagError as exc:
+        raise BagError(label, exc.reason) from None
+    summary = read.summary
+    notes: list[str] = []
+    if summary.state != 'complete':
+        if not opts.use_incomplete_bags:
+            raise BagError(label, f'{summary.note}; skipped (set use_incomplete_bags:=true to train '
+                                  'on what was recovered, or write a complete copy with '
+                                  f'`python -m tp_gmm_nodes.bag_io recover {os.fspath(bag)}`)')
+        notes.append(summary.note)
+
+    series: dict[str, PoseSeries] = {}
+    for topic, expected in ((opts.tool_pose_topic, opts.pose_type),
+                            (opts.dough_pose_topic, opts.dough_pose_type)):
+        info = summary.topics.get(topic)
+        if info is None:
+            listed = ', '.join(sorted(summary.topics)) or 'none'
+            raise BagError(label, f'no topic {topic} in the bag (topics: {listed})')
+        if info.msgtype != expected:
+            which = 'pose_type' if topic == opts.tool_pose_topic else 'dough_pose_type'
+            raise BagError(label, f'{topic} has type {info.msgtype}, expected {expected} '
+                                  f'(set {which})')
+        msgs = read.topic(topic)
+        if not msgs:
+            raise BagError(label, f'no messages on {topic}')
+        series[topic] = poses_from_messages(msgs)
+    tool, dough = series[opts.tool_pose_topic], series[opts.dough_pose_topic]
+
+    time_source = opts.time_source
+    if time_source == 'header' and (np.any(tool.stamp_ns == 0) or np.any(dough.stamp_ns == 0)):
+        time_source = 'bag'
+        notes.append('zero header stamps: bag receive times used for both topics')
+    tool_t = tool.stamp_ns if time_source == 'header' else tool.bag_ns
+    dough_t = dough.stamp_ns if time_source == 'header' else dough.bag_ns
+
+    # Tool poses: time order, repeated times dropped.
+    order = np.argsort(tool_t, kind='stable')
+    if np.any(np.diff(order) != 1):
+        notes.append(f'{opts.tool_pose_topic}: poses out of time order were sorted')
+    tool_t = tool_t[order]
+    pos = tool.position[order]
+    keep = np.r_[True, np.diff(tool_t) > 0]
+    if not keep.all():
+        notes.append(f'{opts.tool_pose_topic}: {int((~keep).sum())} poses with a repeated time dropped')
+        tool_t, pos = tool_t[keep], pos[keep]
+    start_ns = int(tool_t[0])
+    bad = ~np.all(np.isfinite(pos), axis=1)
+    if bad.any():
+        raise BagError(label, f'{int(bad.sum())} of {len(pos)} poses on {opts.tool_pose_topic} hold NaN '
+                              f'or infinite positions (first at {_first_bad_time(bad, tool_t, start_ns)})')
+
+    # Dough poses: every one must be a valid frame.
+    d_order = np.argsort(dough_t, kind='stable')
+    dough_t = dough_t[d_order]
+    d_pos, d_quat = dough.position[d_order], dough.quaternion[d_order]
+    bad = ~(np.all(np.isfinite(d_pos), axis=1) & np.all(np.isfinite(d_quat), axis=1))
+    if bad.any():
+        raise BagError(label, f'frames with NaN: {int(bad.sum())} of {len(d_pos)} poses on '
+                              f'{opts.dough_pose_topic} hold NaN or infinite values (first at '
+                              f'{_first_bad_time(bad, dough_t, start_ns)})')
+    norms = np.linalg.norm(d_quat, axis=1)
+    bad = np.abs(norms - 1.0) > 1e-3
+    if bad.any():
+        i = int(np.flatnonzero(bad)[0])
+        raise BagError(label, f'{int(bad.sum())} of {len(d_pos)} poses on {opts.dough_pose_topic} have a '
+                              f'non-unit quaternion (norm {norms[i]:.4g} at '
+                              f'{(dough_t[i] - start_ns) * 1e-9:.3f} s)')
+
+    duration = (int(tool_t[-1]) - start_ns) * 1e-9
+    if duration <= 0:
+        raise BagError(label, f'{len(tool_t)} tool pose(s) at one instant; a demonstration needs '
+                              'poses over a positive duration')
+    t_rec = (tool_t - start_ns) * 1e-9
+    if opts.resample_rate > 0:
+        step = 1.0 / opts.resample_rate
+        t = np.arange(0.0, duration + 1e-9, step)
+        x = np.stack([np.interp(t, t_rec, pos[:, j]) for j in range(3)], axis=1)
+    else:
+        t, x = t_rec, pos
+    if len(t) < opts.min_demo_datapoints:
+        how = f'after resampling at {opts.resample_rate:g} Hz' if opts.resample_rate > 0 else 'recorded'
+        raise BagError(label, f'only {len(t)} datapoints {how} over {duration:.3f} s '
+                              f'(min_demo_datapoints={opts.min_demo_datapoints})')
+
+    abs_t = start_ns + np.round(t * 1e9).astype(np.int64)
+    if opts.dough_frame == 'start':
+        i = int(np.searchsorted(dough_t, start_ns, side='right')) - 1
+        used = np.array([max(i, 0)])
+        frame_index = np.zeros(len(t), dtype=np.intp)
+    else:
+        idx = np.clip(np.searchsorted(dough_t, abs_t, side='right') - 1, 0, None)
+        used, frame_index = np.unique(idx, return_inverse=True)
+        frame_index = frame_index.astype(np.intp)
+    rotations = np.stack([quaternion_to_rotation(q) for q in d_quat[used]])
+    return RecordedDemo(bag=bag, name=label, t=t, x=x, dough_position=d_pos[used].copy(),
+                        dough_rotation=rotations, frame_index=frame_index, start_ns=start_ns,
+                        time_source=time_source, state=summary.state, notes=notes)
+
+
+@dataclass
+class DemoSet:
+    """The outcome of :func:`load_demonstrations`.
+
+    ``demos`` are the usable demonstrations in bag order; ``rejected`` lists
+    ``(name, reason)`` of each bag that is not used.
+    """
+
+    demos: list[RecordedDemo]
+    rejected: list[tuple[str, str]]
+
+    @property
+    def n_datapoints(self) -> int:
+        return sum(d.n for d in self.demos)
+
+
+def load_demonstrations(bags: Sequence[str | os.PathLike[str]], options: DemoOptions | None = None, *,
+                        name: Callable[[Path], str] | None = None) -> DemoSet:
+    """Load every bag; collect the usable demonstrations and the reason for every other one.
+
+    Parameters
+    ----------
+    bags : sequence of paths
+    options : DemoOptions, optional
+    name : callable, optional
+        Display name of a bag path in messages (default: the path).
+    """
+    opts = options or DemoOptions()
+    demos: list[tuple[int, RecordedDemo]] = []
+    rejected: list[tuple[int, str, str]] = []
+    for index, bag in enumerate(bags):
+        bag = Path(bag)
+        label = name(bag) if name else os.fspath(bag)
+        try:
+            demos.append((index, load_demonstration(bag, opts, name=label)))
+        except BagError as exc:
+            rejected.append((index, label, exc.reason))
+    if opts.max_duration_ratio and len(demos) >= 2:
+        durations = np.array([d.duration for _, d in demos])
+        median = float(np.median(durations))
+        ratio = opts.max_duration_ratio
+        kept = []
+        for index, d in demos:
+            if d.duration > ratio * median or d.duration * ratio < median:
+                factor = d.duration / median if d.duration > median else median / d.duration
+                longer = 'longer' if d.duration > median else 'shorter'
+                rejected.append((index, d.name,
+                                 f'duration {d.duration:.2f} s is {factor:.1f}x {longer} than the median '
+                                 f'{median:.2f} s of the {len(demos)} demonstrations '
+                                 f'(max_duration_ratio={ratio:g})'))
+            else:
+                kept.append((index, d))
+        demos = kept
+    rejected.sort(key=lambda r: r[0])
+    return DemoSet([d for _, d in demos], [(label, reason) for _, label, reason in rejected])
+
+
+def build_dataset(demos: Sequence[RecordedDemo],
+                  ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64], NDArray[np.int64]]:
+    """Stack demonstrations: ``X`` (N, 4), ``A`` (N, 2, 4, 4), ``b`` (N, 2, 4), lengths (M,)."""
+    if not demos:
+        raise ValueError('no demonstration to build a dataset from')
+    X = np.concatenate([d.data for d in demos])
+    frames = [d.frames() for d in demos]
+    A = np.concatenate([f[0] for f in frames])
+    b = np.concatenate([f[1] for f in frames])
+    return X, A, b, np.array([d.n for d in demos], dtype=np.int64)
+
+
+def with_options(options: DemoOptions, **changes: object) -> DemoOptions:
+    """A copy of ``options`` with some fields changed (validated again)."""
+    return replace(options, **changes)  # type: ignore[arg-type]
