@@ -1,0 +1,434 @@
+"""Benchmark of the dough detector: time per frame and accuracy against known doughs.
+
+Also the scene renderers the detector's tests use (no ROS import):
+
+- :func:`render_synthetic`: the dough (top ellipse and its side wall, in perspective) on
+  the slate worktop through a :class:`~tp_gmm_nodes.dough_vision.PinholeCamera`, with
+  optional shading, Gaussian noise, rolling pins and grey boxes as occluders; anti-aliased
+  by supersampling.
+- :class:`PyBulletScene`: the same scene in PyBullet's tiny renderer (a real rasteriser
+  with lighting), the camera given as OpenGL view/projection matrices and converted to
+  ``K`` and a ``camera_optical`` pose by :func:`camera_from_gl`, as the simulator does.
+
+Run ``python -m tp_gmm_nodes.bench_detector`` (``--help`` for options). It prints p50/p99
+processing times of a 640x480 frame and position / angle / size errors over a grid of dough
+poses covering the worktop (x in [0.3, 0.9] m, y in [-0.4, 0.4] m, yaws every 15 degrees).
+"""
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+import time
+from dataclasses import dataclass
+from typing import Iterable, Sequence
+
+import cv2
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from tp_gmm_core.tasks import Dough
+
+from .dough_vision import DetectorConfig, DoughDetection, PinholeCamera, angle_difference, detect_dough
+
+__all__ = [
+    'BACKGROUND_RGB',
+    'DOUGH_RGB',
+    'PIN_RGB',
+    'Pin',
+    'PyBulletScene',
+    'Box',
+    'camera_from_gl',
+    'detection_errors',
+    'look_at_camera',
+    'main',
+    'pose_grid',
+    'render_synthetic',
+]
+
+DOUGH_RGB = (235, 200, 140)
+BACKGROUND_RGB = (60, 80, 100)
+PIN_RGB = (150, 60, 40)
+ROBOT_RGB = (70, 70, 75)
+
+
+# --------------------------------------------------------------------------------------------
+# Cameras
+# --------------------------------------------------------------------------------------------
+
+def _look_at_rotation(eye: NDArray[np.float64], target: NDArray[np.float64],
+                      up: NDArray[np.float64]) -> NDArray[np.float64]:
+    z = target - eye
+    z = z / np.linalg.norm(z)
+    u = up - np.dot(up, z) * z
+    if np.linalg.norm(u) < 1e-9:
+        raise ValueError('the up direction is parallel to the viewing direction')
+    y = -u / np.linalg.norm(u)                 # optical y points down the image
+    x = np.cross(y, z)
+    return np.c_[x, y, z]
+
+
+def look_at_camera(eye: ArrayLike = (0.6, 0.0, 1.2), target: ArrayLike = (0.6, 0.0, 0.0),
+                   up: ArrayLike = (1.0, 0.0, 0.0), width: int = 640, height: int = 480,
+                   hfov_deg: float = 60.0) -> PinholeCamera:
+    """An ideal pinhole camera at ``eye`` looking at ``target``, image "up" towards ``up``.
+
+    The default looks straight down at the middle of the worktop from 1.2 m, the robot at
+    the bottom of the image; 60 degrees horizontal field of view (about 2.1 mm per pixel).
+    """
+    eye_, target_, up_ = (np.asarray(v, dtype=np.float64) for v in (eye, target, up))
+    f = (width / 2) / math.tan(math.radians(hfov_deg) / 2)
+    K = np.array([[f, 0, (width - 1) / 2], [0, f, (height - 1) / 2], [0, 0, 1]])
+    return PinholeCamera(K=K, width=width, height=height, rotation=_look_at_rotation(eye_, target_, up_),
+                         position=eye_)
+
+
+def camera_from_gl(view_matrix: Sequence[float], projection_matrix: Sequence[float],
+                   width: int, height: int) -> PinholeCamera:
+    """The :class:`PinholeCamera` of PyBullet (OpenGL, column-major) view and projection matrices.
+
+    OpenGL camera axes are x right, y up, z backwards; ``camera_optical`` is x right, y down,
+    z forward. PyBullet's image rows run from the top. The principal point follows what the
+    tiny renderer does (measured on renders, see the tests): it samples pixel ``i`` at window
+    coordinate ``i`` (not ``i + 0.5``) and flips the rows, so ``cx = W/2`` and
+    ``cy = H/2 - 1`` for a centred frustum; the textbook ``(W - 1)/2, (H - 1)/2`` would put
+    every detection half a pixel off in both directions.
+    """
+    V = np.asarray(view_matrix, dtype=np.float64).reshape(4, 4).T
+    P = np.asarray(projection_matrix, dtype=np.float64).reshape(4, 4).T
+    R_gl = V[:3, :3]                                # rows: GL camera axes in the world
+    eye = -R_gl.T @ V[:3, 3]
+    R = np.c_[R_gl[0], -R_gl[1], -R_gl[2]]
+    fx, fy = P[0, 0] * width / 2, P[1, 1] * height / 2
+    cx = (1 - P[0, 2]) * width / 2
+    cy = (1 + P[1, 2]) * height / 2 - 1.0
+    K = np.array([[fx, 0, cx], [0, fy, cy], [0, 0, 1]])
+    return PinholeCamera(K=K, width=width, height=height, rotation=R, position=eye)
+
+
+# --------------------------------------------------------------------------------------------
+# Synthetic renderer
+# --------------------------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class Pin:
+    """A rolling pin (cylinder) lying across the scene: axis centre, axis direction, size (m)."""
+
+    x: float
+    y: float
+    yaw: float
+    """Direction of the pin's axis from the base x axis (rad)."""
+    length: float = 0.45
+    radius: float = 0.03
+    z: float = 0.05
+    """Height of the axis (default: resting on a 2 cm dough)."""
+
+    def surface(self, n: int = 24) -> NDArray[np.float64]:
+        a = np.linspace(0, 2 * np.pi, n, endpoint=False)
+        ax = np.array([math.cos(self.yaw), math.sin(self.yaw), 0.0])
+        side = np.array([-math.sin(self.yaw), math.cos(self.yaw), 0.0])
+        ring = self.radius * (np.cos(a)[:, None] * side + np.sin(a)[:, None] * np.array([0, 0, 1.0]))
+        c = np.array([self.x, self.y, self.z])
+        return np.concatenate([c + ring + ax * self.length / 2, c + ring - ax * self.length / 2])
+
+
+@dataclass(frozen=True)
+class Box:
+    """A grey box (robot link, clutter): centre, yaw, full sizes (m)."""
+
+    x: float
+    y: float
+    z: float
+    yaw: float = 0.0
+    size: tuple[float, float, float] = (0.1, 0.1, 0.1)
+
+    def surface(self) -> NDArray[np.float64]:
+        s = np.array(self.size) / 2
+        corners = np.array([[i, j, k] for i in (-1, 1) for j in (-1, 1) for k in (-1, 1)]) * s
+        c, sn = math.cos(self.yaw), math.sin(self.yaw)
+        R = np.array([[c, -sn, 0], [sn, c, 0], [0, 0, 1]])
+        return corners @ R.T + [self.x, self.y, self.z]
+
+
+def _dough_rings(dough: Dough, n: int = 360) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    xy = dough.outline(n)
+    top = np.c_[xy, np.full(n, dough.thickness)]
+    bottom = np.c_[xy, np.zeros(n)]
+    return top, bottom
+
+
+def render_synthetic(camera: PinholeCamera, doughs: Dough | Iterable[Dough] = (), *,
+                     pins: Iterable[Pin] = (), boxes: Iterable[Box] = (),
+                     rng: np.random.Generator | None = None, noise_std: float = 0.0,
+                     shading: float = 0.0, wall_shade: float = 0.8, supersample: int = 3,
+                     dough_rgb: Sequence[int] = DOUGH_RGB, background_rgb: Sequence[int] = BACKGROUND_RGB,
+                     pin_rgb: Sequence[int] = PIN_RGB, box_rgb: Sequence[int] = ROBOT_RGB) -> NDArray[np.uint8]:
+    """Render doughs on the worktop (plane z = 0 filling the view) as an RGB image (H, W, 3).
+
+    Every solid is drawn as the filled convex hull of its projected surface points, far to
+    near in the order worktop, dough walls (``wall_shade`` times the dough colour), dough
+    tops, pins, boxes; ``supersample`` x ``supersample`` subpixels are averaged per pixel.
+
+    Parameters
+    ----------
+    camera : PinholeCamera
+    doughs : Dough or iterable of Dough
+    pins, boxes : iterables of Pin and Box
+        Occluders.
+    rng : numpy Generator, optional
+        Source of the noise (required when ``noise_std > 0`` or ``shading > 0``).
+    noise_std : float
+        Standard deviation of additive Gaussian pixel noise (0-255 scale).
+    shading : float
+        Amplitude of a smooth random brightness field (0.3: +-30 %).
+    """
+    if isinstance(doughs, Dough):
+        doughs = [doughs]
+    s = int(supersample)
+    W, H = camera.width * s, camera.height * s
+    K = camera.K.copy()
+    K[0, 0] *= s
+    K[1, 1] *= s
+    K[0, 2] = s * (K[0, 2] + 0.5) - 0.5
+    K[1, 2] = s * (K[1, 2] + 0.5) - 0.5
+    cam = PinholeCamera(K=K, width=W, height=H, rotation=camera.rotation, position=camera.position,
+                        distortion=camera.distortion)
+    img = np.empty((H, W, 3), np.uint8)
+    img[:] = np.asarray(background_rgb, np.uint8)
+    shift = 4
+
+    def fill(points3: NDArray[np.float64], colour: Sequence[float]) -> None:
+        uv = cam.project(points3)
+        uv = uv[np.all(np.isfinite(uv), axis=1)]
+        if len(uv) < 3:
+            return
+        hull = cv2.convexHull(np.round(uv * (1 << shift)).astype(np.int32))
+        cv2.fillPoly(img, [hull], tuple(int(round(c)) for c in colour), lineType=cv2.LINE_8, shift=shift)
+
+    doughs = list(doughs)
+    for d in doughs:
+        top, bottom = _dough_rings(d)
+        fill(np.concatenate([top, bottom]), np.asarray(dough_rgb) * wall_shade)
+    for d in doughs:
+        top, _ = _dough_rings(d)
+        fill(top, dough_rgb)
+    for p in pins:
+        fill(p.surface(), pin_rgb)
+    for b in boxes:
+        fill(b.surface(), box_rgb)
+    out = cv2.resize(img, (camera.width, camera.height), interpolation=cv2.INTER_AREA) if s > 1 else img
+    if shading > 0 or noise_std > 0:
+        if rng is None:
+            raise ValueError('pass a seeded rng for shading or noise')
+        f = out.astype(np.float64)
+        if shading > 0:
+            yy, xx = np.mgrid[0:camera.height, 0:camera.width] / max(camera.width, camera.height)
+            field = np.zeros_like(xx)
+            for _ in range(3):
+                kx, ky = rng.uniform(0.5, 2.5, 2)
+                field += np.sin(2 * np.pi * (kx * xx + ky * yy) + rng.uniform(0, 2 * np.pi))
+            f *= (1 + shading * field / 3)[:, :, None]
+        if noise_std > 0:
+            f += rng.normal(0.0, noise_std, f.shape)
+        out = np.clip(np.round(f), 0, 255).astype(np.uint8)
+    return out
+
+
+# --------------------------------------------------------------------------------------------
+# PyBullet renderer
+# --------------------------------------------------------------------------------------------
+
+def _prism_mesh(minor: float, major: float, thickness: float, n: int = 96
+                ) -> tuple[list[list[float]], list[int], list[list[float]]]:
+    """Elliptic prism in its own frame (x along the minor axis, bottom at z = 0): vertices,
+    triangle indices, normals (flat top, smooth walls; the bottom is never seen)."""
+    a = np.linspace(0, 2 * np.pi, n, endpoint=False)
+    ex, ey = minor / 2 * np.cos(a), major / 2 * np.sin(a)
+    nrm = np.c_[np.cos(a) / (minor / 2), np.sin(a) / (major / 2), np.zeros(n)]
+    nrm /= np.linalg.norm(nrm, axis=1, keepdims=True)
+    top = np.c_[ex, ey, np.full(n, thickness)]
+    bottom = np.c_[ex, ey, np.zeros(n)]
+    verts = [[0.0, 0.0, thickness]] + top.tolist() + top.tolist() + bottom.tolist()
+    normals = [[0.0, 0.0, 1.0]] * (1 + n) + nrm.tolist() + nrm.tolist()
+    idx: list[int] = []
+    for i in range(n):
+        j = (i + 1) % n
+        idx += [0, 1 + i, 1 + j]                              # top fan (counter-clockwise from above)
+        ti, tj, bi, bj = 1 + n + i, 1 + n + j, 1 + 2 * n + i, 1 + 2 * n + j
+        idx += [bi, bj, tj, bi, tj, ti]                       # wall, outward
+    return verts, idx, normals
+
+
+class PyBulletScene:
+    """A worktop and doughs in a headless PyBullet client, rendered by the tiny renderer.
+
+    Parameters
+    ----------
+    eye, target, up : sequences of 3 floats
+        Camera placement (``computeViewMatrix``).
+    width, height : int
+    vfov_deg : float
+        Vertical field of view (``computeProjectionMatrixFOV``).
+    light_direction : sequence of 3 floats, optional
+        Passed to ``getCameraImage`` (default: PyBullet's).
+    """
+
+    def __init__(self, eye: Sequence[float] = (0.6, 0.0, 1.2), target: Sequence[float] = (0.6, 0.0, 0.0),
+                 up: Sequence[float] = (1.0, 0.0, 0.0), width: int = 640, height: int = 480,
+                 vfov_deg: float = 47.0, light_direction: Sequence[float] | None = None) -> None:
+        import pybullet as pb                     # imported here: it prints on import
+        self._pb = pb
+        self.client = pb.connect(pb.DIRECT)
+        self.width, self.height = int(width), int(height)
+        self.view = pb.computeViewMatrix(list(eye), list(target), list(up))
+        self.projection = pb.computeProjectionMatrixFOV(vfov_deg, self.width / self.height, 0.05, 5.0)
+        self.camera = camera_from_gl(self.view, self.projection, self.width, self.height)
+        self.light_direction = None if light_direction is None else list(light_direction)
+        top = pb.createVisualShape(pb.GEOM_BOX, halfExtents=[2.0, 2.0, 0.01],
+                                   rgbaColor=[c / 255 for c in BACKGROUND_RGB] + [1],
+                                   specularColor=[0, 0, 0], physicsClientId=self.client)
+        pb.createMultiBody(baseVisualShapeIndex=top, basePosition=[0.5, 0.0, -0.01], physicsClientId=self.client)
+        self._bodies: list[int] = []
+
+    def close(self) -> None:
+        if self.client is not None:
+            self._pb.disconnect(self.client)
+            self.client = None
+
+    def __enter__(self) -> 'PyBulletScene':
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def set_doughs(self, doughs: Dough | Iterable[Dough]) -> None:
+        """Replace the doughs of the scene."""
+        pb = self._pb
+        for b in self._bodies:
+            pb.removeBody(b, physicsClientId=self.client)
+        self._bodies = []
+        for d in ([doughs] if isinstance(doughs, Dough) else doughs):
+            verts, idx, normals = _prism_mesh(d.minor, d.major, d.thickness)
+            shape = pb.createVisualShape(pb.GEOM_MESH, vertices=verts, indices=idx, normals=normals,
+                                         rgbaColor=[c / 255 for c in DOUGH_RGB] + [1],
+                                         specularColor=[0, 0, 0], physicsClientId=self.client)
+            q = pb.getQuaternionFromEuler([0, 0, d.yaw])
+            self._bodies.append(pb.createMultiBody(baseVisualShapeIndex=shape, basePosition=[d.x, d.y, 0.0],
+                                                   baseOrientation=q, physicsClientId=self.client))
+
+    def render(self) -> NDArray[np.uint8]:
+        """RGB image (H, W, 3) uint8."""
+        kw = {} if self.light_direction is None else {'lightDirection': self.light_direction}
+        _, _, rgba, _, _ = self._pb.getCameraImage(self.width, self.height, self.view, self.projection,
+                                                   renderer=self._pb.ER_TINY_RENDERER,
+                                                   physicsClientId=self.client, **kw)
+        return np.ascontiguousarray(np.asarray(rgba, np.uint8).reshape(self.height, self.width, 4)[:, :, :3])
+
+
+# --------------------------------------------------------------------------------------------
+# Benchmark
+# --------------------------------------------------------------------------------------------
+
+def pose_grid(xs: Sequence[float] = (0.3, 0.45, 0.6, 0.75, 0.9), ys: Sequence[float] = (-0.4, -0.2, 0.0, 0.2, 0.4),
+              yaws_deg: Sequence[float] = tuple(range(-75, 91, 15)), minor: float = 0.2, major: float = 0.3,
+              thickness: float = 0.02) -> list[Dough]:
+    """Doughs over the worktop: every combination of centre and yaw."""
+    return [Dough(x, y, math.radians(a), minor, major, thickness) for x in xs for y in ys for a in yaws_deg]
+
+
+def detection_errors(det: DoughDetection, dough: Dough) -> tuple[float, float, float]:
+    """Position error (m, 3-D), axis angle error (rad, modulo pi), largest axis length error (m)."""
+    pos = float(np.linalg.norm(det.position - dough.position))
+    ang = angle_difference(det.yaw, dough.yaw)
+    size = max(abs(det.minor - dough.minor), abs(det.major - dough.major))
+    return pos, ang, size
+
+
+def _accuracy(name: str, frames: Iterable[tuple[NDArray[np.uint8], PinholeCamera, Dough]],
+              config: DetectorConfig) -> dict[str, float]:
+    errs, rejected = [], []
+    for img, cam, dough in frames:
+        res = detect_dough(img, cam, config)
+        if res.ok:
+            assert res.detection is not None
+            errs.append(detection_errors(res.detection, dough))
+        else:
+            rejected.append((dough, res.detail))
+    e = np.array(errs).reshape(-1, 3)
+    n = len(errs) + len(rejected)
+    out = {'n': n, 'rejected': len(rejected)}
+    if len(e):
+        out.update(pos_max_mm=1000 * e[:, 0].max(), pos_mean_mm=1000 * e[:, 0].mean(),
+                   ang_max_deg=math.degrees(e[:, 1].max()), ang_mean_deg=math.degrees(e[:, 1].mean()),
+                   size_max_mm=1000 * e[:, 2].max())
+    print(f'{name:<34} poses {n:4d}  rejected {len(rejected):3d}  '
+          + (f'position err mean {out["pos_mean_mm"]:.2f} max {out["pos_max_mm"]:.2f} mm  '
+             f'angle err mean {out["ang_mean_deg"]:.2f} max {out["ang_max_deg"]:.2f} deg  '
+             f'axes err max {out["size_max_mm"]:.1f} mm' if len(e) else ''))
+    for dough, why in rejected[:3]:
+        print(f'    rejected x={dough.x:.2f} y={dough.y:.2f} yaw={math.degrees(dough.yaw):.0f}: {why}')
+    return out
+
+
+def _timing(frames: Sequence[tuple[NDArray[np.uint8], PinholeCamera]], config: DetectorConfig,
+            repeats: int) -> NDArray[np.float64]:
+    times = []
+    for _ in range(repeats):
+        for img, cam in frames:
+            t0 = time.perf_counter()
+            detect_dough(img, cam, config)
+            times.append(time.perf_counter() - t0)
+    return np.array(times)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Print timing (p50/p99 per 640x480 frame) and accuracy over a grid of dough poses."""
+    ap = argparse.ArgumentParser(prog='python -m tp_gmm_nodes.bench_detector', description=__doc__.splitlines()[0])
+    ap.add_argument('--seed', type=int, default=0)
+    ap.add_argument('--repeats', type=int, default=5, help='timing passes over the frames')
+    ap.add_argument('--no-pybullet', action='store_true', help='skip the PyBullet renders')
+    ap.add_argument('--quick', action='store_true', help='a coarser grid')
+    args = ap.parse_args(argv)
+    rng = np.random.default_rng(args.seed)
+    config = DetectorConfig()
+    grid = pose_grid(xs=(0.3, 0.6, 0.9), ys=(-0.4, 0.0, 0.4), yaws_deg=(-60, 0, 45, 90)) if args.quick else pose_grid()
+    print(f'dough detector benchmark: {len(grid)} dough poses, x in [0.3, 0.9] m, y in [-0.4, 0.4] m, '
+          f'dough {grid[0].minor:.2f} x {grid[0].major:.2f} x {grid[0].thickness:.2f} m, 640x480')
+
+    cams = {
+        'synthetic, camera straight down': look_at_camera(),
+        'synthetic, camera tilted 25 deg': look_at_camera(eye=(-0.05, 0.0, 1.15), target=(0.6, 0.0, 0.0),
+                                                          hfov_deg=70.0),
+    }
+    timing_frames = []
+    for name, cam in cams.items():
+        frames = [(render_synthetic(cam, d), cam, d) for d in grid]
+        _accuracy(name, frames, config)
+        timing_frames += [(f[0], f[1]) for f in frames[:: max(1, len(frames) // 40)]]
+    cam = cams['synthetic, camera straight down']
+    noisy = [(render_synthetic(cam, d, rng=rng, noise_std=8.0, shading=0.25), cam, d) for d in grid]
+    _accuracy('synthetic, noise 8 + shading 25 %', noisy, config)
+    pinned = [(render_synthetic(cam, d, rng=rng, pins=[Pin(d.x + 0.05 * math.cos(d.yaw), d.y + 0.05 * math.sin(d.yaw),
+                                                          d.yaw + math.pi / 2)]), cam, d) for d in grid]
+    _accuracy('synthetic, pin across the dough', pinned, config)
+    timing_frames += [(f[0], f[1]) for f in noisy[:: max(1, len(noisy) // 20)]]
+
+    if not args.no_pybullet:
+        with PyBulletScene() as scene:
+            def pb_frames() -> Iterable[tuple[NDArray[np.uint8], PinholeCamera, Dough]]:
+                for d in grid:
+                    scene.set_doughs(d)
+                    yield scene.render(), scene.camera, d
+            _accuracy('pybullet tiny renderer, straight down', list(pb_frames()), config)
+        with PyBulletScene(eye=(-0.05, 0.0, 1.15), vfov_deg=55.0) as scene:
+            _accuracy('pybullet tiny renderer, tilted', list(pb_frames()), config)
+
+    times = _timing(timing_frames, config, args.repeats)
+    p50, p99 = np.percentile(times, [50, 99]) * 1000
+    print(f'processing time per 640x480 frame (detect_dough, {len(times)} runs): '
+          f'p50 {p50:.2f} ms  p99 {p99:.2f} ms  max {times.max() * 1000:.2f} ms')
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
