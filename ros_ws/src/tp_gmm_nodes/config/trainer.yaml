@@ -1,0 +1,31 @@
+# trainer parameters (defaults). Use with:
+#   python -m tp_gmm_nodes.trainer --ros-args --params-file config/trainer.yaml
+# They can be changed at run time (ros2 param set /trainer <name> <value>); a training uses
+# the values of the moment it is called. Floating-point parameters need a decimal point.
+trainer:
+  ros__parameters:
+    bag_dir: bags                          # relative to data_root, or absolute (inside data_root)
+    data_root: "."                         # relative to the working directory
+    output_path: models/tp_gmm_model.npz   # relative to data_root, or absolute (inside data_root)
+    model_type: TPGMM                      # TPGMM | GPRTrajectoryModels | MultiStreamGMR | ParametricGMM
+    n_components: 6                        # K; 0 = select K by BIC among bic_candidates
+    bic_candidates: [2, 3, 4, 5, 6, 7, 8, 9, 10]
+    tool_pose_topic: /wam/tool_pose
+    dough_pose_topic: /dough/pose
+    pose_type: geometry_msgs/msg/PoseStamped   # or PoseWithCovarianceStamped, TransformStamped
+    dough_pose_type: ""                    # empty: same as pose_type
+    time_source: header                    # header | bag
+    dough_frame: start                     # start | latest
+    resample_rate: 50.0                    # Hz; 0.0 keeps every recorded pose
+    min_datapoints: 100
+    min_demo_datapoints: 10
+    min_demonstrations: 2
+    max_duration_ratio: 3.0                # 0.0 disables the duration check
+    skip_bad_bags: true
+    use_incomplete_bags: false
+    reg_covar: 1.0e-06
+    max_iter: 200
+    tol: 0.0001
+    init: time                             # time | kmeans
+    random_seed: 0
+    log_every: 10                          # log EM progress every N iterations

@@ -1,0 +1,211 @@
+"""demo_recorder: records one rosbag2 bag (mcap) per demonstration, started and stopped by services.
+
+Services (std_srvs/Trigger): ``~/start`` opens a new bag ``<bag_dir>/<prefix>_YYYYmmdd_HHMMSS_NNN``,
+``~/stop`` closes it and answers with the message count and rate of every topic.
+Subscribes (raw CDR, no deserialization) to every topic of ``topics`` once a publisher
+appears, with the publishers' reliability and durability and a deep history (``qos_depth``)
+so no message is lost at 500 Hz. SIGINT and SIGTERM close the open bag properly; after a
+SIGKILL the bag is readable up to the last flush (see ``tp_gmm_nodes.bag_io``).
+The logic lives in :mod:`tp_gmm_nodes.recording`; this node only wires ROS to it.
+"""
+from __future__ import annotations
+
+import importlib
+import sys
+from typing import Any
+
+import rclpy
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from std_srvs.srv import Trigger
+
+from .bag_io import make_qos
+from .node_params import Param, declare_parameters, handle_help
+from .recording import DEFAULT_TOPICS, Recorder, find_interrupted_bags
+
+__all__ = ['DemoRecorder', 'PARAMETERS', 'main']
+
+PARAMETERS = [
+    Param('bag_dir', 'bags', 'Folder of the bags, absolute or relative to data_root (created if '
+                             'missing); must resolve inside data_root.', read_only=True),
+    Param('data_root', '.', 'Root folder for paths (relative to the working directory); a bag_dir '
+                            'outside it is refused.', read_only=True),
+    Param('topics', list(DEFAULT_TOPICS), 'Topics to record (absolute names); each is subscribed '
+                                          'once a publisher appears, with its type.', read_only=True),
+    Param('bag_prefix', 'demo', 'Bag names are <bag_prefix>_YYYYmmdd_HHMMSS_NNN (local time, NNN '
+                                'increasing).', read_only=True),
+    Param('qos_depth', 2000, 'History depth of every subscription (KEEP_LAST): 4 s of a 500 Hz '
+                             'topic.', read_only=True),
+    Param('flush_interval', 0.5, 'Seconds between flushes of the open bag to the file: a crash '
+                                 'loses at most this much.', read_only=True),
+    Param('discovery_period', 0.5, 'Seconds between looks for publishers of topics not yet '
+                                   'subscribed.', read_only=True),
+    Param('record_latched', True, 'Write the last message of latched topics (all publishers '
+                                  'transient local) at the start of every bag.', read_only=True),
+]
+
+
+def _message_class(msgtype: str) -> Any:
+    """``'pkg/msg/Name'`` -> the rclpy message class (None if not importable)."""
+    try:
+        pkg, kind, name = msgtype.split('/')
+        return getattr(importlib.import_module(f'{pkg}.{kind}'), name)
+    except (ValueError, ImportError, AttributeError):
+        return None
+
+
+def _qos_of_publishers(infos: list[Any], depth: int) -> tuple[QoSProfile, list[Any], bool]:
+    """Subscription QoS compatible with every publisher, their offered profiles (rosbags), latched."""
+    profiles = [i.qos_profile for i in infos]
+    reliable = all(p.reliability == ReliabilityPolicy.RELIABLE for p in profiles)
+    latched = all(p.durability == DurabilityPolicy.TRANSIENT_LOCAL for p in profiles)
+    qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth,
+                     reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
+                     durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE)
+    offered = [make_qos(reliability=int(p.reliability), durability=int(p.durability),
+                        history=int(p.history), depth=int(p.depth),
+                        deadline_ns=p.deadline.nanoseconds, lifespan_ns=p.lifespan.nanoseconds,
+                        liveliness=int(p.liveliness),
+                        liveliness_lease_ns=p.liveliness_lease_duration.nanoseconds)
+               for p in profiles]
+    return qos, offered, latched
+
+
+class DemoRecorder(Node):
+    """Wires parameters, raw subscriptions, the start/stop services and timers to a Recorder."""
+
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__('demo_recorder', **kwargs)
+        self.params = declare_parameters(self, PARAMETERS)
+        self.topic_names = [self.resolve_topic_name(t) for t in self.params['topics']]
+        self._raw_subs: dict[str, Any] = {}
+        self._refused: set[str] = set()
+        self.config_error: str | None = None
+        self.recorder: Recorder | None = None
+        try:
+            self.recorder = Recorder(self.params['bag_dir'], data_root=self.params['data_root'],
+                                     prefix=self.params['bag_prefix'],
+                                     flush_interval=self.params['flush_interval'],
+                                     topics=self.topic_names, log=self._log)
+        except ValueError as exc:
+            self.config_error = f'bad parameter: {exc}'
+            self.get_logger().error(f'{self.config_error}; every start will be refused')
+        self.create_service(Trigger, '~/start', self._on_start)
+        self.create_service(Trigger, '~/stop', self._on_stop)
+        if self.recorder is not None:
+            self.create_timer(float(self.params['discovery_period']), self._discover)
+            self.create_timer(float(self.params['flush_interval']), self.recorder.flush)
+            for bag in find_interrupted_bags(self.recorder.bag_dir):
+                self.get_logger().warning(
+                    f'{self.recorder.display(bag.path)}: {bag.note}; the trainer skips it '
+                    f'(python -m tp_gmm_nodes.bag_io recover {bag.path} writes a complete copy)')
+            self._discover()
+            self.get_logger().info(f'ready: bags go to {self.recorder.bag_dir}; topics '
+                                   f'{", ".join(self.topic_names)}')
+
+    def _log(self, level: str, text: str) -> None:
+        # rclpy ties a severity to each call site: one call per severity.
+        logger = self.get_logger()
+        if level == 'error':
+            logger.error(text)
+        elif level == 'warn':
+            logger.warning(text)
+        else:
+            logger.info(text)
+
+    def _report(self, response: Trigger.Response) -> Trigger.Response:
+        if response.success:
+            self.get_logger().info(response.message)
+        else:
+            self.get_logger().warning(response.message)
+        return response
+
+    # ---------------------------------------------------------------- topics
+    def _discover(self) -> None:
+        """Subscribe to configured topics that have a publisher now."""
+        assert self.recorder is not None
+        for topic in self.topic_names:
+            try:
+                self._discover_topic(topic)
+            except Exception as exc:  # noqa: BLE001 - one bad topic must not stop the recorder
+                self._refused.add(topic)
+                self.get_logger().error(f'{topic}: cannot subscribe ({type(exc).__name__}: {exc}); not recorded')
+
+    def _discover_topic(self, topic: str) -> None:
+        assert self.recorder is not None
+        if topic in self._raw_subs or topic in self._refused:
+            return
+        infos = self.get_publishers_info_by_topic(topic)
+        if not infos:
+            return
+        types = sorted({i.topic_type for i in infos})
+        msgtype = types[0]
+        if len(types) > 1:
+            self.get_logger().warning(f'{topic} is published with several types {types}; recording {msgtype}')
+            infos = [i for i in infos if i.topic_type == msgtype]
+        cls = _message_class(msgtype)
+        if cls is None or not self.recorder.can_record(msgtype):
+            self._refused.add(topic)
+            self.get_logger().error(f'{topic}: type {msgtype} cannot be recorded here (no Python '
+                                    'message class or not in the ROS2_JAZZY typestore)')
+            return
+        qos, offered, latched = _qos_of_publishers(infos, int(self.params['qos_depth']))
+        latched = latched and bool(self.params['record_latched'])
+        self.recorder.add_topic(topic, msgtype, offered_qos=offered, latched=latched)
+        self._raw_subs[topic] = self.create_subscription(
+            cls, topic, lambda data, t=topic: self._on_raw(t, data), qos, raw=True)
+        self.get_logger().info(f'subscribed to {topic} ({msgtype}, {qos.reliability.name.lower()}, '
+                               f'{qos.durability.name.lower()}, depth {qos.depth})')
+
+    def _on_raw(self, topic: str, data: bytes) -> None:
+        assert self.recorder is not None
+        self.recorder.on_message(topic, data, self.get_clock().now().nanoseconds)
+
+    # -------------------------------------------------------------- services
+    def _on_start(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
+        if self.recorder is None:
+            response.success, response.message = False, str(self.config_error)
+        else:
+            self._discover()
+            response.success, response.message = self.recorder.start(self.get_clock().now().nanoseconds)
+        return self._report(response)
+
+    def _on_stop(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
+        if self.recorder is None:
+            response.success, response.message = False, str(self.config_error)
+        else:
+            response.success, response.message = self.recorder.stop()
+        return self._report(response)
+
+    def close(self) -> None:
+        """Close the open bag (shutdown path)."""
+        if self.recorder is None:
+            return
+        msg = self.recorder.shutdown()
+        if msg:
+            print(f'[demo_recorder] shutdown: {msg}', file=sys.stderr, flush=True)
+
+
+def main(args: list[str] | None = None) -> int:
+    """Run the node; SIGINT and SIGTERM close the open bag and exit 0."""
+    argv = sys.argv if args is None else args
+    if handle_help(argv, 'demo_recorder', __doc__.split('\n\n')[0], PARAMETERS):
+        return 0
+    rclpy.init(args=argv)   # installs SIGINT and SIGTERM handlers that shut the context down
+    node = None
+    try:
+        node = DemoRecorder()
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            node.close()
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
