@@ -1,0 +1,195 @@
+"""Offline training (tp_gmm_nodes.training) from real bags: success, the four model types, bad input."""
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+import numpy as np
+import pytest
+from ruamel.yaml import YAML
+
+from tp_gmm_core import load_model, read_header
+from tp_gmm_nodes.synthetic_bags import make_demos, write_demo_bag
+from tp_gmm_nodes.training import (MODEL_TYPES, TrainingCancelled, TrainingConfig, TrainingError,
+                                   available_model_types, check_parameter, train)
+
+CONFIG_DIR = Path(__file__).resolve().parents[2] / 'ros_ws' / 'src' / 'tp_gmm_nodes' / 'config'
+
+
+@pytest.fixture(scope='module')
+def demos():
+    return make_demos(4, seed=5, duration=4.0, rate=100.0)
+
+
+@pytest.fixture
+def root(tmp_path, demos):
+    """data_root with bags/ holding 4 good demonstrations (mcap and sqlite3)."""
+    for i, d in enumerate(demos):
+        write_demo_bag(tmp_path / 'bags' / f'demo_{i + 1:03d}', d, storage=('mcap', 'sqlite3')[i % 2],
+                       joint_states=i == 0)
+    return tmp_path
+
+
+def _cfg(root, **kw):
+    return TrainingConfig(data_root=str(root), **kw)
+
+
+def test_training_writes_a_loadable_model_and_says_what_it_did(root, demos):
+    progress = []
+    lines = []
+    result = train(_cfg(root, resample_rate=25.0), progress=lambda k, it, ll: progress.append((k, it, ll)),
+                   log=lines.append)
+    assert result.path == root / 'models' / 'tp_gmm_model.npz' and result.path.exists()
+    assert result.n_components == 6 and result.n_demonstrations == 4 and result.n_datapoints == 4 * 101
+    msg = result.message
+    assert msg.startswith('trained TPGMM: K=6, log-likelihood ')
+    assert '4 demonstrations, 404 datapoints; model written to models/tp_gmm_model.npz' in msg
+    assert f'{result.log_likelihood:.4f} per datapoint' in msg
+    assert 'skipped' not in msg
+    # EM progress reported from iteration 0, log-likelihood non-decreasing (EM).
+    its = [it for _, it, _ in progress]
+    assert its[0] == 0 and its == list(range(len(its)))
+    lls = np.array([ll for _, _, ll in progress])
+    assert np.all(np.diff(lls) > -1e-9)
+    # The file is what was published, and it reproduces the demonstrations.
+    assert result.model_bytes == result.path.read_bytes()
+    model = load_model(result.path)
+    training = read_header(result.path)['training']
+    assert training['bags'] == [f'bags/demo_{i:03d}' for i in range(1, 5)]
+    assert training['lengths'] == [101] * 4 and training['tool_pose_topic'] == '/wam/tool_pose'
+    demo = demos[2]
+    A, b = demo.dough.frame()
+    from tp_gmm_core.frames import robot_frame
+    A1, b1 = robot_frame(4)
+    mean, _ = model.reproduce(demo.t, np.stack([A1, A]), np.stack([b1, b]))
+    assert np.sqrt(np.mean(np.sum((mean - demo.x) ** 2, axis=1))) < 0.03
+
+
+def test_bic_selection_reports_the_candidates(root):
+    result = train(_cfg(root, n_components=0, bic_candidates=[2, 4, 6], resample_rate=20.0))
+    assert result.n_components in (2, 4, 6) and set(result.bic) == {2, 4, 6}
+    assert result.bic[result.n_components] == min(result.bic.values())
+    assert 'K chosen by BIC among [2, 4, 6]' in result.message
+    assert f'K={result.n_components},' in result.message
+
+
+@pytest.mark.parametrize('model_type', MODEL_TYPES)
+def test_each_model_type_trains(root, model_type):
+    if model_type not in available_model_types():
+        with pytest.raises(TrainingError, match='not available'):
+            train(_cfg(root, model_type=model_type))
+        return
+    result = train(_cfg(root, model_type=model_type, n_components=4, resample_rate=10.0,
+                        output_path=f'models/{model_type}.npz'))
+    assert result.message.startswith(f'trained {model_type}: K=')
+    assert type(load_model(result.path)).__name__ == model_type
+
+
+def test_bad_bags_are_skipped_with_their_reasons(root, demos):
+    bags = root / 'bags'
+    write_demo_bag(bags / 'demo_005', demos[0], dough_pose_topic=None)
+    write_demo_bag(bags / 'demo_006', demos[1], nan_tool_indices=[3])
+    write_demo_bag(bags / 'demo_007', demos[1])
+    (bags / 'demo_007' / 'metadata.yaml').unlink()           # interrupted recording
+    (bags / 'README.txt').write_text('not a bag')
+    result = train(_cfg(root, resample_rate=10.0))
+    assert result.n_demonstrations == 4
+    msg = result.message
+    assert 'skipped 3 bags: bags/demo_005: no topic /dough/pose in the bag' in msg
+    assert 'bags/demo_006: 1 of 401 poses on /wam/tool_pose hold NaN' in msg
+    assert 'bags/demo_007: recording interrupted' in msg
+    assert 'ignored 1 non-bag entry: bags/README.txt' in msg
+    # Strict mode fails on them, naming each.
+    with pytest.raises(TrainingError, match=r'3 of 7 bags cannot be used \(skip_bad_bags is false\): bags/demo_005'):
+        train(_cfg(root, skip_bad_bags=False))
+    # Recovered messages may be used on request.
+    result = train(_cfg(root, resample_rate=10.0, use_incomplete_bags=True))
+    assert result.n_demonstrations == 5 and 'used recovered messages of bags/demo_007' in result.message
+
+
+def test_existing_model_survives_a_failed_training(root):
+    good = train(_cfg(root, resample_rate=10.0))
+    before = good.path.read_bytes()
+    with pytest.raises(TrainingError):
+        train(_cfg(root, n_components=10_000))
+    assert good.path.read_bytes() == before
+
+
+def test_cancellation_stops_em_and_writes_nothing(root):
+    calls = []
+
+    def stop():
+        return len(calls) > 0
+
+    with pytest.raises(TrainingCancelled):
+        train(_cfg(root, tol=0.0, max_iter=1000), progress=lambda k, it, ll: calls.append(it), should_stop=stop)
+    assert calls == [0]
+    assert not (root / 'models' / 'tp_gmm_model.npz').exists()
+
+
+def _fails(root, match, **kw):
+    with pytest.raises(TrainingError, match=match):
+        train(_cfg(root, **kw))
+
+
+def test_bad_input_gets_a_reason(root, demos, tmp_path_factory):
+    (root / 'empty').mkdir()
+    _fails(root, r'no bags in empty \(empty folder\)', bag_dir='empty')
+    _fails(root, 'bag_dir missing does not exist', bag_dir='missing')
+    junk = root / 'junk'
+    junk.mkdir()
+    (junk / 'a.txt').write_text('x')
+    (junk / 'b.bin').write_bytes(b'\0')
+    _fails(root, r'no bags in junk: 2 entries, none a bag \(junk/a.txt: not a bag', bag_dir='junk')
+    _fails(root, "bag_dir '../..' resolves to .*outside data_root", bag_dir='../..')
+    _fails(root, "bag_dir '/etc' resolves to /etc, outside data_root", bag_dir='/etc')
+    _fails(root, 'output_path .* outside data_root', output_path='/tmp/elsewhere.npz')
+    _fails(root, r'n_components=100000 is larger than the 804 datapoints; refused', n_components=100_000)
+    _fails(root, r'every K in bic_candidates=\[5000\] is larger than the 804 datapoints',
+           n_components=0, bic_candidates=[5000])
+    _fails(root, r'too few datapoints: 804 from 4 demonstrations \(min_datapoints=5000\)', min_datapoints=5000)
+    _fails(root, "model_type='Foo': use one of TPGMM", model_type='Foo')
+    _fails(root, 'n_components=-1', n_components=-1)
+    _fails(root, 'resample_rate=-1.0', resample_rate=-1.0)
+    _fails(root, 'time_source must be one of', time_source='wall')
+    single = root / 'single'
+    write_demo_bag(single / 'demo_001', demos[0])
+    _fails(root, r'only 1 usable demonstration \(single/demo_001\) in single; min_demonstrations=2',
+           bag_dir='single')
+    write_demo_bag(single / 'demo_002', demos[1], nan_dough=True)
+    _fails(root, r'only 1 usable .*\(2 bags\): single/demo_002: frames with NaN', bag_dir='single')
+    bad = root / 'bad'
+    write_demo_bag(bad / 'demo_001', demos[0], dough_pose_topic=None)
+    write_demo_bag(bad / 'demo_002', demos[1], nan_dough=True)
+    _fails(root, r'no usable demonstration in bad \(2 bags\): bad/demo_001: no topic /dough/pose.*'
+                 r'bad/demo_002: frames with NaN', bag_dir='bad')
+    (root / 'models').mkdir(exist_ok=True)
+    _fails(root, 'is a folder', output_path='models')
+
+
+def test_check_parameter_says_what_to_change():
+    assert check_parameter('model_type', 'TPGMM') is None
+    assert 'use one of' in check_parameter('model_type', 'GMM')
+    assert check_parameter('bic_candidates', [2, 3]) is None
+    assert check_parameter('bic_candidates', []) is not None
+    assert check_parameter('n_components', 0) is None and check_parameter('n_components', True) is not None
+    assert check_parameter('pose_type', 'TransformStamped') is None
+    assert 'not supported' in check_parameter('pose_type', 'Odometry')
+    assert check_parameter('max_duration_ratio', 0.5) is not None
+    with pytest.raises(TrainingError, match='unknown training parameter'):
+        TrainingConfig.from_mapping({'bogus': 1})
+
+
+def _yaml_params(name):
+    data = YAML(typ='safe').load((CONFIG_DIR / f'{name}.yaml').read_text())
+    return data[name]['ros__parameters']
+
+
+def test_config_files_hold_the_defaults():
+    from dataclasses import asdict
+    assert _yaml_params('trainer') == asdict(TrainingConfig())
+    from tp_gmm_nodes.demo_recorder import PARAMETERS
+    assert _yaml_params('demo_recorder') == {p.name: p.default for p in PARAMETERS}
+    for name, value in asdict(TrainingConfig()).items():
+        assert type(_yaml_params('trainer')[name]) is type(value), name
+    assert re.search(r'bag_dir', (CONFIG_DIR / 'trainer.yaml').read_text())
