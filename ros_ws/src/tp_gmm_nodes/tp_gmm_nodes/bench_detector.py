@@ -21,7 +21,7 @@ import math
 import sys
 import time
 from dataclasses import dataclass
-from typing import Iterable, Sequence
+from typing import Iterable, Mapping, Sequence
 
 import cv2
 import numpy as np
@@ -37,6 +37,8 @@ __all__ = [
     'PIN_RGB',
     'Pin',
     'PyBulletScene',
+    'SIM_CAMERA',
+    'SIM_LIGHT',
     'Box',
     'camera_from_gl',
     'detection_errors',
@@ -50,6 +52,11 @@ DOUGH_RGB = (235, 200, 140)
 BACKGROUND_RGB = (60, 80, 100)
 PIN_RGB = (150, 60, 40)
 ROBOT_RGB = (70, 70, 75)
+SIM_LIGHT = dict(lightDirection=[0.0, 0.0, 1.0], lightColor=[1.0, 1.0, 1.0], lightDistance=2.0,
+                 lightAmbientCoeff=0.6, lightDiffuseCoeff=0.4, lightSpecularCoeff=0.0, shadow=0)
+"""The simulator's light (``wam_sim_bridge.scene``): straight above, a top face shows its colour."""
+SIM_CAMERA = dict(eye=(0.62, 0.0, 1.15), target=(0.62, 0.0, 0.0), up=(1.0, 0.0, 0.0), vfov_deg=45.0)
+"""The simulator's default camera (``wam_sim_bridge.scene.CameraModel``), 640x480."""
 
 
 # --------------------------------------------------------------------------------------------
@@ -220,16 +227,19 @@ def render_synthetic(camera: PinholeCamera, doughs: Dough | Iterable[Dough] = ()
     if shading > 0 or noise_std > 0:
         if rng is None:
             raise ValueError('pass a seeded rng for shading or noise')
-        f = out.astype(np.float64)
-        if shading > 0:
-            yy, xx = np.mgrid[0:camera.height, 0:camera.width] / max(camera.width, camera.height)
+        f = out.astype(np.float32)
+        if shading > 0:                       # smooth: computed at 1/8 resolution, upsampled
+            h8, w8 = -(-camera.height // 8), -(-camera.width // 8)
+            yy, xx = np.mgrid[0:h8, 0:w8] * 8.0 / max(camera.width, camera.height)
             field = np.zeros_like(xx)
             for _ in range(3):
                 kx, ky = rng.uniform(0.5, 2.5, 2)
                 field += np.sin(2 * np.pi * (kx * xx + ky * yy) + rng.uniform(0, 2 * np.pi))
-            f *= (1 + shading * field / 3)[:, :, None]
+            gain = cv2.resize((1 + shading * field / 3).astype(np.float32), (camera.width, camera.height),
+                              interpolation=cv2.INTER_LINEAR)
+            f *= gain[:, :, None]
         if noise_std > 0:
-            f += rng.normal(0.0, noise_std, f.shape)
+            f += np.float32(noise_std) * rng.standard_normal(f.shape, dtype=np.float32)
         out = np.clip(np.round(f), 0, 255).astype(np.uint8)
     return out
 
@@ -269,13 +279,14 @@ class PyBulletScene:
     width, height : int
     vfov_deg : float
         Vertical field of view (``computeProjectionMatrixFOV``).
-    light_direction : sequence of 3 floats, optional
-        Passed to ``getCameraImage`` (default: PyBullet's).
+    light : mapping, optional
+        Lighting keywords of ``getCameraImage`` (default: PyBullet's own light, which shades
+        the dough's top darker and its walls unevenly); :data:`SIM_LIGHT` is the simulator's.
     """
 
     def __init__(self, eye: Sequence[float] = (0.6, 0.0, 1.2), target: Sequence[float] = (0.6, 0.0, 0.0),
                  up: Sequence[float] = (1.0, 0.0, 0.0), width: int = 640, height: int = 480,
-                 vfov_deg: float = 47.0, light_direction: Sequence[float] | None = None) -> None:
+                 vfov_deg: float = 47.0, light: Mapping[str, object] | None = None) -> None:
         import pybullet as pb                     # imported here: it prints on import
         self._pb = pb
         self.client = pb.connect(pb.DIRECT)
@@ -283,7 +294,7 @@ class PyBulletScene:
         self.view = pb.computeViewMatrix(list(eye), list(target), list(up))
         self.projection = pb.computeProjectionMatrixFOV(vfov_deg, self.width / self.height, 0.05, 5.0)
         self.camera = camera_from_gl(self.view, self.projection, self.width, self.height)
-        self.light_direction = None if light_direction is None else list(light_direction)
+        self.light = dict(light or {})
         top = pb.createVisualShape(pb.GEOM_BOX, halfExtents=[2.0, 2.0, 0.01],
                                    rgbaColor=[c / 255 for c in BACKGROUND_RGB] + [1],
                                    specularColor=[0, 0, 0], physicsClientId=self.client)
@@ -318,10 +329,9 @@ class PyBulletScene:
 
     def render(self) -> NDArray[np.uint8]:
         """RGB image (H, W, 3) uint8."""
-        kw = {} if self.light_direction is None else {'lightDirection': self.light_direction}
         _, _, rgba, _, _ = self._pb.getCameraImage(self.width, self.height, self.view, self.projection,
                                                    renderer=self._pb.ER_TINY_RENDERER,
-                                                   physicsClientId=self.client, **kw)
+                                                   physicsClientId=self.client, **self.light)
         return np.ascontiguousarray(np.asarray(rgba, np.uint8).reshape(self.height, self.width, 4)[:, :, :3])
 
 
@@ -422,6 +432,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             _accuracy('pybullet tiny renderer, straight down', list(pb_frames()), config)
         with PyBulletScene(eye=(-0.05, 0.0, 1.15), vfov_deg=55.0) as scene:
             _accuracy('pybullet tiny renderer, tilted', list(pb_frames()), config)
+        with PyBulletScene(light=SIM_LIGHT, **SIM_CAMERA) as scene:     # type: ignore[arg-type]
+            _accuracy("pybullet, the simulator's camera+light", list(pb_frames()), config)
 
     times = _timing(timing_frames, config, args.repeats)
     p50, p99 = np.percentile(times, [50, 99]) * 1000

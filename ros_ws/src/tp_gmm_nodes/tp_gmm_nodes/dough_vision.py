@@ -258,7 +258,10 @@ class PinholeCamera:
         if dist.size and np.any(dist) and distortion_model not in ('plumb_bob', 'rational_polynomial'):
             raise ValueError(f'unsupported distortion model {distortion_model!r} with non-zero coefficients; '
                              'use plumb_bob or rational_polynomial, or rectified images with d = 0')
-        R = quaternion_to_rotation(_as_finite(quaternion, 'camera quaternion', (4,)))
+        q = _as_finite(quaternion, 'camera quaternion', (4,))
+        if np.abs(q).max() > 2.0:
+            raise ValueError(f'camera quaternion {q.tolist()} is not unit length; expected (x, y, z, w) with norm 1')
+        R = quaternion_to_rotation(q)
         return cls(K=k, width=width, height=height, rotation=R, position=position, distortion=dist)
 
     @property
@@ -535,8 +538,11 @@ def fit_ellipse(points: ArrayLike) -> EllipseFit:
     P = _as_finite(points, 'ellipse points')
     if P.ndim != 2 or P.shape[1] != 2 or P.shape[0] < 5:
         raise ValueError(f'ellipse points must have shape (N >= 5, 2), got {P.shape}')
-    mean = P.mean(axis=0)
-    scale = float(np.sqrt(((P - mean) ** 2).sum(axis=1).mean()))
+    with np.errstate(over='ignore', invalid='ignore'):
+        mean = P.mean(axis=0)
+        scale = float(np.sqrt(((P - mean) ** 2).sum(axis=1).mean()))
+    if not np.isfinite(scale) or not np.all(np.isfinite(mean)):
+        raise ValueError('ellipse points are too large (overflow); use metres or pixels')
     if not scale > 1e-12:
         raise ValueError('ellipse points all coincide; no ellipse through them')
     Q = ((P - mean) / scale).astype(np.float32)
