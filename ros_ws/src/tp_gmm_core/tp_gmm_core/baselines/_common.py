@@ -1,0 +1,304 @@
+"""Pieces shared by the three baselines.
+
+* :func:`initial_labels`: time-bin or k-means initialisation of a mixture.
+* :func:`fit_gmm`: EM of a plain Gaussian mixture (log domain, ``reg_covar`` on the diagonal
+  after every M-step), used per demonstration (GPR) and per frame (multi-streams).
+* :func:`log_gaussians`: ``log N(x_n | mu_(n)i, Sigma_i)`` for every datapoint and component.
+* :class:`TaskParameterEncoder`: the task-parameter vector ``Q`` of GPR and PGMM.
+* :func:`gmr_time`: Gaussian mixture regression on time (Eq. 3) when every step has its own
+  mixture, priors included (GPR predicts priors, so :class:`~tp_gmm_core.GaussianMixture`,
+  whose batched form shares one set of weights, cannot hold it).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, Literal, Mapping
+
+import numpy as np
+from numpy.typing import NDArray
+
+from .._validation import as_float_array, check_positive_int, check_spd
+from ..gmm import _log_gaussian_cholesky, logsumexp
+from ..tpgmm import kmeans
+
+__all__ = [
+    'GMMFit',
+    'TaskParameterEncoder',
+    'check_array',
+    'check_common_options',
+    'check_priors',
+    'fit_gmm',
+    'gmr_time',
+    'initial_labels',
+    'log_gaussians',
+    'rng_from',
+    'sort_by_time',
+    'split_by_lengths',
+]
+
+_LOG_2PI = float(np.log(2.0 * np.pi))
+
+
+def rng_from(random_state: int | np.random.Generator | None) -> np.random.Generator:
+    """A numpy Generator from a seed, a Generator or None."""
+    if isinstance(random_state, np.random.Generator):
+        return random_state
+    return np.random.default_rng(random_state)
+
+
+def check_common_options(model: Any) -> None:
+    """Validate the options every baseline shares (``n_components``, ``reg_covar``, ...)."""
+    check_positive_int(model.n_components, 'n_components')
+    check_positive_int(model.max_iter, 'max_iter')
+    check_positive_int(model.n_init, 'n_init')
+    for name in ('reg_covar', 'tol'):
+        v = getattr(model, name)
+        if isinstance(v, bool) or not (isinstance(v, (int, float, np.floating)) and np.isfinite(v) and v >= 0):
+            raise ValueError(f'{name} must be a finite number >= 0, got {v!r}')
+    if model.init not in ('time', 'kmeans'):
+        raise ValueError(f"init must be 'time' or 'kmeans', got {model.init!r}")
+    rs = model.random_state
+    if not (rs is None or isinstance(rs, np.random.Generator)
+            or (isinstance(rs, (int, np.integer)) and not isinstance(rs, bool))):
+        raise ValueError(f'random_state must be an int, a numpy Generator or None, got {rs!r}')
+
+
+def split_by_lengths(lengths: NDArray[np.int64]) -> NDArray[np.intp]:
+    """Index of the first datapoint of every demonstration, shape (M,)."""
+    return np.concatenate(([0], np.cumsum(lengths)[:-1])).astype(np.intp)
+
+
+def initial_labels(X: NDArray[np.float64], n_components: int, init: Literal['time', 'kmeans'],
+                   rng: np.random.Generator, *, what: str = 'the data') -> NDArray[np.intp]:
+    """A component label per datapoint of ``X`` (N, D) to start EM from.
+
+    ``'time'``: K equal bins of the time column ``X[:, 0]`` (deterministic; components are
+    ordered in time, which aligns them across separately fitted mixtures). ``'kmeans'``:
+    :func:`tp_gmm_core.tpgmm.kmeans` on the standardised datapoints.
+
+    Raises
+    ------
+    ValueError
+        If a time bin holds no datapoint.
+    """
+    k = n_components
+    if init == 'time':
+        t = X[:, 0]
+        edges = np.linspace(t.min(), t.max(), k + 1)
+        labels = np.clip(np.searchsorted(edges, t, side='right') - 1, 0, k - 1)
+        counts = np.bincount(labels, minlength=k)
+        if np.any(counts == 0):
+            raise ValueError(f'time bins {np.flatnonzero(counts == 0).tolist()} of {k} hold no '
+                             f"datapoint of {what}; lower n_components or use init='kmeans'")
+        return labels
+    return kmeans(X, k, rng)
+
+
+def log_gaussians(X: NDArray[np.float64], means: NDArray[np.float64],
+                  chol: NDArray[np.float64]) -> NDArray[np.float64]:
+    """``log N(x_n | mu, L L^T)`` for every datapoint and component, shape (N, K).
+
+    Parameters
+    ----------
+    X : ndarray, shape (N, D)
+    means : ndarray, shape (K, D), or (N, K, D) for centres that depend on the datapoint (PGMM)
+    chol : ndarray, shape (K, D, D)
+        Lower Cholesky factors of the covariances.
+    """
+    diff = X[:, None, :] - (means if means.ndim == 3 else means[None])
+    return _log_gaussian_cholesky(diff, chol[None])
+
+
+@dataclass
+class GMMFit:
+    """Result of :func:`fit_gmm`: priors (K,), means (K, D), covariances (K, D, D), EM trace."""
+
+    priors: NDArray[np.float64]
+    means: NDArray[np.float64]
+    covariances: NDArray[np.float64]
+    trace: NDArray[np.float64]
+    converged: bool
+
+
+def _gmm_m_step(X: NDArray[np.float64], resp: NDArray[np.float64], reg_covar: float, what: str,
+                iteration: int) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+    n, d = X.shape
+    nk = resp.sum(axis=0)
+    empty = np.flatnonzero(nk < 1e-10 * n + 10 * np.finfo(float).eps)
+    if empty.size:
+        raise ValueError(f'component(s) {empty.tolist()} of {what} lost all their datapoints at EM '
+                         f'iteration {iteration}; lower n_components or add datapoints')
+    priors = nk / n
+    means = (resp.T @ X) / nk[:, None]
+    diff = X[None] - means[:, None]                                         # (K, N, D)
+    covs = np.einsum('kn,knd,kne->kde', resp.T, diff, diff) / nk[:, None, None]
+    covs = 0.5 * (covs + np.swapaxes(covs, -1, -2)) + reg_covar * np.eye(d)
+    return priors, means, covs
+
+
+def fit_gmm(X: NDArray[np.float64], labels: NDArray[np.intp], n_components: int, *,
+            reg_covar: float, max_iter: int, tol: float, what: str = 'the data') -> GMMFit:
+    """EM of a Gaussian mixture on ``X`` (N, D), started from hard ``labels`` (N,).
+
+    The E-step stays in the log domain; ``reg_covar`` is added to the diagonal of every
+    covariance after every M-step. Convergence: change of the mean log-likelihood per
+    datapoint below ``tol``.
+
+    Raises
+    ------
+    ValueError
+        If a component loses all its datapoints.
+    """
+    resp = np.zeros((X.shape[0], n_components))
+    resp[np.arange(X.shape[0]), labels] = 1.0
+    params = _gmm_m_step(X, resp, reg_covar, what, 0)
+    trace: list[float] = []
+    converged = False
+    for it in range(1, max_iter + 2):
+        priors, means, covs = params
+        chol = check_spd(covs, f'covariances of {what}')
+        log_prob = np.log(priors) + log_gaussians(X, means, chol)
+        log_norm = logsumexp(log_prob, axis=1)
+        trace.append(float(np.mean(log_norm)))
+        if len(trace) > 1 and abs(trace[-1] - trace[-2]) < tol:
+            converged = True
+            break
+        if it > max_iter:
+            break
+        params = _gmm_m_step(X, np.exp(log_prob - log_norm[:, None]), reg_covar, what, it)
+    priors, means, covs = params
+    return GMMFit(priors, means, covs, np.asarray(trace), converged)
+
+
+def sort_by_time(fit: GMMFit) -> GMMFit:
+    """The same mixture with components ordered by the time of their centres."""
+    order = np.argsort(fit.means[:, 0], kind='stable')
+    return GMMFit(fit.priors[order], fit.means[order], fit.covariances[order], fit.trace, fit.converged)
+
+
+class TaskParameterEncoder:
+    """The task-parameter vector ``Q`` of GPR and PGMM, built from the frames.
+
+    The raw vector of a set of frames is, frame after frame, the offset ``b_j`` (D) followed
+    by the row-major entries of ``A_j`` (D x D): ``P (D + D^2)`` numbers. :meth:`fit` keeps
+    the entries that vary over the training rows, drops exact copies (up to sign, after
+    standardisation) of an entry already kept, and standardises what is left (mean 0, sd 1
+    over the training rows). For the paper's frames (robot, and dough
+    ``A = blkdiag(1, R(yaw))``, ``b = [0, p]``) with doughs at several positions and yaws on
+    the worktop this gives ``Q = [p_x, p_y, cos yaw, -sin yaw]``, standardised.
+
+    Attributes (after :meth:`fit`)
+    ------------------------------
+    columns : ndarray of int, shape (C,)
+        Indices of the kept raw entries.
+    mean, scale : ndarray, shape (C,)
+    """
+
+    def __init__(self, columns: NDArray[np.intp], mean: NDArray[np.float64], scale: NDArray[np.float64],
+                 n_raw: int) -> None:
+        self.columns = columns
+        self.mean = mean
+        self.scale = scale
+        self.n_raw = n_raw
+
+    @staticmethod
+    def raw(A: NDArray[np.float64], b: NDArray[np.float64]) -> NDArray[np.float64]:
+        """Raw vectors of frames ``A`` (N, P, D, D), ``b`` (N, P, D): shape (N, P (D + D^2))."""
+        n, p, d = b.shape
+        return np.concatenate([b, A.reshape(n, p, d * d)], axis=2).reshape(n, p * (d + d * d))
+
+    @classmethod
+    def fit(cls, A: NDArray[np.float64], b: NDArray[np.float64]) -> 'TaskParameterEncoder':
+        """Choose and standardise the entries from training frames (N, P, D, D), (N, P, D)."""
+        raw = cls.raw(A, b)
+        n_raw = raw.shape[1]
+        spread = np.ptp(raw, axis=0)
+        varying = np.flatnonzero(spread > 1e-9 * (1.0 + np.abs(raw).max(axis=0)))
+        mean = raw[:, varying].mean(axis=0)
+        scale = raw[:, varying].std(axis=0)
+        z = (raw[:, varying] - mean) / scale
+        keep: list[int] = []
+        for c in range(varying.size):
+            if not any(np.allclose(z[:, c], s * z[:, k], atol=1e-6) for k in keep for s in (1.0, -1.0)):
+                keep.append(c)
+        keep_arr = np.asarray(keep, dtype=np.intp)
+        return cls(varying[keep_arr], mean[keep_arr], scale[keep_arr], n_raw)
+
+    def transform(self, A: NDArray[np.float64], b: NDArray[np.float64]) -> NDArray[np.float64]:
+        """Standardised ``Q`` of frames (N, P, D, D), (N, P, D): shape (N, C)."""
+        return (self.raw(A, b)[:, self.columns] - self.mean) / self.scale
+
+    @property
+    def n_features(self) -> int:
+        """C, the length of ``Q``."""
+        return int(self.columns.shape[0])
+
+    def arrays(self) -> dict[str, NDArray[np.float64]]:
+        """Arrays for a model file (indices stored as float64, like every array of the file)."""
+        return {'query_columns': self.columns.astype(np.float64), 'query_mean': self.mean,
+                'query_scale': self.scale}
+
+    @classmethod
+    def from_arrays(cls, arrays: Mapping[str, NDArray[np.float64]], n_frames: int,
+                    n_dims: int) -> 'TaskParameterEncoder':
+        """Rebuild from a model file's arrays; :class:`ValueError` if they are inconsistent."""
+        for name in ('query_columns', 'query_mean', 'query_scale'):
+            if name not in arrays:
+                raise ValueError(f'array {name!r} is missing')
+            if arrays[name].ndim != 1:
+                raise ValueError(f'array {name!r} must be 1-D, got shape {arrays[name].shape}')
+        cols, mean, scale = arrays['query_columns'], arrays['query_mean'], arrays['query_scale']
+        n_raw = n_frames * (n_dims + n_dims * n_dims)
+        if not (cols.shape == mean.shape == scale.shape):
+            raise ValueError('query_columns, query_mean and query_scale must have the same length')
+        if np.any(cols != np.round(cols)) or np.any(cols < 0) or np.any(cols >= n_raw) \
+                or np.unique(cols).size != cols.size:
+            raise ValueError(f'query_columns must be distinct integers in [0, {n_raw})')
+        if np.any(scale <= 0):
+            raise ValueError('query_scale must be positive')
+        return cls(cols.astype(np.intp), mean, scale, n_raw)
+
+
+def gmr_time(log_priors: NDArray[np.float64], means: NDArray[np.float64], covs: NDArray[np.float64],
+             t: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """GMR on time (Eq. 3, covariance ``sum_i h_i^2 Sigma_i^{O|I}``), one mixture per step.
+
+    Parameters
+    ----------
+    log_priors : ndarray, shape (T, K)
+    means : ndarray, shape (T, K, D)
+        Time in dimension 0.
+    covs : ndarray, shape (T, K, D, D)
+    t : ndarray, shape (T,)
+
+    Returns
+    -------
+    means : ndarray, shape (T, D-1)
+    covariances : ndarray, shape (T, D-1, D-1)
+    """
+    var = covs[:, :, 0, 0]                                                  # (T, K)
+    s_o = covs[:, :, 1:, 0]                                                 # (T, K, D-1)
+    dt = t[:, None] - means[:, :, 0]
+    log_h = log_priors - 0.5 * (_LOG_2PI + np.log(var) + dt * dt / var)
+    h = np.exp(log_h - logsumexp(log_h, axis=1)[:, None])
+    cond_means = means[:, :, 1:] + s_o * (dt / var)[..., None]
+    cond_covs = covs[:, :, 1:, 1:] - s_o[..., :, None] * s_o[..., None, :] / var[..., None, None]
+    return np.einsum('tk,tkd->td', h, cond_means), np.einsum('tk,tkde->tde', h * h, cond_covs)
+
+
+def check_priors(priors: NDArray[np.float64], name: str = 'priors') -> NDArray[np.float64]:
+    """Non-negative weights summing to 1 along the last axis (renormalised to round-off)."""
+    if np.any(priors < 0) or not np.allclose(priors.sum(axis=-1), 1.0, atol=1e-6):
+        raise ValueError(f'{name} must be non-negative and sum to 1')
+    return priors / priors.sum(axis=-1, keepdims=True)
+
+
+def check_array(arrays: Mapping[str, NDArray[np.float64]], name: str,
+                shape: tuple[int, ...], where: str) -> NDArray[np.float64]:
+    """An array of a model file with the expected shape (finite values are checked on reading)."""
+    if name not in arrays:
+        raise ValueError(f'array {name!r} is missing')
+    arr = as_float_array(arrays[name], name)
+    if arr.shape != shape:
+        raise ValueError(f'array {name!r} has shape {arr.shape}, expected {shape} for {where}')
+    return arr

@@ -1,0 +1,226 @@
+"""Multi-streams GMR (the paper's Alg. 2): one GMM per frame, GMR in every frame, product.
+
+Fitting: the datapoints are projected into every candidate frame,
+``xi^(j)_n = A_nj^-1 (xi_n - b_nj)``, and a separate GMM of K components is fitted by EM on
+each frame's data (one EM per frame: the frames never share responsibilities, unlike the
+single EM of TP-GMM).
+
+Reproduction, at every step ``n`` and for every frame ``j``: GMR (Eq. 3) of frame ``j``'s GMM
+at the step's time seen from that frame, ``t_j = (t_n - b_nj[0]) / A_nj[0, 0]``, gives
+``N(mu_j, Sigma_j)`` over the frame's spatial coordinates; it is projected into the robot
+frame, ``N(A^x_j mu_j + A^xt_j t_j + b^x_j, A^x_j Sigma_j A^x_j^T)`` (``A^x`` the spatial block,
+``A^xt`` the time column), and the P projected Gaussians are multiplied
+(:func:`~tp_gmm_core.gmm.gaussian_product`). The time coordinate of a frame may be scaled and
+offset but must not depend on space (``A_j[0, 1:] = 0``), otherwise GMR on time is not
+defined in that frame.
+"""
+from __future__ import annotations
+
+from typing import Any, Literal, Mapping
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from .._validation import check_spd
+from ..base import TaskParameterizedModel
+from ..gmm import GaussianMixture, gaussian_product
+from ..model_io import register_model_type
+from ..tpgmm import _PreparedData
+from ._common import check_array, check_common_options, check_priors, fit_gmm, initial_labels, rng_from
+
+__all__ = ['MultiStreamGMR']
+
+
+def _check_time_decoupled(A: NDArray[np.float64]) -> None:
+    if np.any(A[..., 0, 1:] != 0.0):
+        raise ValueError('MultiStreamGMR needs frames whose time coordinate does not depend on space '
+                         '(A[..., 0, 1:] == 0), so that GMR on time is defined in every frame; '
+                         'use frames like blkdiag(1, R)')
+
+
+@register_model_type
+class MultiStreamGMR(TaskParameterizedModel):
+    """Multi-streams approach: P GMMs trained separately, GMR in each frame, Gaussian product.
+
+    Parameters
+    ----------
+    n_components : int
+        Components K of every frame's GMM (the same K in every frame).
+    reg_covar : float
+        Added to the diagonal of every covariance after each M-step (squared data units).
+    max_iter, tol : int, float
+        EM limits of every frame's fit.
+    init : {'time', 'kmeans'}
+        Initialisation of every frame's EM: K equal time bins, or k-means on the frame's data.
+    n_init : int
+        Restarts per frame with ``'kmeans'`` (the best log-likelihood is kept).
+    random_state : int, numpy Generator or None
+
+    Attributes
+    ----------
+    priors_ : ndarray, shape (P, K)
+    means_ : ndarray, shape (P, K, D)
+    covariances_ : ndarray, shape (P, K, D, D)
+        Frame ``j``'s GMM, in frame ``j``'s coordinates.
+    lower_bounds_ : ndarray, shape (P,)
+        Final mean log-likelihood per datapoint of every frame's GMM on its projected data.
+    converged_ : bool
+        Every frame's EM converged.
+    n_iter_ : int
+        Largest number of M-steps over the frames.
+    n_features_in_, n_frames_ : int
+    dim_names_ : list of str
+    """
+
+    model_type = 'MultiStreamGMR'
+
+    def __init__(self, n_components: int = 6, *, reg_covar: float = 1e-6, max_iter: int = 200,
+                 tol: float = 1e-4, init: Literal['time', 'kmeans'] = 'time', n_init: int = 1,
+                 random_state: int | np.random.Generator | None = None) -> None:
+        self.n_components = n_components
+        self.reg_covar = reg_covar
+        self.max_iter = max_iter
+        self.tol = tol
+        self.init = init
+        self.n_init = n_init
+        self.random_state = random_state
+
+    def _dims(self) -> tuple[int, int, int]:
+        self._check_fitted()
+        p, k, d = self.means_.shape
+        return k, p, d
+
+    def fit(self, X: ArrayLike, A: ArrayLike, b: ArrayLike, *, lengths: ArrayLike | None = None,
+            dim_names: list[str] | None = None) -> 'MultiStreamGMR':
+        """Fit one GMM per frame on the datapoints projected into that frame.
+
+        Parameters
+        ----------
+        X : array_like, shape (N, D)
+        A : array_like, shape (N, P, D, D) or (P, D, D)
+        b : array_like, shape (N, P, D) or (P, D)
+        lengths : array_like of int, optional
+            Lengths of the demonstrations (checked; the per-frame GMMs pool all datapoints).
+        dim_names : sequence of str, optional
+
+        Returns
+        -------
+        self
+
+        Raises
+        ------
+        ValueError
+            On bad input (as :class:`~tp_gmm_core.TPGMM`), frames whose time depends on
+            space, or a component that loses all its datapoints.
+        """
+        check_common_options(self)
+        X, A_arr, b_arr, lengths_arr = self._check_fit_inputs(X, A, b, lengths, self.n_components)
+        _check_time_decoupled(A_arr)
+        names = self._check_dim_names(dim_names, X.shape[1])
+        local = _PreparedData(X, A_arr, b_arr, chunk_size=8192).local      # (N, P, D)
+        rng = rng_from(self.random_state)
+        k, p = self.n_components, A_arr.shape[1]
+        fits = []
+        for j in range(p):
+            best = None
+            for _ in range(self.n_init if self.init == 'kmeans' else 1):
+                labels = initial_labels(local[:, j], k, self.init, rng, what=f'frame {j}')
+                f = fit_gmm(local[:, j], labels, k, reg_covar=self.reg_covar, max_iter=self.max_iter,
+                            tol=self.tol, what=f'frame {j}')
+                if best is None or f.trace[-1] > best.trace[-1]:
+                    best = f
+            fits.append(best)
+        self.priors_ = np.stack([f.priors for f in fits])
+        self.means_ = np.stack([f.means for f in fits])
+        self.covariances_ = np.stack([f.covariances for f in fits])
+        self.lower_bounds_ = np.array([f.trace[-1] for f in fits])
+        self.converged_ = all(f.converged for f in fits)
+        self.n_iter_ = int(max(len(f.trace) - 1 for f in fits))
+        self.n_features_in_ = X.shape[1]
+        self.n_frames_ = p
+        self.n_demonstrations_ = int(lengths_arr.shape[0])
+        self.n_samples_fit_ = int(X.shape[0])
+        self.dim_names_ = names
+        self.training_metadata_ = {}
+        self._mixtures = None
+        return self
+
+    def frame_mixtures(self) -> list[GaussianMixture]:
+        """The P per-frame GMMs (cached, so their GMR parts are computed once)."""
+        self._check_fitted()
+        if getattr(self, '_mixtures', None) is None:
+            self._mixtures = [GaussianMixture(w, mu, cov, validate=False)
+                              for w, mu, cov in zip(self.priors_, self.means_, self.covariances_)]
+        return self._mixtures
+
+    def reproduce(self, t: ArrayLike, A: ArrayLike, b: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """P GMRs, projection of each result with its frame, product (Alg. 2, step 3).
+
+        Parameters
+        ----------
+        t : array_like, shape (T,)
+        A : array_like, shape (P, D, D) or (T, P, D, D)
+        b : array_like, shape (P, D) or (T, P, D)
+
+        Returns
+        -------
+        means : ndarray, shape (T, D-1)
+        covariances : ndarray, shape (T, D-1, D-1)
+        """
+        t_arr, A_arr, b_arr = self._check_reproduce_inputs(t, A, b)
+        _check_time_decoupled(A_arr)
+        mus, covs = [], []
+        for j, mix in enumerate(self.frame_mixtures()):
+            Aj, bj = A_arr[:, j], b_arr[:, j]
+            t_local = (t_arr - bj[:, 0]) / Aj[:, 0, 0]
+            mu_l, cov_l = mix.condition([0], t_local[:, None])             # (T, D-1), (T, D-1, D-1)
+            Ax = Aj[:, 1:, 1:]
+            mus.append(np.einsum('tde,te->td', Ax, mu_l) + Aj[:, 1:, 0] * t_local[:, None] + bj[:, 1:])
+            covs.append(Ax @ cov_l @ np.swapaxes(Ax, -1, -2))
+        return gaussian_product(np.stack(mus, axis=1), np.stack(covs, axis=1))
+
+    # ------------------------------------------------------------------- files
+    def _get_state(self) -> tuple[dict[str, Any], dict[str, Any], dict[str, NDArray[np.float64]]]:
+        params = {'n_components': int(self.n_components), 'reg_covar': float(self.reg_covar),
+                  'max_iter': int(self.max_iter), 'tol': float(self.tol), 'init': self.init,
+                  'n_init': int(self.n_init),
+                  'random_state': self.random_state if isinstance(self.random_state, int) else None}
+        fit_info = {'converged': bool(self.converged_), 'n_iter': int(self.n_iter_),
+                    'n_demonstrations': int(getattr(self, 'n_demonstrations_', 0)),
+                    'n_samples': int(getattr(self, 'n_samples_fit_', 0))}
+        arrays = {'priors': self.priors_, 'means': self.means_, 'covariances': self.covariances_,
+                  'lower_bounds': np.asarray(self.lower_bounds_, dtype=np.float64)}
+        return params, fit_info, arrays
+
+    @classmethod
+    def _from_state(cls, header: Mapping[str, Any], arrays: Mapping[str, NDArray[np.float64]]) -> 'MultiStreamGMR':
+        k, p, d = header['n_components'], header['n_frames'], header['n_dims']
+        where = f'K={k}, P={p}, D={d}'
+        priors = check_priors(check_array(arrays, 'priors', (p, k), where))
+        means = check_array(arrays, 'means', (p, k, d), where)
+        covs = check_array(arrays, 'covariances', (p, k, d, d), where)
+        check_spd(covs, 'covariances')
+        lower = check_array(arrays, 'lower_bounds', (p,), where) if 'lower_bounds' in arrays \
+            else np.full(p, np.nan)
+        params = dict(header.get('params', {}))
+        model = cls(k, **{key: params[key] for key in
+                          ('reg_covar', 'max_iter', 'tol', 'init', 'n_init', 'random_state') if key in params})
+        fit_info = header.get('fit', {})
+        model.priors_ = priors
+        model.means_ = means
+        model.covariances_ = 0.5 * (covs + np.swapaxes(covs, -1, -2))
+        model.lower_bounds_ = lower
+        model.converged_ = bool(fit_info.get('converged', False))
+        model.n_iter_ = int(fit_info.get('n_iter', 0))
+        model.n_features_in_ = d
+        model.n_frames_ = p
+        model.n_demonstrations_ = int(fit_info.get('n_demonstrations', 0))
+        model.n_samples_fit_ = int(fit_info.get('n_samples', 0))
+        model.dim_names_ = list(header['dim_names'])
+        model.training_metadata_ = dict(header.get('training', {}))
+        model._mixtures = None
+        return model
+
+    def __repr__(self) -> str:
+        fitted = f', fitted D={self.n_features_in_} P={self.n_frames_}' if hasattr(self, 'means_') else ''
+        return f'MultiStreamGMR(n_components={self.n_components}, init={self.init!r}{fitted})'

@@ -1,0 +1,279 @@
+"""Standard parametric GMM (the paper's Alg. 3; Wilson and Bobick's PHMM without transitions).
+
+Model: ``p(xi | Q) = sum_i pi_i N(xi | Z_i [Q; 1], Sigma_i)``: the centres are linear in the
+task-parameter vector ``Q`` (Eq. 4), priors and covariances are constant.
+
+``Q`` is computed per datapoint from its frames by
+:class:`~tp_gmm_core.baselines._common.TaskParameterEncoder` (the frame entries that vary over
+the training data, copies removed, standardised; for the dough task
+``Q = [p_x, p_y, cos yaw, -sin yaw]``), so time-varying frames are used as they are.
+
+EM (Wilson and Bobick, 1999), with ``Omega_n = [Q_n; 1]``:
+
+* E-step: ``gamma_ni ∝ pi_i N(xi_n | Z_i Omega_n, Sigma_i)`` (log domain);
+* M-step: ``pi_i = sum_n gamma_ni / N``,
+  ``Z_i = (sum_n gamma_ni xi_n Omega_n^T) (sum_n gamma_ni Omega_n Omega_n^T + lambda N_i E)^-1``,
+  ``Sigma_i = sum_n gamma_ni (xi_n - Z_i Omega_n)(xi_n - Z_i Omega_n)^T / N_i + reg_covar I``,
+  with ``N_i = sum_n gamma_ni``.
+
+``lambda = reg_task`` is a ridge on the task columns of ``Z_i`` (``E`` is the identity with a 0
+for the constant column): with few demonstrations ``sum_n gamma_ni Omega_n Omega_n^T`` is
+singular (4 demonstrations give at most 4 distinct ``Omega`` for 5 unknowns per row of
+``Z_i`` in the dough task), and the small default gives the minimum-norm solution that the
+plain M-step leaves undetermined. It is relative (``N_i``) and in standardised ``Q`` units.
+"""
+from __future__ import annotations
+
+from typing import Any, Literal, Mapping
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from .._validation import check_spd
+from ..base import TaskParameterizedModel
+from ..gmm import GaussianMixture, logsumexp
+from ..model_io import register_model_type
+from ..tpgmm import _frame_runs
+from ._common import (TaskParameterEncoder, check_array, check_common_options, check_priors, initial_labels,
+                      log_gaussians, rng_from)
+
+__all__ = ['ParametricGMM']
+
+
+@register_model_type
+class ParametricGMM(TaskParameterizedModel):
+    """PGMM: centres ``mu_i = Z_i [Q; 1]`` linear in the task parameters, constant covariances.
+
+    Parameters
+    ----------
+    n_components : int
+        Components K (the paper uses 6).
+    reg_covar : float
+        Added to the diagonal of every covariance after each M-step (squared data units).
+    reg_task : float
+        Relative ridge on the task-parameter columns of ``Z_i`` (see the module notes).
+    max_iter, tol : int, float
+        EM limits; convergence on the mean log-likelihood per datapoint.
+    init : {'time', 'kmeans'}
+        K equal time bins, or k-means on the datapoints (robot frame).
+    n_init : int
+        Restarts with ``'kmeans'`` (the best final log-likelihood is kept).
+    random_state : int, numpy Generator or None
+
+    Attributes
+    ----------
+    priors_ : ndarray, shape (K,)
+    centres_ : ndarray, shape (K, D, C + 1)
+        ``Z_i``; the last column is the constant term.
+    covariances_ : ndarray, shape (K, D, D)
+    converged_ : bool
+    n_iter_ : int
+    lower_bound_ : float
+        Final mean log-likelihood per datapoint.
+    log_likelihood_trace_ : ndarray, shape (n_iter_ + 1,)
+    n_features_in_, n_frames_ : int
+    dim_names_ : list of str
+    """
+
+    model_type = 'ParametricGMM'
+
+    def __init__(self, n_components: int = 6, *, reg_covar: float = 1e-6, reg_task: float = 1e-3,
+                 max_iter: int = 200, tol: float = 1e-4, init: Literal['time', 'kmeans'] = 'time',
+                 n_init: int = 1, random_state: int | np.random.Generator | None = None) -> None:
+        self.n_components = n_components
+        self.reg_covar = reg_covar
+        self.reg_task = reg_task
+        self.max_iter = max_iter
+        self.tol = tol
+        self.init = init
+        self.n_init = n_init
+        self.random_state = random_state
+
+    def _check_options(self) -> None:
+        check_common_options(self)
+        v = self.reg_task
+        if isinstance(v, bool) or not (isinstance(v, (int, float, np.floating)) and np.isfinite(v) and v > 0):
+            raise ValueError(f'reg_task must be a finite number > 0, got {v!r}')
+
+    def _dims(self) -> tuple[int, int, int]:
+        self._check_fitted()
+        k, d, _ = self.centres_.shape
+        return k, self.n_frames_, d
+
+    # --------------------------------------------------------------------- fit
+    def fit(self, X: ArrayLike, A: ArrayLike, b: ArrayLike, *, lengths: ArrayLike | None = None,
+            dim_names: list[str] | None = None) -> 'ParametricGMM':
+        """Fit the PGMM with Wilson and Bobick's EM.
+
+        Parameters
+        ----------
+        X : array_like, shape (N, D)
+        A : array_like, shape (N, P, D, D) or (P, D, D)
+        b : array_like, shape (N, P, D) or (P, D)
+            Frames of every datapoint; ``Q`` is computed per datapoint.
+        lengths : array_like of int, optional
+            Lengths of the demonstrations (checked).
+        dim_names : sequence of str, optional
+
+        Returns
+        -------
+        self
+
+        Raises
+        ------
+        ValueError
+            On bad input (as :class:`~tp_gmm_core.TPGMM`) or a component that loses all its
+            datapoints.
+        """
+        self._check_options()
+        X, A_arr, b_arr, lengths_arr = self._check_fit_inputs(X, A, b, lengths, self.n_components)
+        names = self._check_dim_names(dim_names, X.shape[1])
+        encoder = TaskParameterEncoder.fit(A_arr, b_arr)
+        omega = np.c_[encoder.transform(A_arr, b_arr), np.ones(X.shape[0])]  # (N, C + 1)
+        rng = rng_from(self.random_state)
+        best = None
+        for _ in range(self.n_init if self.init == 'kmeans' else 1):
+            labels = initial_labels(X, self.n_components, self.init, rng)
+            resp = np.zeros((X.shape[0], self.n_components))
+            resp[np.arange(X.shape[0]), labels] = 1.0
+            result = self._em(X, omega, resp)
+            if best is None or result[1][-1] > best[1][-1]:
+                best = result
+        assert best is not None
+        (priors, centres, covs), trace, converged = best
+        self.priors_ = priors
+        self.centres_ = centres
+        self.covariances_ = covs
+        self.converged_ = converged
+        self.n_iter_ = len(trace) - 1
+        self.lower_bound_ = float(trace[-1])
+        self.log_likelihood_trace_ = np.asarray(trace)
+        self._encoder = encoder
+        self.n_features_in_ = X.shape[1]
+        self.n_frames_ = A_arr.shape[1]
+        self.n_demonstrations_ = int(lengths_arr.shape[0])
+        self.n_samples_fit_ = int(X.shape[0])
+        self.dim_names_ = names
+        self.training_metadata_ = {}
+        return self
+
+    def _m_step(self, X: NDArray[np.float64], omega: NDArray[np.float64], resp: NDArray[np.float64],
+                iteration: int) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+        n, d = X.shape
+        nk = resp.sum(axis=0)
+        empty = np.flatnonzero(nk < 1e-10 * n + 10 * np.finfo(float).eps)
+        if empty.size:
+            raise ValueError(f'component(s) {empty.tolist()} lost all their datapoints at EM iteration '
+                             f'{iteration}; lower n_components (now {self.n_components}) or add demonstrations')
+        c1 = omega.shape[1]
+        ridge = np.eye(c1)
+        ridge[-1, -1] = 0.0
+        W = np.einsum('nk,na,nb->kab', resp, omega, omega) + self.reg_task * nk[:, None, None] * ridge
+        B = np.einsum('nk,nd,nb->kbd', resp, X, omega)                      # (K, C+1, D) = (sum g Omega xi^T)
+        centres = np.swapaxes(np.linalg.solve(W, B), -1, -2)               # (K, D, C+1)
+        diff = X[:, None, :] - np.einsum('kdc,nc->nkd', centres, omega)
+        covs = np.einsum('nk,nkd,nke->kde', resp, diff, diff) / nk[:, None, None]
+        covs = 0.5 * (covs + np.swapaxes(covs, -1, -2)) + self.reg_covar * np.eye(d)
+        return nk / n, centres, covs
+
+    def _em(self, X: NDArray[np.float64], omega: NDArray[np.float64], resp: NDArray[np.float64]):
+        params = self._m_step(X, omega, resp, 0)
+        trace: list[float] = []
+        converged = False
+        for it in range(1, self.max_iter + 2):
+            priors, centres, covs = params
+            chol = check_spd(covs, 'PGMM covariances')
+            means = np.einsum('kdc,nc->nkd', centres, omega)
+            log_prob = np.log(priors) + log_gaussians(X, means, chol)
+            log_norm = logsumexp(log_prob, axis=1)
+            trace.append(float(np.mean(log_norm)))
+            if len(trace) > 1 and abs(trace[-1] - trace[-2]) < self.tol:
+                converged = True
+                break
+            if it > self.max_iter:
+                break
+            params = self._m_step(X, omega, np.exp(log_prob - log_norm[:, None]), it)
+        return params, trace, converged
+
+    # ------------------------------------------------------------ reproduction
+    def centres_for(self, A: ArrayLike, b: ArrayLike) -> NDArray[np.float64]:
+        """Eq. 4 centres ``Z_i [Q; 1]`` for frames A (S, P, D, D), b (S, P, D): shape (S, K, D)."""
+        A_arr = np.asarray(A, dtype=np.float64)
+        b_arr = np.asarray(b, dtype=np.float64)
+        q = self._encoder.transform(A_arr, b_arr)
+        omega = np.c_[q, np.ones(q.shape[0])]
+        return np.einsum('kdc,sc->skd', self.centres_, omega)
+
+    def reproduce(self, t: ArrayLike, A: ArrayLike, b: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """GMR (Eq. 3) of the mixture with Eq. 4 centres for the frames of each step.
+
+        Parameters
+        ----------
+        t : array_like, shape (T,)
+        A : array_like, shape (P, D, D) or (T, P, D, D)
+        b : array_like, shape (P, D) or (T, P, D)
+
+        Returns
+        -------
+        means : ndarray, shape (T, D-1)
+        covariances : ndarray, shape (T, D-1, D-1)
+        """
+        t_arr, A_arr, b_arr = self._check_reproduce_inputs(t, A, b)
+        run, A_runs, b_runs = _frame_runs(A_arr, b_arr)
+        means = self.centres_for(A_runs, b_runs)                            # (S, K, D)
+        if A_runs.shape[0] == 1:
+            mix = GaussianMixture(self.priors_, means[0], self.covariances_, validate=False)
+        else:
+            k, d = means.shape[1:]
+            mix = GaussianMixture(self.priors_, means[run],
+                                  np.broadcast_to(self.covariances_, (run.shape[0], k, d, d)), validate=False)
+        return mix.condition([0], t_arr[:, None])
+
+    # ------------------------------------------------------------------- files
+    def _get_state(self) -> tuple[dict[str, Any], dict[str, Any], dict[str, NDArray[np.float64]]]:
+        params = {'n_components': int(self.n_components), 'reg_covar': float(self.reg_covar),
+                  'reg_task': float(self.reg_task), 'max_iter': int(self.max_iter), 'tol': float(self.tol),
+                  'init': self.init, 'n_init': int(self.n_init),
+                  'random_state': self.random_state if isinstance(self.random_state, int) else None}
+        fit_info = {'converged': bool(self.converged_), 'n_iter': int(self.n_iter_),
+                    'lower_bound': float(self.lower_bound_),
+                    'n_demonstrations': int(getattr(self, 'n_demonstrations_', 0)),
+                    'n_samples': int(getattr(self, 'n_samples_fit_', 0))}
+        arrays = {'priors': self.priors_, 'centres': self.centres_, 'covariances': self.covariances_,
+                  'log_likelihood_trace': np.asarray(self.log_likelihood_trace_, dtype=np.float64),
+                  **self._encoder.arrays()}
+        return params, fit_info, arrays
+
+    @classmethod
+    def _from_state(cls, header: Mapping[str, Any], arrays: Mapping[str, NDArray[np.float64]]) -> 'ParametricGMM':
+        k, p, d = header['n_components'], header['n_frames'], header['n_dims']
+        encoder = TaskParameterEncoder.from_arrays(arrays, p, d)
+        where = f'K={k}, P={p}, D={d}, C={encoder.n_features}'
+        priors = check_priors(check_array(arrays, 'priors', (k,), where))
+        centres = check_array(arrays, 'centres', (k, d, encoder.n_features + 1), where)
+        covs = check_array(arrays, 'covariances', (k, d, d), where)
+        check_spd(covs, 'covariances')
+        params = dict(header.get('params', {}))
+        model = cls(k, **{key: params[key] for key in
+                          ('reg_covar', 'reg_task', 'max_iter', 'tol', 'init', 'n_init', 'random_state')
+                          if key in params})
+        fit_info = header.get('fit', {})
+        model.priors_ = priors
+        model.centres_ = centres
+        model.covariances_ = 0.5 * (covs + np.swapaxes(covs, -1, -2))
+        model._encoder = encoder
+        model.converged_ = bool(fit_info.get('converged', False))
+        model.n_iter_ = int(fit_info.get('n_iter', 0))
+        model.lower_bound_ = float(fit_info.get('lower_bound', np.nan))
+        model.log_likelihood_trace_ = arrays.get('log_likelihood_trace', np.zeros(0))
+        model.n_features_in_ = d
+        model.n_frames_ = p
+        model.n_demonstrations_ = int(fit_info.get('n_demonstrations', 0))
+        model.n_samples_fit_ = int(fit_info.get('n_samples', 0))
+        model.dim_names_ = list(header['dim_names'])
+        model.training_metadata_ = dict(header.get('training', {}))
+        return model
+
+    def __repr__(self) -> str:
+        fitted = f', fitted D={self.n_features_in_} P={self.n_frames_}' if hasattr(self, 'centres_') else ''
+        return f'ParametricGMM(n_components={self.n_components}, init={self.init!r}{fitted})'
