@@ -16,9 +16,13 @@ from .gmm import GaussianMixture, gaussian_product
 from .model_io import load_model, model_from_bytes, read_header, save_model
 from .selection import select_n_components
 from .tpgmm import TPGMM
+from .baselines import GPRTrajectoryModels, MultiStreamGMR, ParametricGMM  # also registers them for load_model
 
 __all__ = [
+    'GPRTrajectoryModels',
     'GaussianMixture',
+    'MultiStreamGMR',
+    'ParametricGMM',
     'TPGMM',
     'TaskParameterizedModel',
     '__version__',
