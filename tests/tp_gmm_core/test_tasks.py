@@ -1,0 +1,110 @@
+"""The dough-rolling task: the demonstration generator and the situation samplers of the benchmark."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy.spatial import Delaunay
+
+from tp_gmm_core.tasks import (DEFAULT_START, DEMONSTRATED_AREA, PIN_RADIUS, Dough, SituationArea,
+                               dataset_from_demos, demonstration_doughs, dough_rolling_demo,
+                               extrapolation_doughs, interpolation_doughs, per_step_frames, task_frames)
+
+
+def test_nominal_demonstration_reaches_the_centre_rolls_along_the_minor_axis_and_lifts():
+    dough = Dough(0.6, 0.1, 0.7)
+    demo = dough_rolling_demo(dough, rng=np.random.default_rng(0), variability=0.0)
+    assert demo.data.shape == (401, 4)
+    np.testing.assert_allclose(demo.x[0], DEFAULT_START)
+    local = dough.to_local(demo.x)
+    t = demo.t / demo.t[-1]
+    rolling = (t > 0.3) & (t < 0.85)
+    np.testing.assert_allclose(local[rolling, 1:], np.broadcast_to([0.0, PIN_RADIUS], (rolling.sum(), 2)),
+                               atol=1e-12)
+    assert np.ptp(local[rolling, 0]) == pytest.approx(0.75 * dough.minor, rel=1e-3)
+    assert demo.x[-1, 2] == pytest.approx(dough.thickness + PIN_RADIUS + 0.15)
+
+
+def test_demonstrations_are_reproducible_for_a_seed_and_vary_between_seeds():
+    dough = Dough(0.5, 0.0, 0.0)
+    a = dough_rolling_demo(dough, rng=np.random.default_rng(3))
+    b = dough_rolling_demo(dough, rng=np.random.default_rng(3))
+    c = dough_rolling_demo(dough, rng=np.random.default_rng(4))
+    np.testing.assert_array_equal(a.x, b.x)
+    assert np.abs(a.x - c.x).max() > 0.005
+
+
+def test_dataset_and_frames_follow_the_paper():
+    doughs = [Dough(0.5, 0.0, 0.2), Dough(0.6, 0.1, -0.3)]
+    demos = [dough_rolling_demo(d, rng=np.random.default_rng(i)) for i, d in enumerate(doughs)]
+    X, A, b, lengths = dataset_from_demos(demos)
+    assert X.shape == (802, 4) and A.shape == (802, 2, 4, 4) and lengths.tolist() == [401, 401]
+    np.testing.assert_array_equal(A[:, 0], np.broadcast_to(np.eye(4), (802, 4, 4)))
+    np.testing.assert_array_equal(A[500, 1, 1:, 1:], doughs[1].rotation)
+    np.testing.assert_array_equal(b[500, 1], [0.0, 0.6, 0.1, doughs[1].thickness])
+    Am, bm = per_step_frames(doughs)
+    np.testing.assert_array_equal(Am[1], task_frames(doughs[1], 1)[0][0])
+    np.testing.assert_array_equal(bm[0], task_frames(doughs[0], 1)[1][0])
+
+
+@pytest.mark.parametrize('seed', range(5))
+def test_demonstrated_doughs_spread_over_the_area(seed):
+    doughs = demonstration_doughs(np.random.default_rng(seed))
+    assert len(doughs) == 4
+    area = DEMONSTRATED_AREA
+    for d in doughs:
+        assert area.x[0] <= d.x <= area.x[1] and area.y[0] <= d.y <= area.y[1]
+        assert area.yaw[0] <= d.yaw <= area.yaw[1]
+    yaws = np.array([d.yaw for d in doughs])
+    assert np.ptp(yaws) > 0.75 * np.ptp(area.yaw)
+    pos = np.array([[d.x, d.y] for d in doughs])
+    # Around the centre of the area, one per quadrant-ish: they enclose it.
+    assert Delaunay(pos).find_simplex([np.mean(area.x), np.mean(area.y)]) >= 0
+    again = demonstration_doughs(np.random.default_rng(seed))
+    assert [(d.x, d.y, d.yaw) for d in again] == [(d.x, d.y, d.yaw) for d in doughs]
+
+
+def test_interpolation_doughs_lie_inside_the_demonstrated_range():
+    rng = np.random.default_rng(0)
+    demo = demonstration_doughs(rng)
+    new = interpolation_doughs(demo, 50, rng)
+    hull = Delaunay(np.array([[d.x, d.y] for d in demo]))
+    assert np.all(hull.find_simplex(np.array([[d.x, d.y] for d in new])) >= 0)
+    yaws = [d.yaw for d in demo]
+    assert all(min(yaws) <= d.yaw <= max(yaws) for d in new)
+
+
+def test_extrapolation_doughs_lie_far_outside_with_unseen_orientations():
+    rng = np.random.default_rng(1)
+    demo = demonstration_doughs(rng)
+    new = extrapolation_doughs(demo, 50, rng)
+    pos = np.array([[d.x, d.y] for d in demo])
+    lo, hi = pos.min(0), pos.max(0)
+    p = np.array([[d.x, d.y] for d in new])
+    gap = np.linalg.norm(np.maximum(np.maximum(lo - p, p - hi), 0.0), axis=1)
+    assert gap.min() >= 0.12 and gap.max() <= 0.30
+    r = np.hypot(p[:, 0], p[:, 1])
+    assert r.min() >= 0.35 and r.max() <= 0.90 and p[:, 0].min() >= 0.2
+    yaws = np.array([d.yaw for d in demo])
+    for d in new:
+        # Angular distance to the demonstrated interval, on the circle of period pi.
+        inside = yaws.min() <= d.yaw <= yaws.max()
+        dist = min(abs(d.yaw - yaws.min()), abs(d.yaw - yaws.max()),
+                   abs(d.yaw + np.pi - yaws.max()), abs(d.yaw - np.pi - yaws.min()))
+        assert not inside and dist >= 0.35 - 1e-9
+
+
+def test_situation_samplers_reject_bad_arguments():
+    rng = np.random.default_rng(0)
+    with pytest.raises(ValueError, match='positive integer'):
+        demonstration_doughs(rng, 0)
+    with pytest.raises(ValueError, match='lo < hi'):
+        SituationArea(x=(0.6, 0.5))
+    with pytest.raises(ValueError, match='inside'):
+        SituationArea(yaw=(-2.0, 0.0))
+    demo = demonstration_doughs(rng)
+    with pytest.raises(ValueError, match='every orientation'):
+        extrapolation_doughs(demo, 3, rng, yaw_margin=1.5)
+    with pytest.raises(ValueError, match='at least one'):
+        interpolation_doughs([], 3, rng)
+    with pytest.raises(ValueError, match='at least one'):
+        per_step_frames([])
