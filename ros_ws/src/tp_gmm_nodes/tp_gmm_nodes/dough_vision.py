@@ -40,6 +40,7 @@ from tp_gmm_core.frames import quaternion_to_rotation, rotation_to_quaternion, v
 from tp_gmm_core.tasks import normalize_yaw
 
 __all__ = [
+    'CONFIG_DESCRIPTIONS',
     'SUPPORTED_ENCODINGS',
     'DetectionResult',
     'DetectorConfig',
@@ -345,49 +346,26 @@ class DetectorConfig:
     """
 
     dough_hsv_low: tuple[int, int, int] = (8, 45, 60)
-    """Lower HSV bound of the dough colour (default beige RGB (235, 200, 140) is H 19, S 103, V 235)."""
     dough_hsv_high: tuple[int, int, int] = (32, 175, 255)
-    """Upper HSV bound of the dough colour (excludes the pin, S 187, and grey, S ~0)."""
     background_hsv_low: tuple[int, int, int] = (90, 50, 20)
-    """Lower HSV bound of the worktop (slate RGB (60, 80, 100) is H 105, S 102, V 100; the grey
-    robot, S < 30, is not worktop)."""
     background_hsv_high: tuple[int, int, int] = (130, 255, 235)
-    """Upper HSV bound of the worktop."""
     occlusion_handling: bool = True
-    """Treat outline points next to a non-dough, non-worktop patch as hidden (pin, arm)."""
     occluder_min_width: int = 7
-    """Occluders narrower than this (px) are ignored (anti-aliased edges, shaded dough walls)."""
     occluder_margin: int = 3
-    """Outline points within this distance (px) of an occluder are hidden."""
     blur_kernel: int = 5
-    """Gaussian blur of the image before thresholding (px, odd; 1 = off): pixel noise."""
     median_kernel: int = 5
-    """Median filter of the dough mask (px, odd; 1 = off): removes speckle noise."""
     min_blob_pixels: int = 150
-    """Dough-coloured components smaller than this (px) are specks and ignored."""
     fragment_ratio: float = 0.1
-    """Components at least this fraction of the largest one are analysed with it (pieces of the
-    dough cut by the pin merge when one ellipse fits them all; a second dough is rejected)."""
     border_margin: int = 2
-    """A blob within this distance (px) of the image border is partly out of view: rejected."""
     dough_thickness: float = 0.02
-    """Height (m) of the dough's top surface above the worktop; rays meet the plane z = this."""
     min_area: float = 0.003
-    """Smallest plausible ellipse area (m^2)."""
     max_area: float = 0.25
-    """Largest plausible ellipse area (m^2)."""
     min_axis_ratio: float = 1.08
-    """Smallest major/minor ratio: a rounder dough has no reliable rolling direction."""
     max_axis_ratio: float = 4.0
-    """Largest plausible major/minor ratio."""
     max_fit_residual: float = 0.003
-    """Largest RMS distance (m) of the visible outline to the fitted ellipse."""
     min_visible_fraction: float = 0.5
-    """Smallest fraction of the ellipse's perimeter seen unoccluded."""
     min_quarter_fraction: float = 0.05
-    """Smallest fraction of each quarter of the perimeter (between the axes) seen unoccluded."""
     wall_correction: bool = True
-    """Map outline points of the dough's near side wall (bottom rim) onto the top rim."""
 
     def __post_init__(self) -> None:
         for name in ('dough_hsv_low', 'dough_hsv_high', 'background_hsv_low', 'background_hsv_high'):
@@ -436,12 +414,44 @@ class DetectorConfig:
     def from_mapping(cls, values: Mapping[str, Any]) -> 'DetectorConfig':
         """Build from a mapping (e.g. node parameters); unknown keys are ignored."""
         names = {f.name for f in fields(cls)}
-        return cls(**{k: (tuple(v) if isinstance(v, (list, np.ndarray)) else v)
+        return cls(**{k: (tuple(v) if hasattr(v, '__len__') and not isinstance(v, (str, bytes)) else v)
                       for k, v in values.items() if k in names})
 
     def with_changes(self, **changes: Any) -> 'DetectorConfig':
         """A validated copy with some fields changed."""
         return replace(self, **changes)
+
+
+CONFIG_DESCRIPTIONS: dict[str, str] = {
+    'dough_hsv_low': ('Lower HSV bound of the dough colour (default beige RGB (235, 200, 140) is H 19, S 103, '
+                      'V 235).'),
+    'dough_hsv_high': 'Upper HSV bound of the dough colour (excludes the pin, S 187, and grey, S ~0).',
+    'background_hsv_low': ('Lower HSV bound of the worktop (slate RGB (60, 80, 100) is H 105, S 102, V 100; '
+                           'the grey robot, S < 30, is not worktop).'),
+    'background_hsv_high': 'Upper HSV bound of the worktop.',
+    'occlusion_handling': 'Treat outline points next to a non-dough, non-worktop patch as hidden (pin, arm).',
+    'occluder_min_width': ('Occluders narrower than this (px) are ignored (anti-aliased edges, shaded dough '
+                           'walls).'),
+    'occluder_margin': 'Outline points within this distance (px) of an occluder are hidden.',
+    'blur_kernel': 'Gaussian blur of the image before thresholding (px, odd; 1 = off): pixel noise.',
+    'median_kernel': 'Median filter of the dough mask (px, odd; 1 = off): removes speckle noise.',
+    'min_blob_pixels': 'Dough-coloured components smaller than this (px) are specks and ignored.',
+    'fragment_ratio': ('Components at least this fraction of the largest one are analysed with it (pieces of '
+                       'the dough cut by the pin merge when one ellipse fits them all; a second dough is '
+                       'rejected).'),
+    'border_margin': 'A blob within this distance (px) of the image border is partly out of view: rejected.',
+    'dough_thickness': "Height (m) of the dough's top surface above the worktop; rays meet the plane z = this.",
+    'min_area': 'Smallest plausible ellipse area (m^2).',
+    'max_area': 'Largest plausible ellipse area (m^2).',
+    'min_axis_ratio': 'Smallest major/minor ratio: a rounder dough has no reliable rolling direction.',
+    'max_axis_ratio': 'Largest plausible major/minor ratio.',
+    'max_fit_residual': 'Largest RMS distance (m) of the visible outline to the fitted ellipse.',
+    'min_visible_fraction': "Smallest fraction of the ellipse's perimeter seen unoccluded.",
+    'min_quarter_fraction': ('Smallest fraction of each quarter of the perimeter (between the axes) seen '
+                             'unoccluded.'),
+    'wall_correction': "Map outline points of the dough's near side wall (bottom rim) onto the top rim.",
+}
+"""What each :class:`DetectorConfig` field means (the node's parameter descriptions)."""
 
 
 # --------------------------------------------------------------------------------------------
