@@ -1,0 +1,514 @@
+"""``tp-gmm-bench-paper``: the paper's comparison (Fig. 3, 4 and 5) on the dough-rolling task.
+
+For every seed: M = 4 demonstrations (:func:`~tp_gmm_core.tasks.demonstration_doughs`,
+:func:`~tp_gmm_core.tasks.dough_rolling_demo`) train TP-GMM and the three baselines with
+K = 6 and their default options. Each model is evaluated
+
+* in the demonstrated situations: RMSE against each demonstration (reproduced at its times),
+  log-likelihood of the demonstration's datapoints under the regression output
+  ``N(mu_t, Sigma_t)`` (mean per datapoint; the sum per demonstration is in the JSON), and
+  the elongation score;
+* in new situations inside the demonstrated range (interpolation,
+  :func:`~tp_gmm_core.tasks.interpolation_doughs`) and far outside it (extrapolation,
+  :func:`~tp_gmm_core.tasks.extrapolation_doughs`: positions beyond the demonstrated area,
+  orientations never demonstrated): the elongation score of the reproduced mean path;
+* for speed: the median time of one reproduction step with frames that move at every step
+  (:func:`~tp_gmm_core.metrics.time_per_step`), and, for reference, the time per step of a
+  whole reproduction with constant frames (where TP-GMM computes its products once, the
+  paper's footnote 4).
+
+Means and standard deviations pool every demonstration or situation of every seed (the
+timings: every seed). The table is printed next to the paper's own figures, and
+``fig3_demos.png``, ``fig4_new_situations.png``, ``fig5_metrics.png`` and ``metrics.json``
+are written to the output folder (default ``results/``).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import platform
+import sys
+import time
+from pathlib import Path
+from typing import Any, Callable, Sequence
+
+import numpy as np
+
+from .baselines import GPRTrajectoryModels, MultiStreamGMR, ParametricGMM
+from .metrics import (SURFACE_TOLERANCE, elongation_score, regression_log_likelihood, rmse, surface_penetration,
+                      time_per_step)
+from .tasks import (DEMONSTRATED_AREA, Demonstration, Dough, dataset_from_demos, demonstration_doughs,
+                    dough_rolling_demo, extrapolation_doughs, interpolation_doughs, per_step_frames,
+                    task_frames)
+from .tpgmm import TPGMM
+
+__all__ = ['MODELS', 'PAPER_FIG5', 'ROLLING_WINDOW', 'check_claims', 'format_extra_table', 'format_table',
+           'main', 'run_benchmark']
+
+MODELS: dict[str, Callable[[int], Any]] = {
+    'TP-GMM': lambda k: TPGMM(k),
+    'multi-streams GMR': lambda k: MultiStreamGMR(k),
+    'PGMM': lambda k: ParametricGMM(k),
+    'GPR trajectory models': lambda k: GPRTrajectoryModels(k),
+}
+"""The four models, default options, by the names of the paper's Fig. 5."""
+
+PAPER_FIG5: dict[str, dict[str, float]] = {
+    'TP-GMM': {'rmse': 0.019, 'likelihood': 2.0e5, 'time_ms': 2.3, 'elongation': 0.343},
+    'multi-streams GMR': {'rmse': 0.022, 'likelihood': 6.9e4, 'time_ms': 60.8, 'elongation': 0.325},
+    'PGMM': {'rmse': 0.031, 'likelihood': 9.5e4, 'time_ms': 1.7, 'elongation': 0.080},
+    'GPR trajectory models': {'rmse': 0.029, 'likelihood': 1.1e4, 'time_ms': 3.7, 'elongation': 0.262},
+}
+"""Figures read from the paper's Fig. 5 (likelihood: a sum over the paper's own data; times:
+Matlab on 2013 hardware; elongation: over its new situations)."""
+
+_COLOURS = {'TP-GMM': '#d62728', 'multi-streams GMR': '#1f77b4', 'PGMM': '#2ca02c',
+            'GPR trajectory models': '#9467bd'}
+_METRICS = ('rmse', 'loglik_mean', 'loglik_sum', 'elongation_demo', 'elongation_interp',
+            'elongation_extrap', 'elongation_extrap_rolling', 'penetration_extrap_mm', 'time_step_moving_ms',
+            'time_step_static_us', 'fit_s')
+ROLLING_WINDOW = (0.35, 0.80)
+"""Fractions of the duration of the core of the rolling phase (the demonstrations roll from 0.30
+to 0.85; the margins leave out the transitions from the approach and into the lift), for a
+breakdown of the extrapolation score: strokes themselves vs. transitions."""
+
+
+def _frames(dough: Dough) -> tuple[np.ndarray, np.ndarray]:
+    A, b = task_frames(dough, 1)
+    return A[0], b[0]
+
+
+def _moving_doughs(start: Dough, t: np.ndarray) -> list[Dough]:
+    """A dough sliding (2 cm/s, 1 cm/s) and turning (0.05 rad/s): new frames at every step."""
+    return [Dough(start.x + 0.02 * s, start.y + 0.01 * s, start.yaw + 0.05 * s) for s in t]
+
+
+def _run_seed(seed: int, *, n_demos: int, n_components: int, n_new: int, timing_steps: int,
+              timing_repeats: int) -> dict[str, Any]:
+    demo_ss, interp_ss, extrap_ss = np.random.SeedSequence(seed).spawn(3)
+    rng = np.random.default_rng(demo_ss)
+    doughs = demonstration_doughs(rng, n_demos)
+    demos = [dough_rolling_demo(d, rng=rng) for d in doughs]
+    X, A, b, lengths = dataset_from_demos(demos)
+    interp = interpolation_doughs(doughs, n_new, np.random.default_rng(interp_ss))
+    extrap = extrapolation_doughs(doughs, n_new, np.random.default_rng(extrap_ss))
+    t = demos[0].t
+    rolling = (t >= ROLLING_WINDOW[0] * t[-1]) & (t <= ROLLING_WINDOW[1] * t[-1])
+    nominal = {key: [elongation_score(dough_rolling_demo(d, rng=np.random.default_rng(0), variability=0.0).x, d)
+                     for d in ds] for key, ds in (('interp', interp), ('extrap', extrap))}
+    moving_A, moving_b = per_step_frames(_moving_doughs(doughs[0], t[:timing_steps]))
+    out: dict[str, Any] = {'seed': seed, 'doughs': doughs, 'demos': demos, 'interp': interp, 'extrap': extrap,
+                           'nominal': nominal, 'models': {}, 'paths': {}}
+    for name, make in MODELS.items():
+        rec: dict[str, Any] = {m: [] for m in _METRICS}
+        paths: dict[str, list[np.ndarray]] = {'demo': [], 'interp': [], 'extrap': []}
+        try:
+            start = time.perf_counter()
+            model = make(n_components).fit(X, A, b, lengths=lengths)
+            rec['fit_s'].append(time.perf_counter() - start)
+            for demo in demos:
+                mu, cov = model.reproduce(demo.t, *_frames(demo.dough))
+                ll = regression_log_likelihood(demo.x, mu, cov)
+                rec['rmse'].append(rmse(mu, demo.x))
+                rec['loglik_mean'].append(float(ll.mean()))
+                rec['loglik_sum'].append(float(ll.sum()))
+                rec['elongation_demo'].append(elongation_score(mu, demo.dough))
+                paths['demo'].append(mu)
+            for key, ds in (('interp', interp), ('extrap', extrap)):
+                for d in ds:
+                    mu, _ = model.reproduce(t, *_frames(d))
+                    rec[f'elongation_{key}'].append(elongation_score(mu, d))
+                    if key == 'extrap':
+                        rec['elongation_extrap_rolling'].append(elongation_score(mu, d, steps=rolling))
+                        rec['penetration_extrap_mm'].append(1e3 * surface_penetration(mu, d))
+                    paths[key].append(mu)
+            rec['time_step_moving_ms'].append(1e3 * time_per_step(model, t[:timing_steps], moving_A, moving_b,
+                                                                  repeats=timing_repeats))
+            A0, b0 = _frames(doughs[0])
+            best = math.inf
+            for _ in range(timing_repeats):
+                start = time.perf_counter()
+                model.reproduce(t, A0, b0)
+                best = min(best, time.perf_counter() - start)
+            rec['time_step_static_us'].append(1e6 * best / t.shape[0])
+            rec['failed'] = None
+        except ValueError as exc:       # a fit that fails is reported, never hidden
+            rec = {m: [] for m in _METRICS}
+            rec['failed'] = str(exc)
+            paths = {}
+        out['models'][name] = rec
+        out['paths'][name] = paths
+    return out
+
+
+def _summary(values: Sequence[float]) -> dict[str, float | int]:
+    arr = np.asarray(values, dtype=float)
+    if arr.size == 0:
+        return {'mean': float('nan'), 'sd': float('nan'), 'n': 0}
+    return {'mean': float(arr.mean()), 'sd': float(arr.std(ddof=1)) if arr.size > 1 else 0.0, 'n': int(arr.size)}
+
+
+def run_benchmark(*, seeds: Sequence[int], n_demos: int = 4, n_components: int = 6, n_new: int = 5,
+                  timing_steps: int = 401, timing_repeats: int = 3,
+                  progress: Callable[[str], None] | None = None) -> tuple[dict[str, Any], list[dict[str, Any]]]:
+    """Run the comparison; returns (the metrics as written to ``metrics.json``, per-seed runs).
+
+    Parameters
+    ----------
+    seeds : sequence of int
+        One set of demonstrations and new situations per seed.
+    n_demos, n_components : int
+        M and K (the paper: 4 and 6).
+    n_new : int
+        Interpolation and extrapolation situations per seed (each).
+    timing_steps, timing_repeats : int
+        Steps (at most the demonstration length, 401) and passes of the moving-frames timing.
+    progress : callable, optional
+        Called with a line of text after each seed.
+    """
+    runs = []
+    for seed in seeds:
+        start = time.perf_counter()
+        runs.append(_run_seed(int(seed), n_demos=n_demos, n_components=n_components, n_new=n_new,
+                              timing_steps=timing_steps, timing_repeats=timing_repeats))
+        if progress is not None:
+            progress(f'seed {seed}: {time.perf_counter() - start:.1f} s')
+    models: dict[str, Any] = {}
+    for name in MODELS:
+        pooled = {m: [v for r in runs for v in r['models'][name][m]] for m in _METRICS}
+        failures = [{'seed': r['seed'], 'error': r['models'][name]['failed']} for r in runs
+                    if r['models'][name]['failed']]
+        models[name] = {'summary': {m: _summary(v) for m, v in pooled.items()},
+                        'per_seed': {str(r['seed']): {m: r['models'][name][m] for m in _METRICS} for r in runs},
+                        'failures': failures}
+    nominal = {key: _summary([v for r in runs for v in r['nominal'][key]]) for key in ('interp', 'extrap')}
+    metrics = {
+        'description': 'Reproduction of the Fig. 5 comparison of Calinon et al., IROS 2013, on the '
+                       'synthetic dough-rolling task (tp_gmm_core.tasks).',
+        'config': {'seeds': [int(s) for s in seeds], 'n_demonstrations': n_demos, 'n_components': n_components,
+                   'new_situations_per_set_and_seed': n_new, 'timing_steps': timing_steps,
+                   'timing_repeats': timing_repeats, 'surface_tolerance_m': SURFACE_TOLERANCE,
+                   'rolling_window_fraction_of_duration': list(ROLLING_WINDOW),
+                   'demonstrated_area': {'x': list(DEMONSTRATED_AREA.x), 'y': list(DEMONSTRATED_AREA.y),
+                                         'yaw': list(DEMONSTRATED_AREA.yaw)},
+                   'model_options': 'defaults of each class',
+                   'python': platform.python_version(), 'numpy': np.__version__,
+                   'machine': platform.machine(), 'cpus': os.cpu_count()},
+        'units': {'rmse': 'm', 'loglik_mean': 'nats per datapoint', 'loglik_sum': 'nats per demonstration',
+                  'elongation_demo': 'm', 'elongation_interp': 'm', 'elongation_extrap': 'm',
+                  'elongation_extrap_rolling': 'm, displacements during the rolling window only',
+                  'penetration_extrap_mm': 'mm below the rolling height while over the dough (max per path)',
+                  'time_step_moving_ms': 'ms', 'time_step_static_us': 'us', 'fit_s': 's'},
+        'models': models,
+        'nominal_motion_elongation': nominal,
+        'paper_fig5': PAPER_FIG5,
+    }
+    return metrics, runs
+
+
+# --------------------------------------------------------------------------------- table
+def _ms(s: dict[str, Any], fmt: str) -> str:
+    if s['n'] == 0:
+        return 'failed'
+    return f"{s['mean']:{fmt}}+-{s['sd']:{fmt}}"
+
+
+_TABLE_COLUMNS = [('RMSE demo [m]', 'rmse', '.3f', 'rmse', '.3f'),
+                  ('loglik/point', 'loglik_mean', '.2f', 'likelihood', '.1e'),
+                  ('step, moving [ms]', 'time_step_moving_ms', '.3f', 'time_ms', '.1f'),
+                  ('elong. interp [m]', 'elongation_interp', '.3f', None, ''),
+                  ('elong. extrap [m]', 'elongation_extrap', '.3f', 'elongation', '.3f')]
+
+
+def format_table(metrics: dict[str, Any]) -> str:
+    """The Fig. 5 table: measured mean+-sd, then the paper's figure, one row per model."""
+    cols = _TABLE_COLUMNS
+    width = 22
+    header = f"{'model':<{width}}" + ''.join(f' | {c[0]:<{width}}' for c in cols)
+    sub = f"{'':<{width}}" + ''.join(f" | {'here':<13} {'paper' if c[3] else '':<8}" for c in cols)
+    lines = [header, sub, '-' * len(header)]
+    for name, rec in metrics['models'].items():
+        row = f'{name:<{width}}'
+        for _, key, fmt, pkey, pfmt in cols:
+            paper = f'{PAPER_FIG5[name][pkey]:{pfmt}}' if pkey else ''
+            row += f" | {_ms(rec['summary'][key], fmt):<13} {paper:<8}"
+        if rec['failures']:
+            row += f"  [{len(rec['failures'])} seed(s) failed]"
+        lines.append(row)
+    nom = metrics['nominal_motion_elongation']
+    lines.append(f"{'nominal motion (ref.)':<{width}}" + ''.join(f" | {'':<{width}}" for _ in cols[:3])
+                 + f" | {_ms(nom['interp'], '.3f'):<{width}} | {_ms(nom['extrap'], '.3f'):<{width}}")
+    cfg = metrics['config']
+    notes = [
+        f"K = {cfg['n_components']}, M = {cfg['n_demonstrations']} demonstrations, seeds {cfg['seeds']}, "
+        f"{cfg['new_situations_per_set_and_seed']} interpolation + {cfg['new_situations_per_set_and_seed']} "
+        'extrapolation situations per seed; mean+-sd over demonstrations (or situations) x seeds, timings over seeds.',
+        'loglik/point: mean log-likelihood per datapoint of the demonstrations under reproduce()\'s N(mu_t, Sigma_t); '
+        'the paper\'s figures are sums over its own data (not comparable).',
+        'step, moving: one reproduce() call with frames that change at every step; the paper\'s times are Matlab '
+        'on 2013 hardware (ordering only). The paper\'s elongation is over its new situations.',
+    ]
+    return '\n'.join(lines + [''] + notes)
+
+
+def format_extra_table(metrics: dict[str, Any]) -> str:
+    """Secondary figures: elongation in demonstrated situations and while rolling, static step time, fit time."""
+    cols = [('elong. demo [m]', 'elongation_demo', '.3f'),
+            ('elong. extrap, rolling [m]', 'elongation_extrap_rolling', '.3f'),
+            ('dip extrap [mm]', 'penetration_extrap_mm', '.1f'),
+            ('step, constant frames [us]', 'time_step_static_us', '.2f'),
+            ('fit [s]', 'fit_s', '.2f')]
+    lines = [f"{'model':<22}" + ''.join(f' | {c[0]:<26}' for c in cols)]
+    for name, rec in metrics['models'].items():
+        lines.append(f'{name:<22}' + ''.join(f" | {_ms(rec['summary'][k], f):<26}" for _, k, f in cols))
+    lines.append(f'rolling: only the displacements between t = {ROLLING_WINDOW[0]:.2f} and {ROLLING_WINDOW[1]:.2f} '
+                 'of the duration (core of the strokes); dip: deepest point below the rolling height over the '
+                 'dough (pin pressed into it); step, constant frames: a whole reproduction (T = 401) / T.')
+    return '\n'.join(lines)
+
+
+# ------------------------------------------------------------------------------- figures
+def _draw_dough(ax: Any, dough: Dough, **kw: Any) -> None:
+    outline = dough.outline()
+    ax.fill(outline[:, 0], outline[:, 1], facecolor=kw.pop('facecolor', '#ebc88c'), alpha=kw.pop('alpha', 0.5),
+            edgecolor=kw.pop('edgecolor', '#8c6d3f'), linewidth=1.0, **kw)
+    c, s = np.cos(dough.yaw), np.sin(dough.yaw)
+    h = dough.minor / 2
+    ax.plot([dough.x - h * c, dough.x + h * c], [dough.y - h * s, dough.y + h * s], color='#8c6d3f',
+            linewidth=0.8, linestyle=':')
+
+
+def _figures(run: dict[str, Any], metrics: dict[str, Any], out: Path) -> list[Path]:
+    import matplotlib
+    matplotlib.use('Agg')
+    import matplotlib.pyplot as plt
+    from matplotlib.lines import Line2D
+    from matplotlib.patches import Patch
+
+    written = []
+    demos: list[Demonstration] = run['demos']
+    demo_colours = plt.get_cmap('tab10')(np.arange(len(demos)) % 10)
+
+    # Fig. 3: demonstrations and reproductions in the demonstrated situations.
+    fig, axes = plt.subplots(2, 2, figsize=(11, 10), sharex=True, sharey=True)
+    for ax, name in zip(axes.flat, MODELS):
+        for i, demo in enumerate(demos):
+            _draw_dough(ax, demo.dough, edgecolor=demo_colours[i], alpha=0.35)
+            ax.plot(demo.x[:, 0], demo.x[:, 1], color=demo_colours[i], linewidth=1.0, alpha=0.6)
+            ax.plot(*demo.x[0, :2], 'o', color=demo_colours[i], markersize=5)
+            paths = run['paths'][name].get('demo', [])
+            if paths:
+                ax.plot(paths[i][:, 0], paths[i][:, 1], color=demo_colours[i], linewidth=2.2, linestyle='--')
+        s = metrics['models'][name]['summary']['rmse']
+        ax.set_title(f'{name}  (RMSE {s["mean"]:.3f} m over all seeds)' if s['n'] else f'{name} (fit failed)')
+        ax.set_aspect('equal')
+        ax.grid(True, alpha=0.3)
+    for ax in axes[-1]:
+        ax.set_xlabel('x, robot frame [m]')
+    for ax in axes[:, 0]:
+        ax.set_ylabel('y, robot frame [m]')
+    handles = [Line2D([], [], color='k', linewidth=1.0, alpha=0.6, label='demonstration'),
+               Line2D([], [], color='k', linewidth=2.2, linestyle='--', label='reproduction (GMR mean)'),
+               Line2D([], [], color='k', marker='o', linestyle='', label='start of demonstration'),
+               Patch(facecolor='#ebc88c', edgecolor='#8c6d3f', alpha=0.5, label='dough (dotted: minor axis)')]
+    fig.legend(handles=handles, loc='lower center', ncol=4, frameon=False)
+    fig.suptitle(f'Fig. 3: demonstrations and reproductions in the demonstrated situations '
+                 f'(top view, seed {run["seed"]}; one colour per demonstration)')
+    fig.tight_layout(rect=(0, 0.04, 1, 0.97))
+    path = out / 'fig3_demos.png'
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    written.append(path)
+
+    # Fig. 4: reproductions in new situations.
+    cases = [('interpolation', 'interp', 0)] + [(f'extrapolation {i + 1}', 'extrap', i)
+                                                for i in range(min(3, len(run['extrap'])))]
+    cases = [c for c in cases if c[2] < len(run[c[1]])]
+    n_cols = 2 if len(cases) > 1 else 1
+    n_rows = int(np.ceil(len(cases) / n_cols))
+    fig, axes = plt.subplots(n_rows, n_cols, figsize=(6.2 * n_cols, 6.4 * n_rows), squeeze=False)
+    for ax in axes.flat[len(cases):]:
+        ax.set_visible(False)
+    axes = axes.flat
+    centres = np.array([[d.x, d.y] for d in run['doughs']])
+    for ax, (title, key, i) in zip(axes, cases):
+        dough = run[key][i]
+        _draw_dough(ax, dough)
+        ax.plot(centres[:, 0], centres[:, 1], '+', color='k', markersize=11, markeredgewidth=1.8)
+        nominal = dough_rolling_demo(dough, rng=np.random.default_rng(0), variability=0.0).x
+        ax.plot(nominal[:, 0], nominal[:, 1], color='0.4', linewidth=1.2, linestyle=':')
+        for name in MODELS:
+            paths = run['paths'][name].get(key, [])
+            if paths:
+                score = elongation_score(paths[i], dough)
+                ax.plot(paths[i][:, 0], paths[i][:, 1], color=_COLOURS[name], linewidth=1.8,
+                        label=f'{name}: {score:.2f} m')
+        ax.plot(*nominal[0, :2], 'o', color='0.4', markersize=5)
+        ax.set_title(f'{title}\n(dough yaw {np.degrees(dough.yaw):.0f} deg)')
+        ax.set_xlabel('x, robot frame [m]')
+        ax.set_aspect('equal', adjustable='datalim')
+        ax.grid(True, alpha=0.3)
+        ax.set_ylabel('y, robot frame [m]')
+        ax.legend(loc='best', fontsize=8, title='model: elongation score', title_fontsize=8, framealpha=0.85)
+    handles = [Line2D([], [], color='k', marker='+', linestyle='', markersize=10, label='training dough positions'),
+               Line2D([], [], color='0.4', linestyle=':', label='nominal motion for the new dough'),
+               Patch(facecolor='#ebc88c', edgecolor='#8c6d3f', alpha=0.5, label='new dough')]
+    fig.legend(handles=handles, loc='lower center', ncol=3, frameon=False)
+    fig.suptitle(f'Fig. 4: reproductions in new situations (top view, seed {run["seed"]}); '
+                 'extrapolation = dough beyond the demonstrated area, orientation never demonstrated')
+    fig.tight_layout(rect=(0, 0.04, 1, 0.96))
+    path = out / 'fig4_new_situations.png'
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    written.append(path)
+
+    # Fig. 5: the four metrics with error bars.
+    names = list(MODELS)
+    colours = [_COLOURS[n] for n in names]
+    x = np.arange(len(names))
+    fig, axes = plt.subplots(1, 4, figsize=(17, 5.2))
+    panels = [('rmse', 'RMSE in demonstrated situations\n', 'm', 'rmse'),
+              ('loglik_mean', 'log-likelihood after regression\n(paper: sums over its data, not shown)',
+               'nats per datapoint', None),
+              ('time_step_moving_ms', 'time per reproduction step\n(frames moving, this machine)', 'ms', None)]
+    for ax, (key, title, unit, pkey) in zip(axes, panels):
+        s = [metrics['models'][n]['summary'][key] for n in names]
+        ax.bar(x, [v['mean'] for v in s], yerr=[v['sd'] for v in s], color=colours, capsize=4, alpha=0.85)
+        if pkey:
+            ax.plot(x, [PAPER_FIG5[n][pkey] for n in names], 'D', color='k', label='paper (Fig. 5)')
+            ax.legend(loc='upper left', fontsize=8)
+        ax.set_title(title)
+        ax.set_ylabel(unit)
+    ax = axes[3]
+    w = 0.38
+    for off, key, hatch in ((-w / 2, 'elongation_interp', ''), (w / 2, 'elongation_extrap', '//')):
+        s = [metrics['models'][n]['summary'][key] for n in names]
+        ax.bar(x + off, [v['mean'] for v in s], w, yerr=[v['sd'] for v in s], color=colours, hatch=hatch,
+               edgecolor='k', linewidth=0.5, capsize=3, alpha=0.85)
+    ax.plot(x, [PAPER_FIG5[n]['elongation'] for n in names], 'D', color='k')
+    nom = metrics['nominal_motion_elongation']['extrap']['mean']
+    ax.axhline(nom, color='0.4', linestyle=':')
+    ax.axhline(0, color='k', linewidth=0.6)
+    ax.set_ylim(min(-0.06, ax.get_ylim()[0]), 0.55)
+    ax.set_title('elongation score in new situations\n')
+    ax.set_ylabel('m')
+    ax.legend(handles=[Patch(facecolor='white', edgecolor='k', label='interpolation'),
+                       Patch(facecolor='white', edgecolor='k', hatch='//', label='extrapolation'),
+                       Line2D([], [], marker='D', color='k', linestyle='', label='paper (new situations)'),
+                       Line2D([], [], color='0.4', linestyle=':', label='nominal motion')],
+              loc='upper right', fontsize=7, ncol=2)
+    for ax in axes:
+        ax.set_xticks(x)
+        ax.set_xticklabels([n.replace(' ', '\n', 1) for n in names], fontsize=8)
+        ax.grid(True, axis='y', alpha=0.3)
+    cfg = metrics['config']
+    fig.suptitle(f"Fig. 5: comparison on the dough-rolling task (K = {cfg['n_components']}, "
+                 f"M = {cfg['n_demonstrations']}, {len(cfg['seeds'])} seeds; bars: mean, error bars: sd)")
+    fig.tight_layout(rect=(0, 0, 1, 0.94))
+    path = out / 'fig5_metrics.png'
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    written.append(path)
+    return written
+
+
+def _paired(runs: list[dict[str, Any]], a: str, b: str, key: str) -> dict[str, float | int]:
+    """Paired differences ``a - b`` of a per-situation metric over the same situations."""
+    va = [v for r in runs for v in r['models'][a][key]]
+    vb = [v for r in runs for v in r['models'][b][key]]
+    if not va or len(va) != len(vb):
+        return {'mean': float('nan'), 'sd': float('nan'), 'n': 0, 'a_ge_b': 0}
+    d = np.asarray(va) - np.asarray(vb)
+    return {'mean': float(d.mean()), 'sd': float(d.std(ddof=1)) if d.size > 1 else 0.0, 'n': int(d.size),
+            'a_ge_b': int(np.sum(d >= 0))}
+
+
+def check_claims(metrics: dict[str, Any], runs: list[dict[str, Any]]) -> dict[str, Any]:
+    """The paper's ordering, measured: one entry per claim with the numbers and a verdict.
+
+    Verdicts: TP-GMM's extrapolation elongation "at least that of multi-streams" holds when
+    the mean paired difference over the same situations is >= 0; "clearly above GPR and
+    PGMM" when it exceeds both by more than 0.1 m; the time per step with moving frames is
+    "far below" multi-streams' when at least 3 times smaller.
+    """
+    s = {n: metrics['models'][n]['summary'] for n in MODELS}
+
+    def m(name: str, key: str) -> float:
+        return float(s[name][key]['mean'])
+
+    tp = m('TP-GMM', 'elongation_extrap')
+    pair = _paired(runs, 'TP-GMM', 'multi-streams GMR', 'elongation_extrap')
+    pair_roll = _paired(runs, 'TP-GMM', 'multi-streams GMR', 'elongation_extrap_rolling')
+    se = pair['sd'] / np.sqrt(pair['n']) if pair['n'] else float('nan')
+    others = {n: m(n, 'elongation_extrap') for n in ('GPR trajectory models', 'PGMM')}
+    t_tp, t_ms = m('TP-GMM', 'time_step_moving_ms'), m('multi-streams GMR', 'time_step_moving_ms')
+    ts_tp, ts_ms = m('TP-GMM', 'time_step_static_us'), m('multi-streams GMR', 'time_step_static_us')
+    claims = {
+        'extrapolation_tpgmm_ge_multistreams': {
+            'holds': bool(pair['mean'] >= 0),
+            'text': (f"extrapolation elongation, TP-GMM - multi-streams over the same {pair['n']} situations: "
+                     f"{pair['mean']:+.3f} m (sd {pair['sd']:.3f}, {abs(pair['mean']) / se:.1f} s.e.; TP-GMM >= in "
+                     f"{pair['a_ge_b']}/{pair['n']}); core of the rolling phase only: {pair_roll['mean']:+.3f} m "
+                     f"(sd {pair_roll['sd']:.3f})"),
+            'paired_difference': pair, 'paired_difference_rolling': pair_roll},
+        'extrapolation_tpgmm_above_gpr_and_pgmm': {
+            'holds': bool(all(tp > v + 0.1 for v in others.values())),
+            'text': f"extrapolation elongation: TP-GMM {tp:.3f} m, "
+                    + ', '.join(f'{n} {v:.3f} m' for n, v in others.items())},
+        'time_tpgmm_far_below_multistreams': {
+            'holds': bool(t_ms / t_tp >= 3.0),
+            'text': (f'time per step with moving frames: TP-GMM {t_tp:.3f} ms, multi-streams {t_ms:.3f} ms '
+                     f'(x{t_ms / t_tp:.1f}); constant frames: {ts_tp:.2f} us vs {ts_ms:.2f} us '
+                     f'(x{ts_ms / ts_tp:.1f})'),
+            'ratio_moving': t_ms / t_tp, 'ratio_constant_frames': ts_ms / ts_tp},
+    }
+    return claims
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Console entry point ``tp-gmm-bench-paper``."""
+    parser = argparse.ArgumentParser(prog='tp-gmm-bench-paper', description=__doc__.split('\n\n')[0])
+    parser.add_argument('--seeds', type=int, default=5, help='number of seeds (default 5)')
+    parser.add_argument('--first-seed', type=int, default=0, help='first seed (default 0)')
+    parser.add_argument('--n-new', type=int, default=5,
+                        help='interpolation and extrapolation situations per seed, each (default 5)')
+    parser.add_argument('--timing-steps', type=int, default=401,
+                        help='reproduction steps timed with moving frames per model and seed (default 401)')
+    parser.add_argument('--timing-repeats', type=int, default=3, help='passes over the timed steps (default 3)')
+    parser.add_argument('--out', type=Path, default=Path('results'), help='output folder (default results/)')
+    parser.add_argument('--no-figures', action='store_true', help='write metrics.json only')
+    args = parser.parse_args(argv)
+    for name in ('seeds', 'n_new', 'timing_steps', 'timing_repeats'):
+        if getattr(args, name) < 1:
+            parser.error(f'--{name.replace("_", "-")} must be >= 1')
+    if args.timing_steps > 401:
+        parser.error('--timing-steps must be <= 401 (the length of a demonstration)')
+    start = time.perf_counter()
+    seeds = list(range(args.first_seed, args.first_seed + args.seeds))
+    metrics, runs = run_benchmark(seeds=seeds, n_new=args.n_new, timing_steps=args.timing_steps,
+                                  timing_repeats=args.timing_repeats,
+                                  progress=lambda line: print(line, file=sys.stderr, flush=True))
+    print(format_table(metrics))
+    print()
+    print(format_extra_table(metrics))
+    print()
+    metrics['claims'] = check_claims(metrics, runs)
+    print("The paper's ordering, measured here:")
+    for claim in metrics['claims'].values():
+        print(f"  [{'holds' if claim['holds'] else 'DOES NOT HOLD'}] {claim['text']}")
+    args.out.mkdir(parents=True, exist_ok=True)
+    metrics['wall_time_s'] = time.perf_counter() - start
+    written = [] if args.no_figures else _figures(runs[0], metrics, args.out)
+    path = args.out / 'metrics.json'
+    tmp = path.with_suffix('.json.tmp')
+    tmp.write_text(json.dumps(metrics, indent=2, allow_nan=True) + '\n')
+    os.replace(tmp, path)
+    written.append(path)
+    print('\nwrote ' + ', '.join(str(p) for p in written) + f' in {time.perf_counter() - start:.1f} s')
+    return 0
+
+
+if __name__ == '__main__':  # pragma: no cover
+    sys.exit(main())
