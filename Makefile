@@ -40,6 +40,9 @@ demo: $(STAMP)
 bench-core: $(STAMP)
 	$(VENV)/bin/tp-gmm-bench-core
 
+bench-paper: $(STAMP)
+	$(VENV)/bin/tp-gmm-bench-paper
+
 build: $(STAMP)
 	cd ros_ws && source ../$(VENV)/bin/activate && colcon build
 
