@@ -133,3 +133,18 @@ def test_markers_and_path(rng):
     assert sorted([m.scale.x, m.scale.y, m.scale.z]) == pytest.approx([0.04, 0.4, 0.8])
     path = path_message(rng.standard_normal((10, 3)), [0, 0, 0, 1], frame_id='wam_base')
     assert len(path.poses) == 10 and path.header.frame_id == 'wam_base'
+
+
+def test_safe_attractor_limits_speed_and_keeps_the_pin_out_of_the_dough():
+    from tp_gmm_nodes.reproduction import safe_attractor
+    # Within the speed bound and above the floor: unchanged.
+    x, v, clamped = safe_attractor([0.5, 0, 0.1], [0.1, 0, 0], [0.499, 0, 0.1], dt=0.01, max_speed=0.5, z_floor=0.045)
+    np.testing.assert_allclose(x, [0.5, 0, 0.1]) and np.testing.assert_allclose(v, [0.1, 0, 0])
+    assert not clamped
+    # A 10 cm jump in one 10 ms tick is cut to 5 mm (0.5 m/s).
+    x, v, _ = safe_attractor([0.6, 0, 0.1], [0, 0, 0], [0.5, 0, 0.1], dt=0.01, max_speed=0.5, z_floor=0.045)
+    np.testing.assert_allclose(x, [0.505, 0, 0.1])
+    np.testing.assert_allclose(v, [0.5, 0, 0])
+    # Below the rolling height: held at the floor, no downward feed-forward.
+    x, v, clamped = safe_attractor([0.5, 0, 0.0], [0, 0, -0.2], None, dt=0.01, max_speed=0.5, z_floor=0.045)
+    assert clamped and x[2] == 0.045 and v[2] == 0.0

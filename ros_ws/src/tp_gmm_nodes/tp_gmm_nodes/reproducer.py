@@ -31,7 +31,8 @@ from tp_gmm_core import load_model
 from .messages import (encode_impedance, encode_products, mixture_markers, path_message,
                        pose_to_arrays, stamp_to_seconds)
 from .node_params import Param, declare_parameters, handle_help
-from .reproduction import ImpedancePolicy, Movement, TaskFrames, check_model, model_duration, tool_orientation
+from .reproduction import (ImpedancePolicy, Movement, TaskFrames, check_model, model_duration, safe_attractor,
+                           tool_orientation)
 
 __all__ = ['PARAMETERS', 'Reproducer', 'main']
 
@@ -50,6 +51,8 @@ PARAMETERS = [
     Param('stiffness_min', 100.0, 'lower bound of the stiffness eigenvalues (N/m)'),
     Param('stiffness_max', 2000.0, 'upper bound of the stiffness eigenvalues (N/m)'),
     Param('max_attractor_speed', 0.5, 'the commanded attractor moves at most this fast (m/s)'),
+    Param('pin_radius', 0.03, 'rolling-pin radius (m): the tool point rolls this high above the dough surface'),
+    Param('max_penetration', 0.005, 'the attractor never goes more than this (m) below the rolling height'),
     Param('driver_timeout', 0.3, 'no tool pose for this long (s): stop commanding, pause the movement'),
     Param('dough_timeout', 1.0, 'no dough pose for this long (s) while moving: warn, keep the last frames'),
     Param('position_threshold', 0.001, 'dough moves below this (m) keep the current products'),
@@ -83,6 +86,7 @@ class Reproducer(Node):
         self.last_dough_pose = -math.inf
         self.driver_silent = False
         self.dough_warned = False
+        self.clamp_warned = False
         self.status_text = ''
 
         self.pub_products = self.create_publisher(Float64MultiArray, '/tp_gmm/products', _LATCHED)
@@ -239,6 +243,7 @@ class Reproducer(Node):
         self.movement = Movement(self._duration())
         self.movement.advance(now, driver_alive=True)
         self.last_attractor = None
+        self.clamp_warned = False
         self.last_dough_pose = now
         self.pub_mode.publish(String(data='impedance'))
         p = self.frames.position
@@ -291,15 +296,14 @@ class Reproducer(Node):
         try:
             means, covs = self._retrieve(np.array([t, min(t + h, self.movement.duration + h)]))
             stiffness = self.policy.stiffness(covs[0])
-            target = means[0]
-            velocity = (means[1] - means[0]) / h
-            if self.last_attractor is not None:
-                step = target - self.last_attractor
-                limit = self.p['max_attractor_speed'] * h
-                norm = float(np.linalg.norm(step))
-                if norm > limit:
-                    target = self.last_attractor + step * (limit / norm)
-                    velocity = step * (self.p['max_attractor_speed'] / norm)
+            z_floor = self.frames.position[2] + self.p['pin_radius'] - self.p['max_penetration']
+            target, velocity, clamped = safe_attractor(
+                means[0], (means[1] - means[0]) / h, self.last_attractor, dt=h,
+                max_speed=self.p['max_attractor_speed'], z_floor=z_floor)
+            if clamped and not self.clamp_warned:
+                self.clamp_warned = True
+                self.get_logger().warning(f'retrieved path below the rolling height at t={t:.2f} s: attractor '
+                                          f'held at z >= {z_floor:.3f} m (pin_radius - max_penetration above the dough)')
             msg = encode_impedance(target, tool_orientation(self.frames.rotation), stiffness, velocity)
         except ValueError as exc:
             self.get_logger().error(f'no valid command at t={t:.3f} s ({exc}): robot told to hold')

@@ -27,6 +27,7 @@ __all__ = [
     'TaskFrames',
     'check_model',
     'model_duration',
+    'safe_attractor',
     'tool_orientation',
 ]
 
@@ -205,3 +206,37 @@ class Movement:
     @property
     def done(self) -> bool:
         return self.elapsed >= self.duration
+
+
+def safe_attractor(target: ArrayLike, velocity: ArrayLike, previous: ArrayLike | None, *,
+                   dt: float, max_speed: float, z_floor: float,
+                   ) -> tuple[NDArray[np.float64], NDArray[np.float64], bool]:
+    """Bound the commanded attractor: at most ``max_speed`` from the previous one, never below ``z_floor``.
+
+    The speed bound keeps a moved dough or a late start from yanking the robot; the floor
+    keeps the pin from being pulled into the dough or the worktop (GMR far outside the
+    demonstrations can dip below the rolling height).
+
+    Returns
+    -------
+    target : ndarray, shape (3,)
+    velocity : ndarray, shape (3,)
+        Feed-forward velocity, consistent with a speed-limited step.
+    clamped : bool
+        Whether the floor was applied.
+    """
+    x = np.asarray(target, dtype=np.float64).copy()
+    v = np.asarray(velocity, dtype=np.float64).copy()
+    if previous is not None:
+        prev = np.asarray(previous, dtype=np.float64)
+        step = x - prev
+        norm = float(np.linalg.norm(step))
+        limit = max_speed * dt
+        if norm > limit:
+            x = prev + step * (limit / norm)
+            v = step * (max_speed / norm)
+    clamped = bool(x[2] < z_floor)
+    if clamped:
+        x[2] = z_floor
+        v[2] = max(v[2], 0.0)
+    return x, v, clamped
