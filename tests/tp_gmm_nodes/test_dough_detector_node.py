@@ -13,6 +13,7 @@ import signal
 import subprocess
 import sys
 import time
+from pathlib import Path
 from typing import Callable
 
 import numpy as np
@@ -249,10 +250,23 @@ def test_node_survives_bad_camera_inputs_and_parameters(processes, driver, ros_c
     driver.spin_until(lambda: driver.statuses[-1] == 'tracking', 10, 'tracking after the bad inputs')
 
 
+CONFIG = Path(__file__).resolve().parents[2] / 'ros_ws' / 'src' / 'tp_gmm_nodes' / 'config' / 'dough_detector.yaml'
+
+
+def test_config_file_holds_every_parameter_with_its_default():
+    import yaml
+
+    from tp_gmm_nodes.dough_detector import PARAMETERS
+    values = yaml.safe_load(CONFIG.read_text())['dough_detector']['ros__parameters']
+    assert values == {p.name: p.default for p in PARAMETERS}
+
+
 @pytest.mark.ros
 @pytest.mark.parametrize('sig', [signal.SIGINT, signal.SIGTERM], ids=['SIGINT', 'SIGTERM'])
 def test_node_exits_cleanly_on_signals(processes, sig):
-    node = processes.start('dough_detector', node_command('tp_gmm_nodes.dough_detector'))
+    """Started with the config file (every parameter given, so their types must match)."""
+    cmd = node_command('tp_gmm_nodes.dough_detector') + ['--ros-args', '--params-file', str(CONFIG)]
+    node = processes.start('dough_detector', cmd)
     assert node.wait_for_output('waiting for /camera/image_raw', timeout=20), node.output()
     node.signal(sig)
     assert node.popen.wait(10) == 0, node.output()
