@@ -554,3 +554,11 @@ def test_tracker_reports_bad_images_without_raising():
     assert out.pose is None and out.status.startswith('lost: bad image') and '640x480' in out.detail
     out = tr.process(np.zeros((480, 640), np.uint8), STRAIGHT_DOWN, 0.1)
     assert out.pose is None and out.status == 'lost: bad image'
+
+
+def test_benchmark_runs_and_reports(capsys):
+    from tp_gmm_nodes.bench_detector import main
+    assert main(['--quick', '--no-pybullet', '--repeats', '1']) == 0
+    out = capsys.readouterr().out
+    assert 'p50' in out and 'p99' in out and 'position err' in out
+    assert 'synthetic, camera straight down    poses   36  rejected   0' in out
