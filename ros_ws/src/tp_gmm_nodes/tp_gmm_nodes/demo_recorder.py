@@ -162,12 +162,35 @@ class DemoRecorder(Node):
         assert self.recorder is not None
         self.recorder.on_message(topic, data, self.get_clock().now().nanoseconds)
 
+    def _drain(self) -> int:
+        """Take every message already queued on the subscriptions (before start and stop).
+
+        The executor takes one message per subscription per round, so when a service request
+        is served, messages received earlier may still be queued: on stop they belong in the
+        bag, on start they are from before the demonstration (dropped, latched ones cached).
+        Uses rclpy's take call, as its executor does.
+        """
+        taken = 0
+        for topic, sub in self._raw_subs.items():
+            for _ in range(100_000):
+                try:
+                    with sub.handle:
+                        item = sub.handle.take_message(sub.msg_type, sub.raw)
+                except Exception:  # noqa: BLE001 - destroyed handle at shutdown: nothing to take
+                    break
+                if item is None:
+                    break
+                self._on_raw(topic, item[0])
+                taken += 1
+        return taken
+
     # -------------------------------------------------------------- services
     def _on_start(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
         if self.recorder is None:
             response.success, response.message = False, str(self.config_error)
         else:
             self._discover()
+            self._drain()
             response.success, response.message = self.recorder.start(self.get_clock().now().nanoseconds)
         return self._report(response)
 
@@ -175,6 +198,7 @@ class DemoRecorder(Node):
         if self.recorder is None:
             response.success, response.message = False, str(self.config_error)
         else:
+            self._drain()
             response.success, response.message = self.recorder.stop()
         return self._report(response)
 
@@ -182,6 +206,8 @@ class DemoRecorder(Node):
         """Close the open bag (shutdown path)."""
         if self.recorder is None:
             return
+        if self.recorder.recording:
+            self._drain()
         msg = self.recorder.shutdown()
         if msg:
             print(f'[demo_recorder] shutdown: {msg}', file=sys.stderr, flush=True)
