@@ -11,8 +11,11 @@ As on the paper's robot, the arm is torque controlled:
   ``Lambda_v = (J_v M^-1 J_v^T)^-1`` (generalised eigenproblem ``K u = w Lambda_v u``).
 * ``T`` : orientation spring-damper keeping the pin horizontal (tool z down) with the
   commanded yaw, critically damped the same way with ``Lambda_w``.
-* ``N^T tau_0`` : joint-space damping and a weak pull to a rest posture, projected into the
-  null space of the 6-D task (dynamically consistent), which settles the redundant elbow.
+* ``N^T tau_0`` : joint-space damping and a weak pull to a rest posture,
+  ``tau_0 = M (k_n (q_rest - q) - d_n qd)``, projected into the null space of the 6-D task
+  (dynamically consistent), which settles the redundant elbow. The gains are accelerations
+  (scaled by the mass matrix ``M``), so the damping stays stable at the control rate even
+  for the tiny inertia of the wrist's self-motion near its singularity (``q6 = 0``).
 
 Torques are saturated to the motors' limits. Plain numpy over a :class:`~.scene.RobotState`;
 no simulator and no ROS needed.
@@ -95,9 +98,9 @@ class ControllerGains:
     damping_ratio : float
         Damping ratio of the translational and rotational spring-dampers.
     null_stiffness : float
-        Pull of the null-space posture term towards ``rest_posture`` (N m/rad).
+        Pull of the null-space posture term towards ``rest_posture`` (1/s^2, scaled by ``M``).
     null_damping : float
-        Joint-space damping in the null space (N m s/rad).
+        Joint-space damping in the null space (1/s, scaled by ``M``).
     rest_posture : array_like, shape (7,)
         Posture the redundancy is drawn to (rad).
     effort_limits : array_like, shape (7,)
@@ -109,8 +112,8 @@ class ControllerGains:
 
     orientation_stiffness: float = 40.0
     damping_ratio: float = 1.0
-    null_stiffness: float = 3.0
-    null_damping: float = 1.0
+    null_stiffness: float = 10.0
+    null_damping: float = 6.0
     rest_posture: tuple[float, ...] = tuple(HOME_JOINTS.tolist())
     effort_limits: tuple[float, ...] = tuple(EFFORT_LIMITS.tolist())
     max_force: float = 100.0
@@ -179,6 +182,6 @@ class ImpedanceController:
         L6 = np.linalg.inv(J @ Minv @ J.T + 1e-6 * np.eye(6))
         Jbar = Minv @ J.T @ L6
         N_T = np.eye(N_JOINTS) - J.T @ Jbar.T
-        tau_0 = g.null_stiffness * (self._rest - state.q) - g.null_damping * state.qd
+        tau_0 = state.mass_matrix @ (g.null_stiffness * (self._rest - state.q) - g.null_damping * state.qd)
         tau = state.bias + tau_task + N_T @ tau_0
         return np.clip(tau, -self._limits, self._limits)
