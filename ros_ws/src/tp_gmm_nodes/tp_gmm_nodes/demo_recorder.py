@@ -1,7 +1,8 @@
 """demo_recorder: records one rosbag2 bag (mcap) per demonstration, started and stopped by services.
 
 Services (std_srvs/Trigger): ``~/start`` opens a new bag ``<bag_dir>/<prefix>_YYYYmmdd_HHMMSS_NNN``,
-``~/stop`` closes it and answers with the message count and rate of every topic.
+``~/stop`` takes every message already received, closes the bag and answers with the message
+count and rate of every topic.
 Subscribes (raw CDR, no deserialization) to every topic of ``topics`` once a publisher
 appears, with the publishers' reliability and durability and a deep history (``qos_depth``)
 so no message is lost at 500 Hz. SIGINT and SIGTERM close the open bag properly; after a
