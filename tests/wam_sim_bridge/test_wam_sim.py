@@ -288,7 +288,8 @@ def test_teach_service_records_a_rolling_motion(processes, client):
     on = dough.contains_xy(pos) & (np.abs(pos[:, 2] - (dough.thickness + PIN_RADIUS)) < 0.01)
     local = dough.to_local(pos[on])
     print(f'recorded {len(pos)} poses, {on.mean():.0%} rolling on the dough, stroke '
-          f'{np.ptp(local[:, 0]) * 1e3:.0f} mm along the minor axis, {np.ptp(local[:, 1]) * 1e3:.0f} mm along the major')
+          f'{np.ptp(local[:, 0]) * 1e3:.0f} mm along the minor axis, '
+          f'{np.ptp(local[:, 1]) * 1e3:.0f} mm along the major')
     assert on.mean() > 0.3
     assert np.ptp(local[:, 0]) > 0.6 * dough.minor
     assert np.ptp(local[:, 1]) < 0.04

@@ -1,0 +1,34 @@
+"""wam_sim_bridge: a PyBullet Barrett WAM behind the ROS 2 interface of a real driver.
+
+The node (``python -m wam_sim_bridge.wam_sim``) is thin; the logic lives in plain modules
+usable without ROS: :mod:`.wam_model` (kinematics/inertias, URDF), :mod:`.kinematics`,
+:mod:`.controller`, :mod:`.command` (the 19-value impedance command), :mod:`.scene`
+(PyBullet world, camera model), :mod:`.teacher`, :mod:`.sim` (the driver core) and
+:mod:`.bench_sim`. Importing this package does not import PyBullet or rclpy.
+"""
+from __future__ import annotations
+
+__version__ = '0.1.0'
+
+from .command import (IMPEDANCE_LABEL, IMPEDANCE_SIZE, CommandError, CommandLimits, ImpedanceCommand,
+                      pack_impedance_command, parse_impedance_command)
+from .kinematics import forward_kinematics, pin_down_rotation
+from .scene import CameraModel
+from .wam_model import HOME_JOINTS, JOINT_NAMES, ToolGeometry
+
+__all__ = [
+    'HOME_JOINTS',
+    'IMPEDANCE_LABEL',
+    'IMPEDANCE_SIZE',
+    'JOINT_NAMES',
+    'CameraModel',
+    'CommandError',
+    'CommandLimits',
+    'ImpedanceCommand',
+    'ToolGeometry',
+    '__version__',
+    'forward_kinematics',
+    'pack_impedance_command',
+    'parse_impedance_command',
+    'pin_down_rotation',
+]

@@ -53,8 +53,10 @@ QOS_CLOCK = QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT, dura
 
 # name: (default, description); order = declaration order.
 PARAMETERS: dict[str, tuple[Any, str]] = {
-    'control_rate': (500.0, 'Torque control and joint-state publishing rate (Hz); also the physics step. Start-up only.'),
-    'real_time': (True, 'Pace the simulation to the wall clock; false runs as fast as possible (use /clock). Start-up only.'),
+    'control_rate': (500.0, 'Torque control and joint-state publishing rate (Hz); also the physics step. '
+                            'Start-up only.'),
+    'real_time': (True, 'Pace the simulation to the wall clock; false runs as fast as possible (use /clock). '
+                        'Start-up only.'),
     'gui': (False, 'Open the PyBullet GUI (needs a display) instead of headless DIRECT. Start-up only.'),
     'publish_clock': (True, 'Publish /clock (simulated time) every control step, for use_sim_time.'),
     'frame_id': ('wam_base', 'Frame of the robot base: tool, camera and dough poses are expressed in it.'),
@@ -76,15 +78,20 @@ PARAMETERS: dict[str, tuple[Any, str]] = {
     'dough_color': ([235, 200, 140], 'Dough colour, RGB 0-255. Start-up only.'),
     'pin_radius': (0.03, 'Rolling pin radius (m); the tool point rolls this high above the dough. Start-up only.'),
     'pin_length': (0.30, 'Rolling pin body length (m). Start-up only.'),
-    'home_joints': (HOME_JOINTS.tolist(), 'Home configuration wam_j1..wam_j7 (rad), used at start and by /wam_sim/reset.'),
+    'home_joints': (HOME_JOINTS.tolist(), 'Home configuration wam_j1..wam_j7 (rad), used at start and by '
+                                          '/wam_sim/reset; also the null-space rest posture.'),
     'initial_mode': ('hold', 'Mode at start-up: hold, impedance or teach.'),
-    'command_timeout': (0.2, 'In impedance mode, hold the current position when no valid command arrived for this long (s, simulated time).'),
-    'hold_stiffness': (600.0, 'Isotropic stiffness of hold mode and of holding after a timeout or rejected command (N/m).'),
+    'command_timeout': (0.2, 'In impedance mode, hold the current position when no valid command arrived for '
+                             'this long (s, simulated time).'),
+    'hold_stiffness': (600.0, 'Isotropic stiffness of hold mode and of holding after a timeout or a rejected '
+                              'command (N/m).'),
     'orientation_stiffness': (40.0, 'Stiffness keeping the pin horizontal at the commanded yaw (N m/rad).'),
     'damping_ratio': (1.0, 'Damping ratio of the Cartesian spring-dampers (1 = critical on each principal axis).'),
-    'null_stiffness': (10.0, 'Null-space pull towards home_joints, as an acceleration gain scaled by the mass matrix (1/s^2).'),
+    'null_stiffness': (10.0, 'Null-space pull towards home_joints, an acceleration gain scaled by the mass '
+                             'matrix (1/s^2).'),
     'null_damping': (6.0, 'Null-space joint damping for the redundancy, scaled by the mass matrix (1/s).'),
-    'max_force': (100.0, 'Saturation of the spring force K (x* - x) of a far attractor (N); damping is added unsaturated.'),
+    'max_force': (100.0, 'Saturation of the spring force K (x* - x) of a far attractor (N); the damping is '
+                         'added unsaturated.'),
     'stiffness_min': (10.0, 'Eigenvalues of a commanded K below this are raised to it (N/m).'),
     'stiffness_max': (2000.0, 'Eigenvalues of a commanded K above this are clipped to it (N/m).'),
     'stiffness_reject': (1.0e5, 'A commanded K with an eigenvalue above this is rejected (N/m).'),
@@ -186,11 +193,13 @@ class WamSimNode(Node):
         self._publish_camera_pose()
         self._thread = threading.Thread(target=self._run, name='wam_sim_loop', daemon=True)
         self._thread.start()
+        cam_text = f'{camera.width}x{camera.height} at {config.camera_rate:g} Hz' if self.camera_enabled else 'off'
+        dough = self.sim.dough
         self.get_logger().info(
             f'wam_sim ready: {config.control_rate:g} Hz torque control, '
             f'{"real time" if self.real_time else "as fast as possible"}, '
-            f'camera {"%dx%d at %g Hz" % (camera.width, camera.height, config.camera_rate) if self.camera_enabled else "off"}, '
-            f'mode {self.sim.mode.value}, dough at ({self.sim.dough.x:.3f}, {self.sim.dough.y:.3f}) yaw {self.sim.dough.yaw:.3f}')
+            f'camera {cam_text}, mode {self.sim.mode.value}, '
+            f'dough at ({dough.x:.3f}, {dough.y:.3f}) yaw {dough.yaw:.3f}')
 
     # --- helpers -------------------------------------------------------------------------
     @staticmethod
