@@ -80,6 +80,11 @@ def test_time_source_and_dough_frame_modes(tmp_path, demos):
     assert np.all(np.diff(rec.frame_index) >= 0)
     with pytest.raises(ValueError, match='dough_frame'):
         DemoOptions(dough_frame='median')
+    # A detector stamping with another clock (wall time vs sim time): refused, bag times suggested.
+    skewed = write_demo_bag(tmp_path / 'skew', demo, dough_stamp_offset=-1.6e9)
+    with pytest.raises(BagError, match=r'header times of /dough/pose and /wam/tool_pose are 1.6e\+09 s apart.*time_source:=bag'):
+        load_demonstration(skewed)
+    assert load_demonstration(skewed, DemoOptions(time_source='bag')).n > 0
     assert normalize_pose_type('geometry_msgs/PoseStamped') == 'geometry_msgs/msg/PoseStamped'
     with pytest.raises(ValueError, match='not supported'):
         normalize_pose_type('nav_msgs/msg/Odometry')

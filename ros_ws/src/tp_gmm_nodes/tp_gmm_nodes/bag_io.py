@@ -814,8 +814,7 @@ def _scan_mcap(path: Path, topics: set[str] | None, keep: bool) -> _McapScan:
     try:
         f = open(path, 'rb')
     except OSError as exc:
-        raise BagError(path.parent if path.parent.name == path.stem else path,
-                       f'cannot open {path.name} ({exc.strerror})') from None
+        raise BagError(path, f'cannot open {path.name} ({exc.strerror})') from None
     with f:
         size = os.fstat(f.fileno()).st_size
         if f.read(8) != _MCAP_MAGIC:

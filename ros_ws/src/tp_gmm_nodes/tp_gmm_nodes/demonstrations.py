@@ -25,8 +25,9 @@ A bag is **rejected** with a reason (:class:`~tp_gmm_nodes.bag_io.BagError`, mes
 ``'<bag>: <reason>'``) when: it is unreadable or damaged, interrupted (unless
 ``use_incomplete_bags``), being recorded, lacks one of the two topics or has no messages on
 it, has a topic of another type than ``pose_type``, has a NaN/inf tool position, a NaN/inf
-or non-unit dough pose ("frames with NaN"), has a non-positive duration, or too few
-datapoints (``min_demo_datapoints``). Across bags, a demonstration whose duration differs
+or non-unit dough pose ("frames with NaN"), has a non-positive duration, too few
+datapoints (``min_demo_datapoints``), or times of the two topics from different clocks (their
+medians more than an hour apart). Across bags, a demonstration whose duration differs
 from the median duration by more than ``max_duration_ratio`` (either way) is rejected.
 """
 from __future__ import annotations
@@ -63,6 +64,8 @@ POSE_TYPES = ('geometry_msgs/msg/PoseStamped', 'geometry_msgs/msg/PoseWithCovari
 TIME_SOURCES = ('header', 'bag')
 DOUGH_FRAME_MODES = ('start', 'latest')
 DIM_NAMES = ['t', 'x', 'y', 'z']
+MAX_CLOCK_GAP = 3600.0
+"""Seconds between the median times of the two topics beyond which their clocks differ."""
 
 
 def normalize_pose_type(name: str) -> str:
@@ -285,6 +288,11 @@ def load_demonstration(bag: str | os.PathLike[str], options: DemoOptions | None 
         notes.append('zero header stamps: bag receive times used for both topics')
     tool_t = tool.stamp_ns if time_source == 'header' else tool.bag_ns
     dough_t = dough.stamp_ns if time_source == 'header' else dough.bag_ns
+    gap = abs(float(np.median(dough_t)) - float(np.median(tool_t))) * 1e-9
+    if gap > MAX_CLOCK_GAP:
+        raise BagError(label, f'{time_source} times of {opts.dough_pose_topic} and {opts.tool_pose_topic} are '
+                              f'{gap:.3g} s apart (two different clocks, e.g. sim time and wall time?); '
+                              + ("set time_source:=bag" if time_source == 'header' else 'check the recording'))
 
     # Tool poses: time order, repeated times dropped.
     order = np.argsort(tool_t, kind='stable')

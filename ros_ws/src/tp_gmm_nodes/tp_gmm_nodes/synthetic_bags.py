@@ -65,7 +65,8 @@ def write_demo_bag(path: str | os.PathLike[str], demo: Demonstration, *, storage
                    pose_type: str = 'geometry_msgs/msg/PoseStamped', dough_rate: float = 15.0,
                    start_ns: int = DEFAULT_START_NS, joint_states: bool = False,
                    header_stamps: bool = True, nan_tool_indices: Sequence[int] = (),
-                   nan_dough: bool = False, dough_delay: float = 0.0) -> Path:
+                   nan_dough: bool = False, dough_delay: float = 0.0,
+                   dough_stamp_offset: float = 0.0) -> Path:
     """Write ``demo`` as a bag at ``path`` (must not exist); returns the path.
 
     Parameters
@@ -89,6 +90,8 @@ def write_demo_bag(path: str | os.PathLike[str], demo: Demonstration, *, storage
         Make the second dough pose NaN.
     dough_delay : float
         Seconds after the start before the first dough pose.
+    dough_stamp_offset : float
+        Seconds added to the dough poses' header stamps only (a detector on another clock).
     """
     from rosbags.rosbag2 import StoragePlugin, Writer
     ts = default_typestore()
@@ -111,7 +114,8 @@ def write_demo_bag(path: str | os.PathLike[str], demo: Demonstration, *, storage
             p = demo.dough.position.copy()
             if nan_dough and j == min(1, n_dough - 1):
                 p[:] = np.nan
-            msg = _pose_msg(ts, pose_type, tn if header_stamps else 0, 'wam_base', p, q_dough)
+            stamp = tn + int(round(dough_stamp_offset * 1e9))
+            msg = _pose_msg(ts, pose_type, stamp if header_stamps else 0, 'wam_base', p, q_dough)
             events.append((tn, dough_pose_topic, ts.serialize_cdr(msg, pose_type)))
     if joint_states:
         JS = ts.types['sensor_msgs/msg/JointState']
