@@ -90,6 +90,18 @@ def _call(client, name):
     return client.call(Trigger, name, timeout=30.0)
 
 
+def _start_retrying(client, attempts=6):
+    """``start`` until answered; a late-processed earlier request shows as 'already recording'."""
+    for _ in range(attempts):
+        try:
+            res = client.call(Trigger, '/demo_recorder/start', timeout=5.0)
+        except TimeoutError:
+            continue
+        assert res.success or res.message.startswith('already recording'), res.message
+        return re.search(r'recording (bags/\S+?):? ', res.message + ' ').group(1).rstrip(';')
+    raise TimeoutError('/demo_recorder/start never answered')
+
+
 def _tool_x(bag):
     return np.array([m.msg.pose.position.x for m in read_bag(bag, ['/wam/tool_pose']).topic('/wam/tool_pose')])
 
@@ -176,9 +188,11 @@ def test_recorder_bags_hold_every_message_and_survive_sigterm_and_sigkill(proces
         # ---- 4. restart: the interrupted bag is reported and kept, the next bag gets a new name.
         proc = _start_recorder(processes, tmp_path, name='demo_recorder_3')
         assert proc.wait_for_output(f'bags/{third.name}: recording interrupted', 30), proc.output()
-        res = _call(client, '/demo_recorder/start')
-        assert res.success, res.message
-        fourth = tmp_path / re.search(r'recording (bags/\S+):', res.message).group(1)
+        # The killed recorder's services stay in discovery until its lease expires (~20 s), so a
+        # request may reach only the dead server: wait for the new one, and retry if unanswered.
+        wait_for(lambda: client.node.count_services('/demo_recorder/start') >= 2
+                 and client.node.count_services('/demo_recorder/stop') >= 2, 10)
+        fourth = tmp_path / _start_retrying(client)
         assert fourth.name.endswith('_004')
         res = _call(client, '/demo_recorder/stop')
         assert res.success, res.message
