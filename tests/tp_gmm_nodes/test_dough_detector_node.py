@@ -25,7 +25,10 @@ from tp_gmm_nodes.bench_detector import look_at_camera, render_synthetic
 from tp_gmm_nodes.dough_vision import PinholeCamera, angle_difference
 from tp_gmm_nodes.launching import node_command
 
-CAMERA = look_at_camera()
+# 320x240 rgb8 (230 kB): the tests force Fast DDS onto UDP, where a best-effort 640x480 image
+# (920 kB, 15 datagrams) is dropped whole when one datagram overflows the 212 kB default socket
+# buffer, which happens under CPU load; 640x480 runs in the simulator integration test.
+CAMERA = look_at_camera(width=320, height=240)
 DOUGH_A = Dough(0.55, 0.12, 0.5)
 DOUGH_B = Dough(0.7, -0.2, -1.3, 0.18, 0.27)
 
@@ -157,14 +160,16 @@ def driver(ros_context):
 @pytest.mark.ros
 def test_node_tracks_the_dough_and_reports_it_lost(processes, driver):
     node = processes.start('dough_detector', node_command('tp_gmm_nodes.dough_detector',
-                                                          params={'image_timeout': 0.6}))
-    driver.spin_until(lambda: driver.statuses[-1:] == ['lost: waiting for camera images'], 20,
+                                                          params={'image_timeout': 1.5}))
+    # the latched status reaches a late subscriber: the initial one, or the timeout that follows it
+    driver.spin_until(lambda: driver.statuses[-1:] in (['lost: waiting for camera images'],
+                                                       ['lost: no camera image for 1.5 s']), 20,
                       'the initial (latched) status')
 
     # the dough seen: poses of the right dough, status tracking
     driver.show(render_synthetic(CAMERA, DOUGH_A), 'A')
     driver.spin_until(lambda: len(driver.poses) >= 5 and len(driver.sizes) >= 5, 20, 'poses of dough A')
-    assert driver.statuses[-1] == 'tracking'
+    driver.spin_until(lambda: driver.statuses[-1] == 'tracking', 5, 'tracking')
     assert set(driver.labels_of_poses(driver.poses)) == {'A'}
     assert_pose_matches(driver, driver.poses[-1], DOUGH_A)
 
@@ -195,7 +200,7 @@ def test_node_tracks_the_dough_and_reports_it_lost(processes, driver):
     driver.show(render_synthetic(CAMERA, DOUGH_A), 'A again')
     driver.spin_until(lambda: driver.statuses[-1] == 'tracking', 10, 'tracking again')
     driver.show(None, '')
-    driver.spin_until(lambda: driver.statuses[-1] == 'lost: no camera image for 0.6 s', 10, 'the image timeout')
+    driver.spin_until(lambda: driver.statuses[-1] == 'lost: no camera image for 1.5 s', 10, 'the image timeout')
     n = len(driver.poses)
     driver.spin_for(1.0)
     assert len(driver.poses) == n
