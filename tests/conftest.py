@@ -1,9 +1,7 @@
 """Shared fixtures: isolated ROS 2 domains, node processes, seeded generators."""
 from __future__ import annotations
 
-import fcntl
 import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -16,31 +14,12 @@ os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
 os.environ.setdefault('FASTDDS_BUILTIN_TRANSPORTS', 'UDPv4')
 os.environ.setdefault('AMENT_PREFIX_PATH', str(REPO_ROOT / '.venv'))
 
-_LOCK_DIR = Path(tempfile.gettempdir()) / 'tp_gmm_ros_domains'
-
-
-def _acquire_domain() -> tuple[int, object]:
-    """A ROS_DOMAIN_ID no other test on this machine holds (a file lock per id).
-
-    Parallel pytest runs (several developers, CI) never share a domain, so their nodes
-    cannot cross-talk.
-    """
-    _LOCK_DIR.mkdir(exist_ok=True)
-    for domain in range(1, 101):
-        handle = open(_LOCK_DIR / f'{domain}.lock', 'w')
-        try:
-            fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except OSError:
-            handle.close()
-            continue
-        return domain, handle
-    raise RuntimeError('no free ROS_DOMAIN_ID between 1 and 100')
-
 
 @pytest.fixture
 def ros_domain():
     """A free ``ROS_DOMAIN_ID``, held for the test's duration."""
-    domain, handle = _acquire_domain()
+    from tp_gmm_nodes.launching import acquire_domain
+    domain, handle = acquire_domain()
     try:
         yield domain
     finally:

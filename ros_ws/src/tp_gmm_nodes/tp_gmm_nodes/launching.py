@@ -10,8 +10,10 @@ SIGKILL, so bags and model files are closed on the normal path.
 """
 from __future__ import annotations
 
+import fcntl
 import os
 import signal
+import tempfile
 import subprocess
 import sys
 import time
@@ -19,7 +21,27 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Mapping, Sequence
 
-__all__ = ['NodeProcess', 'ProcessGroup', 'node_command', 'ros_environment']
+__all__ = ['NodeProcess', 'ProcessGroup', 'acquire_domain', 'node_command', 'ros_environment']
+
+
+def acquire_domain(first: int = 1, last: int = 100) -> tuple[int, object]:
+    """A ``ROS_DOMAIN_ID`` no other user of this function on this machine holds.
+
+    Returns the id and a handle holding a file lock on it; the id is free again when the
+    handle is closed (or the process ends). Parallel test runs and demos never share a
+    domain, so their nodes cannot cross-talk.
+    """
+    lock_dir = Path(tempfile.gettempdir()) / 'tp_gmm_ros_domains'
+    lock_dir.mkdir(exist_ok=True)
+    for domain in range(first, last + 1):
+        handle = open(lock_dir / f'{domain}.lock', 'w')
+        try:
+            fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            handle.close()
+            continue
+        return domain, handle
+    raise RuntimeError(f'no free ROS_DOMAIN_ID between {first} and {last}')
 
 
 def ros_environment(domain_id: int, log_dir: str | os.PathLike[str] | None = None,
