@@ -98,3 +98,9 @@ def test_wam_model_cli_prints_and_writes(tmp_path, capsys):
     assert capsys.readouterr().out == wm.wam_urdf()
     wm.main(['--write', str(tmp_path / 'a.urdf')])
     assert (tmp_path / 'a.urdf').read_text() == wm.wam_urdf()
+
+
+def test_package_files_are_found_in_the_source_tree():
+    assert wm.package_file('config/wam_sim.yaml').name == 'wam_sim.yaml'
+    assert wm.package_file(f'urdf/{wm.STATIC_URDF_NAME}') == wm.urdf_path()
+    assert wm.package_file('config/no_such_file.yaml') is None

@@ -48,6 +48,7 @@ __all__ = [
     'SHOULDER_HEIGHT',
     'STATIC_URDF_NAME',
     'ToolGeometry',
+    'package_file',
     'urdf_path',
     'wam_urdf',
     'write_urdf',
@@ -302,6 +303,16 @@ def _package_dirs() -> list[Path]:
     return dirs
 
 
+def package_file(relative: str) -> Path | None:
+    """A data file of the package (e.g. ``'config/wam_sim.yaml'``) in the source tree or in
+    ``share/wam_sim_bridge``; None if it is in neither."""
+    for d in _package_dirs():
+        cand = d / relative
+        if cand.is_file():
+            return cand
+    return None
+
+
 def urdf_path(tool: ToolGeometry | None = None) -> Path:
     """Path of a URDF for ``tool``: the static file for the default tool, else a generated one.
 
@@ -311,10 +322,9 @@ def urdf_path(tool: ToolGeometry | None = None) -> Path:
     """
     tool = ToolGeometry() if tool is None else tool
     if tool == ToolGeometry():
-        for d in _package_dirs():
-            cand = d / 'urdf' / STATIC_URDF_NAME
-            if cand.is_file():
-                return cand
+        static = package_file(f'urdf/{STATIC_URDF_NAME}')
+        if static is not None:
+            return static
     folder = Path(tempfile.gettempdir()) / f'wam_sim_bridge_{os.getuid() if hasattr(os, "getuid") else 0}'
     return write_urdf(folder / f'wam7_pin_{abs(hash(tool)):x}.urdf', tool)
 

@@ -10,6 +10,7 @@ modes, dough poses and service requests. Topics, QoS and layouts follow
 """
 from __future__ import annotations
 
+import os
 import threading
 import time
 from typing import Any
@@ -36,9 +37,9 @@ from .kinematics import quaternion_to_matrix, tool_yaw
 from .scene import DOUGH_COLOR, CameraModel
 from .sim import Mode, SimConfig, StepResult, WamSimulation
 from .teacher import TeacherGains
-from .wam_model import HOME_JOINTS, JOINT_NAMES, ToolGeometry
+from .wam_model import HOME_JOINTS, JOINT_NAMES, ToolGeometry, package_file
 
-__all__ = ['WamSimNode', 'main']
+__all__ = ['PARAMETERS', 'WamSimNode', 'main', 'use_large_data_profile']
 
 QOS_STATE = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE,
                        history=HistoryPolicy.KEEP_LAST)
@@ -315,7 +316,7 @@ class WamSimNode(Node):
         img.encoding = 'rgb8'
         img.is_bigendian = 0
         img.step = rgb.shape[1] * 3
-        img.data = rgb.tobytes()
+        img.data = rgb.tobytes()  # bytes: ~2 ms to publish (a numpy array is converted element-wise, ~60 ms)
         self.pub_image.publish(img)
         self._info.header.stamp = stamp
         self.pub_info.publish(self._info)
@@ -423,9 +424,36 @@ class WamSimNode(Node):
         self.sim.close()
 
 
+FASTDDS_PROFILE = 'config/fastdds_wam_sim.xml'
+
+
+def use_large_data_profile(environ: dict[str, str] | None = None) -> str | None:
+    """Point Fast DDS at the package's profile (8 MiB shared-memory segment) for this process.
+
+    Only when the RMW is Fast DDS and no profile file is set already (``FASTRTPS_DEFAULT_PROFILES_FILE``
+    or ``FASTDDS_DEFAULT_PROFILES_FILE``), and not if ``WAM_SIM_FASTDDS_PROFILE=0``. Must run
+    before ``rclpy.init``. Returns the profile path it set, or None.
+    """
+    env = os.environ if environ is None else environ
+    if env.get('WAM_SIM_FASTDDS_PROFILE', '1') == '0':
+        return None
+    if env.get('RMW_IMPLEMENTATION', 'rmw_fastrtps_cpp') not in ('rmw_fastrtps_cpp', 'rmw_fastrtps_dynamic_cpp'):
+        return None
+    if env.get('FASTRTPS_DEFAULT_PROFILES_FILE') or env.get('FASTDDS_DEFAULT_PROFILES_FILE'):
+        return None
+    path = package_file(FASTDDS_PROFILE)
+    if path is None:
+        return None
+    env['FASTRTPS_DEFAULT_PROFILES_FILE'] = str(path)
+    return str(path)
+
+
 def main(args: list[str] | None = None) -> None:
     """Entry point (console script ``wam_sim``)."""
+    profile = use_large_data_profile()  # full-rate 640x480 images with Fast DDS (see the README)
     rclpy.init(args=args)  # installs SIGINT and SIGTERM handlers: both end spin() cleanly
+    if profile:
+        rclpy.logging.get_logger('wam_sim').info(f'Fast DDS profile: {profile}')
     node: WamSimNode | None = None
     executor: MultiThreadedExecutor | None = None
     try:
