@@ -13,6 +13,7 @@ from __future__ import annotations
 import os
 import threading
 import time
+import traceback
 from typing import Any
 
 import numpy as np
@@ -189,6 +190,7 @@ class WamSimNode(Node):
         self._last_clip = -np.inf
         self._dough_dirty = True
         self._running = True
+        self.failed = False
         self.stats = {'steps': 0, 'frames': 0, 'overruns': 0, 'frame_ms': 0.0}
         self._prepare_messages()
         self._publish_camera_pose()
@@ -266,8 +268,11 @@ class WamSimNode(Node):
                         wall0, k0 = time.monotonic(), self.sim.steps
         except Exception as exc:  # noqa: BLE001 - report, never die silently
             if self._running and rclpy.ok(context=self.context):
-                self.get_logger().error(f'simulation loop stopped: {type(exc).__name__}: {exc}')
-                raise
+                self.get_logger().error(f'simulation loop stopped: {type(exc).__name__}: {exc}\n'
+                                        f'{traceback.format_exc()}')
+                self.failed = True
+                self._running = False  # ends waiting service calls
+                rclpy.try_shutdown(context=self.context)  # ends spin(): the process exits with code 1
 
     def _publish_step(self, res: StepResult) -> None:
         stamp = _stamp(self.epoch + res.time)
@@ -477,6 +482,8 @@ def main(args: list[str] | None = None) -> None:
                 executor.shutdown(timeout_sec=1.0)
             node.destroy_node()
         rclpy.try_shutdown()
+    if node is not None and node.failed:
+        raise SystemExit(1)
 
 
 if __name__ == '__main__':
