@@ -101,7 +101,7 @@ def test_products_commands_driver_loss_and_bad_frames(processes, ros_context, mo
         for c in cmds:
             assert np.all(np.isfinite(c.position)) and np.all(np.isfinite(c.stiffness))
             eig = np.linalg.eigvalsh(c.stiffness)
-            assert eig.min() >= 100 - 1e-6 and eig.max() <= 2000 + 1e-6
+            assert eig.min() >= 300 - 1e-6 and eig.max() <= 2000 + 1e-6
 
         # The driver goes silent: commands stop, the movement pauses, and resumes afterwards.
         driver.alive = False

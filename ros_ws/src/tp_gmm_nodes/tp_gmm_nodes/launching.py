@@ -66,6 +66,17 @@ def ros_environment(domain_id: int, log_dir: str | os.PathLike[str] | None = Non
     return env
 
 
+def _yaml_value(value: object) -> str:
+    """A parameter value as rcl parses it (YAML): strings quoted, so '' and '1.0' stay strings."""
+    if isinstance(value, bool):
+        return 'true' if value else 'false'
+    if isinstance(value, str):
+        return "'" + value.replace("'", "''") + "'"
+    if isinstance(value, (list, tuple)):
+        return '[' + ','.join(_yaml_value(v) for v in value) + ']'
+    return str(value)
+
+
 def node_command(module: str, *, params: Mapping[str, object] | None = None,
                  node_name: str | None = None,
                  remaps: Mapping[str, str] | None = None,
@@ -78,12 +89,7 @@ def node_command(module: str, *, params: Mapping[str, object] | None = None,
     cmd = [sys.executable, '-m', module, *extra_args]
     ros_args: list[str] = []
     for name, value in (params or {}).items():
-        if isinstance(value, bool):
-            text = 'true' if value else 'false'
-        elif isinstance(value, (list, tuple)):
-            text = '[' + ','.join(repr(v) if isinstance(v, str) else str(v) for v in value) + ']'
-        else:
-            text = str(value)
+        text = _yaml_value(value)
         ros_args += ['-p', f'{name}:={text}']
     if node_name:
         ros_args += ['-r', f'__node:={node_name}']

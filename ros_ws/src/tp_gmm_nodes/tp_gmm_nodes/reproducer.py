@@ -48,7 +48,8 @@ PARAMETERS = [
     Param('control_rate', 200.0, 'rate of GMR steps and impedance commands while moving (Hz)'),
     Param('duration', 0.0, 'movement duration (s); 0 = from the model (longest demonstration)'),
     Param('stiffness_scale', 0.01, 'stiffness per unit of retrieved precision (N/m per 1/m^2)'),
-    Param('stiffness_min', 100.0, 'lower bound of the stiffness eigenvalues (N/m)'),
+    Param('stiffness_min', 300.0, 'lower bound of the stiffness eigenvalues (N/m): keeps the pin tracking '
+          'along directions the demonstrations varied in (friction on the dough)'),
     Param('stiffness_max', 2000.0, 'upper bound of the stiffness eigenvalues (N/m)'),
     Param('max_attractor_speed', 0.5, 'the commanded attractor moves at most this fast (m/s)'),
     Param('pin_radius', 0.03, 'rolling-pin radius (m): the tool point rolls this high above the dough surface'),
@@ -243,6 +244,7 @@ class Reproducer(Node):
         self.movement = Movement(self._duration())
         self.movement.advance(now, driver_alive=True)
         self.last_attractor = None
+        self.last_command_time = now
         self.clamp_warned = False
         self.last_dough_pose = now
         self.pub_mode.publish(String(data='impedance'))
@@ -297,8 +299,10 @@ class Reproducer(Node):
             means, covs = self._retrieve(np.array([t, min(t + h, self.movement.duration + h)]))
             stiffness = self.policy.stiffness(covs[0])
             z_floor = self.frames.position[2] + self.p['pin_radius'] - self.p['max_penetration']
+            # The speed bound uses the real time since the last command: a late tick may move further.
+            dt = min(max(now - self.last_command_time, h), 10 * h) if self.last_attractor is not None else h
             target, velocity, clamped = safe_attractor(
-                means[0], (means[1] - means[0]) / h, self.last_attractor, dt=h,
+                means[0], (means[1] - means[0]) / h, self.last_attractor, dt=dt,
                 max_speed=self.p['max_attractor_speed'], z_floor=z_floor)
             if clamped and not self.clamp_warned:
                 self.clamp_warned = True
@@ -310,6 +314,7 @@ class Reproducer(Node):
             self._finish('error: ' + str(exc))
             return
         self.last_attractor = target
+        self.last_command_time = now
         self.pub_command.publish(msg)
         if self.movement.done:
             self.get_logger().info(f'movement done ({self.movement.duration:.2f} s)')

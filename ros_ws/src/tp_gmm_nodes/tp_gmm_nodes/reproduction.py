@@ -154,7 +154,7 @@ class ImpedancePolicy:
     """
 
     stiffness_scale: float = 0.01
-    stiffness_min: float = 100.0
+    stiffness_min: float = 300.0
     stiffness_max: float = 2000.0
 
     def __post_init__(self) -> None:

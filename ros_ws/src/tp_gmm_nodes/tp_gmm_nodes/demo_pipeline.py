@@ -1,0 +1,469 @@
+"""The main job: teach dough rolling in the simulator, train, reproduce for unseen doughs.
+
+Every node runs as its own process over DDS (an isolated domain, discovery on this host):
+``wam_sim`` (PyBullet WAM + camera), ``dough_detector``, ``demo_recorder``, ``trainer``,
+``reproducer``. This script is the operator: it places doughs, calls the services, watches
+the topics, measures, and writes ``results/``:
+
+* ``demo_metrics.json``: per reproduction the elongation score, the distance to the dough
+  centre while rolling, the RMSE against the demonstration where one exists, the detection
+  error; and the training answer;
+* ``demo_top_view.png``: demonstrations and reproductions, doughs drawn;
+* ``demo_camera_view.png``: a camera image with the detected ellipse.
+
+Subcommands: ``all`` (default: teach, train, reproduce), ``train`` (train from existing
+bags only), ``reproduce`` (reproduce with an existing model file). ``--gui`` shows the
+PyBullet window. Exit status 0 only if every step succeeded.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import shutil
+import sys
+import threading
+import time
+import traceback
+from dataclasses import dataclass
+from datetime import datetime
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+
+from tp_gmm_core.frames import rotation_to_quaternion, yaw_rotation
+from tp_gmm_core.tasks import Dough
+
+from .launching import ProcessGroup, acquire_domain, node_command, ros_environment
+
+__all__ = ['main']
+
+# Demonstrated doughs (inside the area x 0.50-0.66, y -0.10-0.12, yaw -35..60 deg).
+TRAIN_DOUGHS = [Dough(0.55, -0.10, math.radians(20)), Dough(0.62, 0.08, math.radians(-35)),
+                Dough(0.50, 0.12, math.radians(60)), Dough(0.66, -0.06, math.radians(0))]
+
+
+@dataclass(frozen=True)
+class Situation:
+    name: str
+    kind: str
+    dough: Dough
+    moved_to: Dough | None = None
+    move_at: float | None = None       # s after the start of the movement
+
+
+SITUATIONS = [
+    Situation('demonstrated', 'demonstrated', TRAIN_DOUGHS[0]),
+    Situation('inside', 'interpolation', Dough(0.58, 0.02, math.radians(10))),
+    Situation('far left, turned', 'extrapolation', Dough(0.70, 0.32, math.radians(80))),
+    Situation('far right, turned', 'extrapolation', Dough(0.47, -0.33, math.radians(-75))),
+    Situation('moved while rolling', 'moving', Dough(0.60, -0.04, math.radians(30)),
+              moved_to=Dough(0.66, 0.08, math.radians(-20)), move_at=2.0),
+]
+
+
+class StepFailed(RuntimeError):
+    """A step of the pipeline did not succeed; the message says which and why."""
+
+
+def _show(path: Path) -> str:
+    """A path relative to the working directory when it is below it."""
+    try:
+        return str(Path(path).resolve().relative_to(Path.cwd()))
+    except ValueError:
+        return str(path)
+
+
+def _log(text: str) -> None:
+    print(f'[demo {time.strftime("%H:%M:%S")}] {text}', flush=True)
+
+
+def _dough_from_pose(msg: Any) -> Dough:
+    from .messages import pose_to_arrays
+    p, q = pose_to_arrays(msg)
+    from tp_gmm_core.frames import quaternion_to_rotation
+    R = quaternion_to_rotation(q)
+    return Dough(p[0], p[1], math.atan2(R[1, 0], R[0, 0]))
+
+
+def _parse_overrides(items: list[str]) -> dict[str, dict[str, Any]]:
+    """``node.parameter=value`` options -> {node: {parameter: value}} (values parsed as JSON when they can be)."""
+    out: dict[str, dict[str, Any]] = {}
+    for item in items:
+        try:
+            key, text = item.split('=', 1)
+            node, name = key.split('.', 1)
+        except ValueError:
+            raise SystemExit(f'--param {item!r}: expected node.parameter=value') from None
+        try:
+            value = json.loads(text)
+        except json.JSONDecodeError:
+            value = text
+        out.setdefault(node, {})[name] = value
+    return out
+
+
+class Pipeline:
+    """Processes, a client node, and the measurements of one run of the demo."""
+
+    def __init__(self, args: argparse.Namespace) -> None:
+        self.args = args
+        self.root = Path(args.data_root).resolve()
+        self.results = (self.root / args.results).resolve()
+        self.results.mkdir(parents=True, exist_ok=True)
+        stamp = datetime.now().strftime('%Y%m%d_%H%M%S')
+        self.bag_dir = Path(args.bag_dir) if args.bag_dir else Path('bags') / f'run_{stamp}'
+        self.model_path = Path(args.model) if args.model else Path(args.results) / 'demo_model.npz'
+        self.work = self.results / 'demo_logs'
+        if self.work.exists():
+            shutil.rmtree(self.work)
+        self.domain, self._domain_lock = acquire_domain(101, 200) if args.domain is None else (args.domain, None)
+        self.env = ros_environment(self.domain, log_dir=self.work / 'ros_log')
+        self.group = ProcessGroup(self.env, self.work)
+        self.overrides = _parse_overrides(args.param)
+        self.client: Any = None
+        self.tool: list[tuple[float, float, float, float]] = []
+        self.tool_lock = threading.Lock()
+        self.recording_tool = False
+
+    # ------------------------------------------------------------ processes
+    def start(self, nodes: list[str]) -> None:
+        params = {
+            'wam_sim': ('wam_sim_bridge.wam_sim', {'gui': self.args.gui}),
+            'dough_detector': ('tp_gmm_nodes.dough_detector', {}),
+            'demo_recorder': ('tp_gmm_nodes.demo_recorder', {'data_root': str(self.root), 'bag_dir': str(self.bag_dir)}),
+            'trainer': ('tp_gmm_nodes.trainer', {'data_root': str(self.root), 'bag_dir': str(self.bag_dir),
+                                                 'output_path': str(self.model_path)}),
+            'reproducer': ('tp_gmm_nodes.reproducer', {'model_path': str(self.root / self.model_path)
+                                                       if self.args.command == 'reproduce' else ''}),
+        }
+        for name in nodes:
+            module, p = params[name]
+            p = {**p, **self.overrides.get(name, {})}
+            self.group.start(name, node_command(module, params=p), cwd=self.root)
+        _log(f'started {", ".join(nodes)} as separate processes (ROS_DOMAIN_ID={self.domain}, logs in '
+             f'{_show(self.work)})')
+
+    def connect(self) -> None:
+        import rclpy
+        from geometry_msgs.msg import PoseStamped
+        from std_msgs.msg import String
+
+        from .ros_client import LATCHED, RELIABLE, RosClient
+        self.context = rclpy.Context()
+        rclpy.init(context=self.context, domain_id=self.domain)
+        self.client = RosClient(self.context, name='demo_operator')
+        self.client.node.create_subscription(PoseStamped, '/wam/tool_pose', self._on_tool, RELIABLE)
+        self.truth = self.client.collect('/dough/ground_truth', PoseStamped)
+        self.detected = self.client.collect('/dough/pose', PoseStamped)
+        self.dough_status = self.client.collect('/dough/status', String, LATCHED)
+        self.repro_status = self.client.collect('/reproducer/status', String, LATCHED)
+        from nav_msgs.msg import Path as PathMsg
+        self.planned = self.client.collect('/tp_gmm/path', PathMsg, LATCHED)
+        self.dough_pub = self.client.publisher('/wam_sim/dough_command', PoseStamped)
+
+    def _on_tool(self, msg: Any) -> None:
+        if self.recording_tool:
+            p = msg.pose.position
+            with self.tool_lock:
+                self.tool.append((time.monotonic(), p.x, p.y, p.z))
+
+    def stop(self) -> bool:
+        ok = True
+        if self.client is not None:
+            self.client.close()
+            import rclpy
+            rclpy.try_shutdown(context=self.context)
+        codes = self.group.stop_all()
+        for name, code in codes.items():
+            if code not in (0, None):
+                ok = False
+                _log(f'{name} exited with code {code}; its log: {self.group.nodes[name].log_path}')
+        _log('every process stopped' + (' cleanly' if ok else ''))
+        if self._domain_lock is not None:
+            self._domain_lock.close()
+        return ok
+
+    def check_alive(self) -> None:
+        for name, proc in self.group.nodes.items():
+            if not proc.running:
+                raise StepFailed(f'{name} died (exit {proc.popen.poll()}):\n{proc.output()[-3000:]}')
+
+    # ------------------------------------------------------------- helpers
+    def wait(self, what: str, predicate: Callable[[], bool], timeout: float) -> None:
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            if predicate():
+                return
+            self.check_alive()
+            time.sleep(0.05)
+        raise StepFailed(f'timed out after {timeout:.0f} s waiting for {what}')
+
+    def call(self, service: str, timeout: float = 30.0) -> str:
+        from std_srvs.srv import Trigger
+        try:
+            res = self.client.call(Trigger, service, timeout=timeout)
+        except TimeoutError as exc:
+            self.check_alive()
+            raise StepFailed(str(exc)) from None
+        if not res.success:
+            raise StepFailed(f'{service} refused: {res.message}')
+        return res.message
+
+    def place_dough(self, dough: Dough, *, wait_detection: bool = True) -> Dough | None:
+        """Put the dough at a pose and wait until the detector reports it there."""
+        from .messages import arrays_to_pose
+        q = rotation_to_quaternion(yaw_rotation(dough.yaw))
+        since = time.monotonic()
+        self.dough_pub.publish(arrays_to_pose([dough.x, dough.y, 0.0], q, 'wam_base'))
+
+        def truth_there() -> bool:
+            msgs = [m for m, t in zip(self.truth.messages, self.truth.times) if t >= since]
+            return bool(msgs) and np.hypot(msgs[-1].pose.position.x - dough.x, msgs[-1].pose.position.y - dough.y) < 1e-3
+        self.wait('the simulator to place the dough', truth_there, 10)
+        if not wait_detection:
+            return None
+        found: list[Dough] = []
+
+        def detected_there() -> bool:
+            msgs = [m for m, t in zip(self.detected.messages, self.detected.times) if t >= since + 0.3]
+            if len(msgs) < 3:
+                return False
+            d = _dough_from_pose(msgs[-1])
+            err = np.hypot(d.x - dough.x, d.y - dough.y)
+            angle = abs((d.yaw - dough.yaw + math.pi / 2) % math.pi - math.pi / 2)
+            if err < 0.01 and angle < math.radians(3):
+                found.append(d)
+                return True
+            return False
+        self.wait('the detector to see the dough (within 1 cm, 3 deg)', detected_there, 20)
+        return found[-1]
+
+    def measure(self, action: Callable[[], Any]) -> tuple[Any, np.ndarray]:
+        """Run ``action`` while recording the measured tool poses; returns its result and (T, 4) samples."""
+        with self.tool_lock:
+            self.tool.clear()
+        self.recording_tool = True
+        try:
+            result = action()
+        finally:
+            self.recording_tool = False
+        with self.tool_lock:
+            samples = np.array(self.tool, dtype=float)
+        return result, samples
+
+    # ---------------------------------------------------------------- steps
+    def teach(self) -> list[Any]:
+        from .demo_report import Run
+        runs = []
+        for i, dough in enumerate(TRAIN_DOUGHS, start=1):
+            self.call('/wam_sim/reset')
+            detected = self.place_dough(dough)
+            self.call('/demo_recorder/start')
+            message, samples = self.measure(lambda: self.call('/wam_sim/teach', timeout=120))
+            stop = self.call('/demo_recorder/stop')
+            run = Run(f'demonstration {i}', 'demonstration', dough, samples[:, 0] - samples[0, 0], samples[:, 1:],
+                      detected=detected)
+            runs.append(run)
+            _log(f'demonstration {i}/{len(TRAIN_DOUGHS)} for the dough at ({dough.x:.2f}, {dough.y:.2f}) m, '
+                 f'yaw {math.degrees(dough.yaw):.0f} deg: {message}; recorder: {stop}')
+        return runs
+
+    def train(self) -> str:
+        message = self.call('/trainer/train', timeout=300)
+        _log(f'training: {message}')
+        return message
+
+    def reproduce(self, situation: Situation) -> Any:
+        from .demo_report import Run
+        self.call('/wam_sim/reset')
+        detected = self.place_dough(situation.dough)
+        if not self.wait_model():
+            raise StepFailed('the reproducer has no model')
+        since = time.monotonic()
+        moved: dict[str, float] = {}
+
+        def run_movement() -> None:
+            self.call('/reproducer/start')
+            started = time.monotonic()
+            while True:
+                self.check_alive()
+                status = [m.data for m, t in zip(self.repro_status.messages, self.repro_status.times) if t >= since]
+                if status and status[-1] in ('done', 'stopped') or any(s.startswith('error') for s in status):
+                    break
+                if situation.moved_to is not None and 'at' not in moved and time.monotonic() - started >= situation.move_at:
+                    moved['at'] = time.monotonic() - started
+                    self.place_dough(situation.moved_to, wait_detection=False)
+                    _log(f'  moved the dough to ({situation.moved_to.x:.2f}, {situation.moved_to.y:.2f}) m, '
+                         f'yaw {math.degrees(situation.moved_to.yaw):.0f} deg at t = {moved["at"]:.1f} s')
+                if time.monotonic() - started > 120:
+                    raise StepFailed('the reproduction did not finish within 120 s')
+                time.sleep(0.02)
+            final = [m.data for m in self.repro_status.messages][-1]
+            if final != 'done':
+                raise StepFailed(f'reproduction ended with status {final!r}')
+
+        _, samples = self.measure(run_movement)
+        dough = situation.moved_to or situation.dough
+        planned = self.planned.last
+        planned_x = np.array([[p.pose.position.x, p.pose.position.y, p.pose.position.z] for p in planned.poses]) \
+            if planned is not None else None
+        return Run(situation.name, situation.kind, dough, samples[:, 0] - samples[0, 0], samples[:, 1:],
+                   detected=detected, dough_before=situation.dough if situation.moved_to else None,
+                   moved_at=moved.get('at'), planned=planned_x)
+
+    def wait_model(self) -> bool:
+        try:
+            self.wait('the reproducer to load the model',
+                      lambda: self.repro_status.last is not None and 'model loaded' in self.repro_status.last.data
+                      or (self.repro_status.last is not None and self.repro_status.last.data in ('done', 'stopped')), 30)
+        except StepFailed:
+            return False
+        return True
+
+    def camera_snapshot(self, truth: Dough) -> Path | None:
+        """Grab one camera frame, run the detector's vision on it, draw the result."""
+        from geometry_msgs.msg import PoseStamped
+        from sensor_msgs.msg import CameraInfo, Image
+
+        from .demo_report import camera_view_figure
+        from .dough_vision import PinholeCamera, detect_dough, image_from_buffer
+        from .messages import pose_to_arrays
+        from .ros_client import BEST_EFFORT, LATCHED
+        images = self.client.collect('/camera/image_raw', Image, BEST_EFFORT)
+        infos = self.client.collect('/camera/camera_info', CameraInfo, BEST_EFFORT)
+        poses = self.client.collect('/camera/pose', PoseStamped, LATCHED)
+        self.wait('a camera image', lambda: len(images) > 0 and len(infos) > 0 and len(poses) > 0, 20)
+        img_msg, info = images.last, infos.last
+        position, quaternion = pose_to_arrays(poses.last)
+        camera = PinholeCamera.from_ros(np.array(info.k).reshape(3, 3), info.width, info.height, position, quaternion)
+        image = image_from_buffer(img_msg.data, img_msg.height, img_msg.width, img_msg.encoding, img_msg.step)
+        result = detect_dough(image, camera)
+        return camera_view_figure(self.results / 'demo_camera_view.png', image, camera, result.detection, truth)
+
+
+def _demo_runs_from_bags(pipeline: Pipeline) -> list[Any]:
+    """The recorded demonstrations, read back from their bags (what the trainer used)."""
+    from .demo_report import Run
+    from .demonstrations import load_demonstrations
+    from .bag_io import find_bags
+    bags, _ = find_bags(pipeline.root / pipeline.bag_dir)
+    demos = load_demonstrations(bags).demos
+    runs = []
+    for i, demo in enumerate(demos, start=1):
+        p, R = demo.dough_position[0], demo.dough_rotation[0]
+        runs.append(Run(f'demonstration {i}', 'demonstration', Dough(p[0], p[1], math.atan2(R[1, 0], R[0, 0])),
+                        np.asarray(demo.t), np.asarray(demo.x)))
+    return runs
+
+
+def run(args: argparse.Namespace) -> int:
+    from .demo_report import evaluate, save_paths, top_view_figure, write_metrics
+    t0 = time.monotonic()
+    pipeline = Pipeline(args)
+    failed: list[str] = []
+    metrics = []
+    training_message = ''
+    demos: list[Any] = []
+    reproductions: list[Any] = []
+    try:
+        if args.command == 'train':
+            pipeline.start(['trainer'])
+            pipeline.connect()
+            training_message = pipeline.train()
+        else:
+            nodes = ['wam_sim', 'dough_detector', 'reproducer']
+            if args.command == 'all':
+                nodes[2:2] = ['demo_recorder', 'trainer']
+            pipeline.start(nodes)
+            pipeline.connect()
+            pipeline.wait('the simulator and the detector', lambda: pipeline.dough_status.last is not None
+                          and len(pipeline.truth) > 0, 60)
+            if args.command == 'all':
+                _log(f'step 1: {len(TRAIN_DOUGHS)} demonstrations by the simulated teacher, recorded into '
+                     f'{pipeline.bag_dir}/')
+                demos = pipeline.teach()
+                _log('step 2: training (EM) through /trainer/train')
+                training_message = pipeline.train()
+            else:
+                _log(f'reproducing with {pipeline.model_path}')
+            _log('step 3: camera snapshot with the detected dough')
+            pipeline.call('/wam_sim/reset')
+            pipeline.place_dough(SITUATIONS[2].dough)
+            snap = pipeline.camera_snapshot(SITUATIONS[2].dough)
+            _log(f'  -> {_show(snap)}')
+            _log(f'step 4: {len(SITUATIONS)} reproductions for new dough poses')
+            for situation in SITUATIONS:
+                try:
+                    repro = pipeline.reproduce(situation)
+                except StepFailed as exc:
+                    failed.append(f'{situation.name}: {exc}')
+                    _log(f'  FAILED {situation.name}: {exc}')
+                    continue
+                reproductions.append(repro)
+                demo = next((d for d in demos if d.dough == situation.dough), None) if situation.kind == 'demonstrated' else None
+                m = evaluate(repro, demo)
+                metrics.append(m)
+                extra = f', RMSE vs its demonstration {m.rmse_vs_demonstration_m:.3f} m' if m.rmse_vs_demonstration_m is not None else ''
+                track = f', tracking error {m.tracking_rmse_m:.3f} m RMS' if m.tracking_rmse_m is not None else ''
+                _log(f'  {situation.name} ({situation.kind}): elongation {m.elongation_m:.3f} m (rolled '
+                     f'{m.rolled_minor_m:.3f} m along the minor axis, {m.rolled_major_m:.3f} m along the major), '
+                     f'distance to the dough centre while rolling {m.rolling_distance_to_centre_mean_m:.3f} m '
+                     f'(max {m.rolling_distance_to_centre_max_m:.3f}){extra}{track}; detection error '
+                     f'{1000 * (m.detection_position_error_m or 0):.1f} mm, {m.detection_angle_error_deg or 0:.1f} deg')
+            if args.command == 'all' and demos:
+                # Show the demonstrations as recorded in the bags when they can be read back.
+                try:
+                    demos = _demo_runs_from_bags(pipeline) or demos
+                except Exception as exc:  # the figure still uses the live measurements
+                    _log(f'  (could not read the bags back for the figure: {exc})')
+    except StepFailed as exc:
+        failed.append(str(exc))
+        _log(f'FAILED: {exc}')
+    except Exception as exc:  # report, clean up, fail
+        failed.append(f'{type(exc).__name__}: {exc}')
+        _log(f'FAILED with an unexpected error:\n{traceback.format_exc()}')
+    finally:
+        if not pipeline.stop():
+            failed.append('a process did not exit cleanly')
+    if reproductions or demos:
+        save_paths(pipeline.results / 'demo_paths.npz', demos + reproductions)
+        fig = top_view_figure(pipeline.results / 'demo_top_view.png', demos, reproductions,
+                              {m.name: m for m in metrics})
+        _log(f'top view -> {_show(fig)}')
+    out = write_metrics(pipeline.results / ('demo_metrics.json' if args.command != 'train' else 'train_metrics.json'),
+                        metrics, {'command': args.command, 'training': training_message,
+                                  'bag_dir': str(pipeline.bag_dir), 'model': str(pipeline.model_path),
+                                  'failed': failed, 'seconds': round(time.monotonic() - t0, 1)})
+    _log(f'metrics -> {_show(out)}')
+    if failed:
+        _log(f'{len(failed)} step(s) FAILED after {time.monotonic() - t0:.0f} s:')
+        for f in failed:
+            print(f'  - {f}', flush=True)
+        return 1
+    _log(f'all steps succeeded in {time.monotonic() - t0:.0f} s')
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog='demo_pipeline', description=__doc__.split('\n\n')[0])
+    parser.add_argument('command', nargs='?', default='all', choices=['all', 'train', 'reproduce'],
+                        help='all: teach, train, reproduce (default); train: from existing bags; '
+                             'reproduce: with an existing model')
+    parser.add_argument('--gui', action='store_true', help='show the PyBullet window')
+    parser.add_argument('--data-root', default='.', help='folder that bags, models and results are under (default .)')
+    parser.add_argument('--bag-dir', default=None, help='bags to write (all) or read (train); default bags/run_<time>')
+    parser.add_argument('--model', default=None, help='model file (default results/demo_model.npz)')
+    parser.add_argument('--results', default='results', help='output folder (default results)')
+    parser.add_argument('--domain', type=int, default=None, help='ROS_DOMAIN_ID (default: a free one in 101-200)')
+    parser.add_argument('--param', action='append', default=[], metavar='NODE.NAME=VALUE',
+                        help='override a node parameter, e.g. --param reproducer.stiffness_min=300.0 (repeatable)')
+    args = parser.parse_args(argv)
+    if args.command == 'train' and not args.bag_dir:
+        parser.error('train needs --bag-dir')
+    return run(args)
+
+
+if __name__ == '__main__':
+    sys.exit(main())

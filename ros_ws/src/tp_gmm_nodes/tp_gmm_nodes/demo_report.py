@@ -1,0 +1,242 @@
+"""Metrics and pictures of the demo pipeline (plain module: numpy, matplotlib, OpenCV; no rclpy).
+
+A *run* is a measured tool path (times, positions in ``wam_base``) with the dough it was
+meant for. The metrics are those of the paper's task:
+
+* elongation score (:func:`tp_gmm_core.metrics.elongation_score`) of the measured path on the
+  true dough;
+* distance from the dough centre while rolling: horizontal distance of the tool point to the
+  dough centre over the rolling phase (fractions 0.35 to 0.80 of the movement);
+* RMSE against the demonstration recorded for the same dough pose, where one exists (both
+  paths on the same time grid).
+"""
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any, Sequence
+
+import numpy as np
+from numpy.typing import NDArray
+
+from tp_gmm_core.metrics import elongation_score, on_dough_surface, rmse, surface_penetration
+from tp_gmm_core.tasks import Dough
+
+__all__ = ['Run', 'RunMetrics', 'camera_view_figure', 'evaluate', 'save_paths', 'top_view_figure', 'write_metrics']
+
+ROLLING_WINDOW = (0.35, 0.80)
+
+
+@dataclass
+class Run:
+    """A measured path: ``t`` (T,) seconds from the start, ``x`` (T, 3) tool positions."""
+
+    name: str
+    kind: str                     # 'demonstration', 'demonstrated', 'interpolation', 'extrapolation', 'moving'
+    dough: Dough                  # the (final) true dough
+    t: NDArray[np.float64]
+    x: NDArray[np.float64]
+    detected: Dough | None = None
+    dough_before: Dough | None = None   # 'moving': where the dough was when the movement started
+    moved_at: float | None = None       # 'moving': time of the move (s from the start)
+    planned: NDArray[np.float64] | None = None   # (S, 3) the reproducer's planned path (final frames)
+    notes: list[str] = field(default_factory=list)
+
+
+@dataclass
+class RunMetrics:
+    name: str
+    kind: str
+    dough: dict[str, float]
+    duration_s: float
+    samples: int
+    elongation_m: float
+    rolled_minor_m: float
+    rolled_major_m: float
+    rolling_distance_to_centre_mean_m: float
+    rolling_distance_to_centre_max_m: float
+    max_penetration_m: float
+    rmse_vs_demonstration_m: float | None = None
+    tracking_rmse_m: float | None = None
+    detection_position_error_m: float | None = None
+    detection_angle_error_deg: float | None = None
+    notes: list[str] = field(default_factory=list)
+
+
+def _resample(t: NDArray[np.float64], x: NDArray[np.float64], grid: NDArray[np.float64]) -> NDArray[np.float64]:
+    return np.stack([np.interp(grid, t, x[:, i]) for i in range(x.shape[1])], axis=1)
+
+
+def evaluate(run: Run, demonstration: Run | None = None) -> RunMetrics:
+    """The metrics of one run (see the module docstring)."""
+    t, x = np.asarray(run.t, float), np.asarray(run.x, float)
+    if t.size < 2:
+        raise ValueError(f'{run.name}: fewer than 2 measured samples')
+    duration = float(t[-1] - t[0])
+    select = t >= (run.moved_at if run.moved_at is not None else t[0])
+    local = run.dough.to_local(x)
+    steps = np.abs(np.diff(local, axis=0))
+    on = on_dough_surface(x, run.dough) & select
+    both = on[1:] & on[:-1]
+    rolled_minor, rolled_major = float(steps[both, 0].sum()), float(steps[both, 1].sum())
+    phase = (t - t[0]) / max(duration, 1e-9)
+    rolling = (phase >= ROLLING_WINDOW[0]) & (phase <= ROLLING_WINDOW[1]) & select
+    dist = np.linalg.norm(x[rolling, :2] - run.dough.position[:2], axis=1) if rolling.any() else np.array([np.nan])
+    metrics = RunMetrics(
+        name=run.name, kind=run.kind,
+        dough={'x': run.dough.x, 'y': run.dough.y, 'yaw_deg': math.degrees(run.dough.yaw)},
+        duration_s=duration, samples=int(t.size),
+        elongation_m=elongation_score(x[select], run.dough),
+        rolled_minor_m=rolled_minor, rolled_major_m=rolled_major,
+        rolling_distance_to_centre_mean_m=float(np.nanmean(dist)),
+        rolling_distance_to_centre_max_m=float(np.nanmax(dist)),
+        max_penetration_m=surface_penetration(x[select], run.dough),
+        notes=list(run.notes))
+    if demonstration is not None:
+        end = min(t[-1] - t[0], demonstration.t[-1] - demonstration.t[0])
+        grid = np.linspace(0.0, end, 200)
+        metrics.rmse_vs_demonstration_m = rmse(_resample(t - t[0], x, grid),
+                                               _resample(demonstration.t - demonstration.t[0], demonstration.x, grid))
+    if run.planned is not None and len(run.planned) >= 2 and run.moved_at is None:
+        # The planned path spans the movement evenly: compare it with the measured path at the same phase.
+        grid = np.linspace(0.0, duration, len(run.planned))
+        metrics.tracking_rmse_m = rmse(_resample(t - t[0], x, grid), run.planned)
+    if run.detected is not None:
+        d, g = run.detected, run.dough_before or run.dough
+        metrics.detection_position_error_m = float(np.linalg.norm(d.position[:2] - g.position[:2]))
+        diff = (d.yaw - g.yaw + math.pi / 2) % math.pi - math.pi / 2
+        metrics.detection_angle_error_deg = abs(math.degrees(diff))
+    return metrics
+
+
+def write_metrics(path: str | Path, metrics: Sequence[RunMetrics], extra: dict[str, Any]) -> Path:
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    payload = dict(extra)
+    payload['runs'] = [asdict(m) for m in metrics]
+    tmp = path.with_suffix(path.suffix + '.tmp')
+    tmp.write_text(json.dumps(payload, indent=2, sort_keys=False) + '\n')
+    tmp.replace(path)
+    return path
+
+
+def _plot_dough(ax: Any, dough: Dough, **kwargs: Any) -> None:
+    from matplotlib.patches import Polygon
+    ax.add_patch(Polygon(dough.outline(), closed=True, **kwargs))
+
+
+def top_view_figure(path: str | Path, demonstrations: Sequence[Run], reproductions: Sequence[Run],
+                    metrics: dict[str, RunMetrics]) -> Path:
+    """Top view: the recorded demonstrations, then every reproduction on its dough."""
+    import matplotlib
+    matplotlib.use('Agg')
+    import matplotlib.pyplot as plt
+
+    n = 1 + len(reproductions)
+    cols = min(3, n)
+    rows = math.ceil(n / cols)
+    fig, axes = plt.subplots(rows, cols, figsize=(5.2 * cols, 4.8 * rows), squeeze=False)
+    ax = axes[0][0]
+    colours = plt.rcParams['axes.prop_cycle'].by_key()['color']
+    for i, demo in enumerate(demonstrations):
+        c = colours[i % len(colours)]
+        _plot_dough(ax, demo.dough, facecolor=c, alpha=0.12, edgecolor=c)
+        ax.plot(demo.x[:, 0], demo.x[:, 1], color=c, lw=1.2, label=demo.name)
+        ax.plot(demo.x[0, 0], demo.x[0, 1], 'o', color=c, ms=4)
+    ax.set_title(f'{len(demonstrations)} demonstrations (simulated teacher)')
+    ax.legend(fontsize=7, loc='best')
+    train_xy = np.array([[d.dough.x, d.dough.y] for d in demonstrations]) if demonstrations else np.zeros((0, 2))
+    for k, run in enumerate(reproductions, start=1):
+        ax = axes[k // cols][k % cols]
+        if run.dough_before is not None:
+            _plot_dough(ax, run.dough_before, facecolor='none', edgecolor='0.5', ls='--', label='dough before the move')
+        _plot_dough(ax, run.dough, facecolor='#f0d9a8', edgecolor='#a08050', alpha=0.8, label='dough')
+        ax.plot(run.x[:, 0], run.x[:, 1], color='tab:red', lw=1.5, label='robot (measured)')
+        ax.plot(run.x[0, 0], run.x[0, 1], 'o', color='tab:red', ms=4)
+        if run.moved_at is not None:
+            i = int(np.searchsorted(run.t - run.t[0], run.moved_at))
+            i = min(i, len(run.x) - 1)
+            ax.plot(run.x[i, 0], run.x[i, 1], 'kx', ms=8, label='dough moved here')
+        if train_xy.size:
+            ax.plot(train_xy[:, 0], train_xy[:, 1], 'k+', ms=9, label='demonstrated doughs')
+        m = metrics.get(run.name)
+        subtitle = f'\nelongation {m.elongation_m:.3f} m' if m else ''
+        if m and m.rmse_vs_demonstration_m is not None:
+            subtitle += f', RMSE vs demo {m.rmse_vs_demonstration_m:.3f} m'
+        ax.set_title(f'{run.name} ({run.kind}, yaw {math.degrees(run.dough.yaw):.0f} deg){subtitle}', fontsize=10)
+        ax.legend(fontsize=7, loc='best')
+    for r in range(rows):
+        for c in range(cols):
+            a = axes[r][c]
+            if r * cols + c >= n:
+                a.axis('off')
+                continue
+            a.set_aspect('equal')
+            a.set_xlim(0.25, 0.95)
+            a.set_ylim(-0.5, 0.5)
+            a.set_xlabel('x [m] (wam_base)')
+            a.set_ylabel('y [m]')
+            a.grid(alpha=0.3)
+    fig.suptitle('Dough rolling in the simulator: demonstrations and reproductions (top view)')
+    fig.tight_layout()
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+    return path
+
+
+def camera_view_figure(path: str | Path, image: NDArray[np.uint8], camera: Any, detection: Any,
+                       truth: Dough | None) -> Path:
+    """The camera image with the detected ellipse, its axes and (dashed) the true outline."""
+    import matplotlib
+    matplotlib.use('Agg')
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(8, 6.2))
+    ax.imshow(image)
+    if detection is not None:
+        d = Dough(detection.position[0], detection.position[1], detection.yaw, minor=detection.minor,
+                  major=detection.major, thickness=detection.thickness)
+        ring = np.c_[d.outline(200), np.full(200, d.thickness)]
+        uv = camera.project(ring)
+        ax.plot(uv[:, 0], uv[:, 1], color='lime', lw=1.5, label='detected ellipse')
+        centre = camera.project(d.position[None])[0]
+        for axis, colour, name, length in ((0, 'red', 'x: minor axis (rolling)', d.minor / 2),
+                                           (1, 'deepskyblue', 'y: major axis', d.major / 2)):
+            tip = camera.project((d.position + d.rotation[:, axis] * length)[None])[0]
+            ax.annotate('', xy=tip, xytext=centre, arrowprops=dict(arrowstyle='->', color=colour, lw=2))
+            ax.plot([], [], color=colour, label=name)
+        ax.plot(*centre, '+', color='lime', ms=12)
+    if truth is not None:
+        ring = np.c_[truth.outline(200), np.full(200, truth.thickness)]
+        uv = camera.project(ring)
+        ax.plot(uv[:, 0], uv[:, 1], 'w--', lw=1, label='ground truth')
+    ax.set_title('camera view with the detected dough frame')
+    ax.legend(loc='lower right', fontsize=8)
+    ax.set_xlabel('u [px]')
+    ax.set_ylabel('v [px]')
+    fig.tight_layout()
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+    return path
+
+
+def save_paths(path: str | Path, runs: Sequence[Run]) -> Path:
+    """Every measured path as plain arrays (``run<i>_t``, ``run<i>_x``, ``run<i>_planned``) plus a JSON index."""
+    arrays: dict[str, Any] = {}
+    index = []
+    for i, r in enumerate(runs):
+        arrays[f'run{i}_t'] = np.asarray(r.t, float)
+        arrays[f'run{i}_x'] = np.asarray(r.x, float)
+        if r.planned is not None:
+            arrays[f'run{i}_planned'] = np.asarray(r.planned, float)
+        index.append({'name': r.name, 'kind': r.kind, 'dough': [r.dough.x, r.dough.y, r.dough.yaw]})
+    arrays['index'] = np.frombuffer(json.dumps(index).encode(), dtype=np.uint8)
+    path = Path(path)
+    np.savez(path, **arrays)
+    return path
