@@ -22,8 +22,9 @@ from builtin_interfaces.msg import Time
 from geometry_msgs.msg import PoseStamped, Vector3Stamped
 from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
-from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
+from rclpy.task import Future
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import CameraInfo, Image, JointState
@@ -394,13 +395,27 @@ class WamSimNode(Node):
                                f'{dough.minor:.3f} x {dough.major:.3f} x {dough.thickness:.3f} m')
         return SetParametersResult(successful=True)
 
-    def _on_teach(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
+    async def _on_teach(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
+        """Answers when the demonstration is over, without blocking the executor meanwhile.
+
+        A coroutine: it waits on a future that a 20 Hz timer completes, so the single-threaded
+        executor keeps serving commands, modes and the other services during the seconds of
+        a demonstration.
+        """
         d = self.sim.dough
         self.get_logger().info(f'teacher demonstration started for the dough at ({d.x:.3f}, {d.y:.3f}) '
                                f'yaw {d.yaw:.3f}')
         run = self.sim.start_teaching()
-        while self._running and not run.wait(0.1):
-            pass
+        finished = Future()
+
+        def check() -> None:
+            if (run.event.is_set() or not self._running) and not finished.done():
+                finished.set_result(True)
+        timer = self.create_timer(0.05, check)
+        try:
+            await finished
+        finally:
+            self.destroy_timer(timer)
         if not run.event.is_set():
             response.success, response.message = False, 'the simulator is shutting down'
             return response
@@ -460,14 +475,18 @@ def main(args: list[str] | None = None) -> None:
     if profile:
         rclpy.logging.get_logger('wam_sim').info(f'Fast DDS profile: {profile}')
     node: WamSimNode | None = None
-    executor: MultiThreadedExecutor | None = None
+    executor: SingleThreadedExecutor | None = None
     try:
         try:
             node = WamSimNode()
         except (TypeError, ValueError) as exc:
             rclpy.logging.get_logger('wam_sim').fatal(f'invalid parameters: {exc}')
             raise SystemExit(2) from None
-        executor = MultiThreadedExecutor(num_threads=3)
+        # One executor thread: rclpy's MultiThreadedExecutor rebuilds its wait set thousands of
+        # times a second and holds the GIL the simulation thread needs (measured: the simulation
+        # ran at 0.3x real time with it during a reproduction on 2 cores, 1.0x with this one).
+        # The teach service is a coroutine, so it does not block the other callbacks.
+        executor = SingleThreadedExecutor()
         executor.add_node(node)
         executor.spin()
     except (KeyboardInterrupt, ExternalShutdownException):
