@@ -468,8 +468,23 @@ def use_large_data_profile(environ: dict[str, str] | None = None) -> str | None:
     return str(path)
 
 
+def _print_help() -> None:
+    width = max(len(name) for name in PARAMETERS)
+    print('usage: wam_sim [--ros-args -p name:=value ... --params-file config/wam_sim.yaml]\n\n'
+          'PyBullet Barrett WAM behind the ROS 2 interface of a real driver (see the package README).\n\n'
+          'parameters (default; description):')
+    for name, (default, description) in PARAMETERS.items():
+        print(f'  {name.ljust(width)}  {default!r}; {description}')
+
+
 def main(args: list[str] | None = None) -> None:
-    """Entry point (console script ``wam_sim``)."""
+    """Entry point (console script ``wam_sim``); ``--help`` lists the parameters."""
+    import sys
+    argv = list(sys.argv if args is None else args)
+    own = argv[1:argv.index('--ros-args')] if '--ros-args' in argv else argv[1:]
+    if '-h' in own or '--help' in own:
+        _print_help()
+        return
     profile = use_large_data_profile()  # full-rate 640x480 images with Fast DDS (see the README)
     rclpy.init(args=args)  # installs SIGINT and SIGTERM handlers: both end spin() cleanly
     if profile:
