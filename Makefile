@@ -12,14 +12,26 @@ export AMENT_PREFIX_PATH := $(CURDIR)/$(VENV)
 export ROS_LOG_DIR ?= $(CURDIR)/.venv/ros_log
 PYTEST_ARGS ?=
 
-.PHONY: help venv test test-fast demo bench-core bench-paper build clean
+.PHONY: help venv test test-faults demo train reproduce bench-core bench-paper bench-sim bench-detector bench-reproducer build clean
+
+# Shipped demonstrations (recorded by `make demo` itself) and the model `make train` makes from them.
+BAGS ?= bags/sample
+MODEL ?= models/sample_model.npz
+# e.g. make demo DEMO_ARGS=--gui
+DEMO_ARGS ?=
 
 help:
-	@echo "make demo        set up .venv (if missing) and run the main job"
-	@echo "make test        set up .venv (if missing) and run the whole test suite"
-	@echo "make bench-core  core library benchmark (EM, Eq. 5 products, GMR)"
-	@echo "make bench-paper reproduce the paper's Fig. 5 comparison into results/"
-	@echo "make build       colcon build of ros_ws (install/ under ros_ws/)"
+	@echo "make demo             set up .venv (if missing) and run the main job (DEMO_ARGS=--gui for the PyBullet window)"
+	@echo "make test             set up .venv (if missing) and run the whole test suite"
+	@echo "make test-faults      only the fault, bad-input and load suite"
+	@echo "make train            train a model from the shipped bags (BAGS=$(BAGS)) into MODEL=$(MODEL)"
+	@echo "make reproduce        reproduce in the simulator with MODEL (trained first if missing)"
+	@echo "make bench-core       core library benchmark (EM, Eq. 5 products, GMR)"
+	@echo "make bench-paper      the paper's Fig. 5 comparison into results/"
+	@echo "make bench-sim        real-time factor of the simulator, with and without the camera"
+	@echo "make bench-detector   dough detection accuracy and time per frame"
+	@echo "make bench-reproducer frame-to-products latency of the reproducer at 1 kHz"
+	@echo "make build            colcon build of ros_ws (install/ under ros_ws/)"
 
 venv: $(STAMP)
 
@@ -34,14 +46,33 @@ $(STAMP): requirements.txt $(PKG_FILES)
 test: $(STAMP)
 	$(PY) -m pytest $(PYTEST_ARGS)
 
+test-faults: $(STAMP)
+	$(PY) -m pytest -m faults $(PYTEST_ARGS)
+
 demo: $(STAMP)
-	$(PY) -m tp_gmm_core.examples.dough_rolling
+	$(PY) -m tp_gmm_nodes.demo_pipeline all $(DEMO_ARGS)
+
+train: $(STAMP)
+	$(PY) -m tp_gmm_nodes.demo_pipeline train --bag-dir $(BAGS) --model $(MODEL)
+
+reproduce: $(STAMP)
+	test -f $(MODEL) || $(MAKE) train
+	$(PY) -m tp_gmm_nodes.demo_pipeline reproduce --model $(MODEL) $(DEMO_ARGS)
 
 bench-core: $(STAMP)
 	$(VENV)/bin/tp-gmm-bench-core
 
 bench-paper: $(STAMP)
 	$(VENV)/bin/tp-gmm-bench-paper
+
+bench-sim: $(STAMP)
+	$(PY) -m wam_sim_bridge.bench_sim
+
+bench-detector: $(STAMP)
+	$(PY) -m tp_gmm_nodes.bench_detector
+
+bench-reproducer: $(STAMP)
+	$(PY) -m tp_gmm_nodes.bench_reproducer --rate 1000 --seconds 30
 
 build: $(STAMP)
 	cd ros_ws && source ../$(VENV)/bin/activate && colcon build

@@ -96,3 +96,17 @@ def test_installed_executable_starts(colcon_install, pkg, exe, tmp_path):
     # It ran the installed copy, not the source tree.
     assert str(SRC) not in res.stderr
     shutil.rmtree(tmp_path, ignore_errors=True)
+
+
+@pytest.mark.parametrize('launch_file', sorted(str(p.relative_to(SRC)) for p in SRC.glob('*/launch/*.launch.py')))
+def test_launch_files_compile_and_name_existing_configs(launch_file):
+    """``ros2 launch`` is not on PyPI, so the launch files cannot run here: check what can be checked."""
+    import re
+    path = SRC / launch_file
+    compile(path.read_text(), str(path), 'exec')
+    pkg = launch_file.split('/')[0]
+    for config in re.findall(r"_config\('([^']+)'\)|'config', '([^']+)'", path.read_text()):
+        name = config[0] or config[1]
+        assert (SRC / pkg / 'config' / name).is_file() or any((SRC / p / 'config' / name).is_file() for p in PACKAGES), name
+    for config in re.findall(r"node\('\w+', '([^']+\.yaml)'", path.read_text()):
+        assert (SRC / pkg / 'config' / config).is_file(), config

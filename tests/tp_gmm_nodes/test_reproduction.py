@@ -148,3 +148,12 @@ def test_safe_attractor_limits_speed_and_keeps_the_pin_out_of_the_dough():
     # Below the rolling height: held at the floor, no downward feed-forward.
     x, v, clamped = safe_attractor([0.5, 0, 0.0], [0, 0, -0.2], None, dt=0.01, max_speed=0.5, z_floor=0.045)
     assert clamped and x[2] == 0.045 and v[2] == 0.0
+
+
+def test_reproducer_config_file_lists_the_code_defaults():
+    from pathlib import Path
+    import yaml
+    from tp_gmm_nodes.reproducer import PARAMETERS
+    path = Path(__file__).resolve().parents[2] / 'ros_ws/src/tp_gmm_nodes/config/reproducer.yaml'
+    values = yaml.safe_load(path.read_text())['reproducer']['ros__parameters']
+    assert values == {p.name: p.default for p in PARAMETERS}

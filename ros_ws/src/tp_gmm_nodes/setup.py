@@ -38,6 +38,7 @@ setup(
             'demo_recorder = tp_gmm_nodes.demo_recorder:main',
             'trainer = tp_gmm_nodes.trainer:main',
             'reproducer = tp_gmm_nodes.reproducer:main',
+            'demo_pipeline = tp_gmm_nodes.demo_pipeline:main',
         ],
     },
 )

@@ -20,6 +20,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import shutil
 import sys
 import threading
@@ -118,7 +119,12 @@ class Pipeline:
         self.work = self.results / 'demo_logs'
         if self.work.exists():
             shutil.rmtree(self.work)
-        self.domain, self._domain_lock = acquire_domain(101, 200) if args.domain is None else (args.domain, None)
+        if args.attach:   # nodes started elsewhere (ros2 launch, docker compose): their domain
+            self.domain, self._domain_lock = int(os.environ.get('ROS_DOMAIN_ID', '0')), None
+        elif args.domain is None:
+            self.domain, self._domain_lock = acquire_domain(101, 200)
+        else:
+            self.domain, self._domain_lock = args.domain, None
         self.env = ros_environment(self.domain, log_dir=self.work / 'ros_log')
         self.group = ProcessGroup(self.env, self.work)
         self.overrides = _parse_overrides(args.param)
@@ -129,20 +135,26 @@ class Pipeline:
 
     # ------------------------------------------------------------ processes
     def start(self, nodes: list[str]) -> None:
+        if self.args.attach:
+            _log(f'attached to the running nodes on ROS_DOMAIN_ID={self.domain} (expects {", ".join(nodes)})')
+            return
         params = {
             'wam_sim': ('wam_sim_bridge.wam_sim', {'gui': self.args.gui}),
             'dough_detector': ('tp_gmm_nodes.dough_detector', {}),
             'demo_recorder': ('tp_gmm_nodes.demo_recorder', {'data_root': str(self.root), 'bag_dir': str(self.bag_dir)}),
             'trainer': ('tp_gmm_nodes.trainer', {'data_root': str(self.root), 'bag_dir': str(self.bag_dir),
                                                  'output_path': str(self.model_path)}),
+            # The movement runs on the simulator's clock: if the simulation falls behind real time
+            # on a loaded machine, the attractor slows down with it instead of running away.
             'reproducer': ('tp_gmm_nodes.reproducer', {'model_path': str(self.root / self.model_path)
-                                                       if self.args.command == 'reproduce' else ''}),
+                                                       if self.args.command == 'reproduce' else '',
+                                                       'use_sim_time': True}),
         }
         for name in nodes:
             module, p = params[name]
             p = {**p, **self.overrides.get(name, {})}
             self.group.start(name, node_command(module, params=p), cwd=self.root)
-        _log(f'started {", ".join(nodes)} as separate processes (ROS_DOMAIN_ID={self.domain}, logs in '
+        _log(f'started {", ".join(nodes)}, each its own process (ROS_DOMAIN_ID={self.domain}, logs in '
              f'{_show(self.work)})')
 
     def connect(self) -> None:
@@ -166,8 +178,9 @@ class Pipeline:
     def _on_tool(self, msg: Any) -> None:
         if self.recording_tool:
             p = msg.pose.position
+            stamp = msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec   # simulated time
             with self.tool_lock:
-                self.tool.append((time.monotonic(), p.x, p.y, p.z))
+                self.tool.append((stamp, p.x, p.y, p.z))
 
     def stop(self) -> bool:
         ok = True
@@ -240,8 +253,14 @@ class Pipeline:
         self.wait('the detector to see the dough (within 1 cm, 3 deg)', detected_there, 20)
         return found[-1]
 
+    def _measured_for(self) -> float:
+        """Driver time (s) covered by the samples recorded so far."""
+        with self.tool_lock:
+            return self.tool[-1][0] - self.tool[0][0] if len(self.tool) > 1 else 0.0
+
     def measure(self, action: Callable[[], Any]) -> tuple[Any, np.ndarray]:
-        """Run ``action`` while recording the measured tool poses; returns its result and (T, 4) samples."""
+        """Run ``action`` while recording the measured tool poses; returns its result and (T, 4) samples
+        ``[stamp, x, y, z]`` (stamps in the driver's time, simulated time for the simulator)."""
         with self.tool_lock:
             self.tool.clear()
         self.recording_tool = True
@@ -292,8 +311,8 @@ class Pipeline:
                 status = [m.data for m, t in zip(self.repro_status.messages, self.repro_status.times) if t >= since]
                 if status and status[-1] in ('done', 'stopped') or any(s.startswith('error') for s in status):
                     break
-                if situation.moved_to is not None and 'at' not in moved and time.monotonic() - started >= situation.move_at:
-                    moved['at'] = time.monotonic() - started
+                if situation.moved_to is not None and 'at' not in moved and self._measured_for() >= situation.move_at:
+                    moved['at'] = self._measured_for()
                     self.place_dough(situation.moved_to, wait_detection=False)
                     _log(f'  moved the dough to ({situation.moved_to.x:.2f}, {situation.moved_to.y:.2f}) m, '
                          f'yaw {math.degrees(situation.moved_to.yaw):.0f} deg at t = {moved["at"]:.1f} s')
@@ -457,6 +476,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument('--model', default=None, help='model file (default results/demo_model.npz)')
     parser.add_argument('--results', default='results', help='output folder (default results)')
     parser.add_argument('--domain', type=int, default=None, help='ROS_DOMAIN_ID (default: a free one in 101-200)')
+    parser.add_argument('--attach', action='store_true',
+                        help='start no process: drive nodes already running (ros2 launch, docker compose) '
+                             'on $ROS_DOMAIN_ID')
     parser.add_argument('--param', action='append', default=[], metavar='NODE.NAME=VALUE',
                         help='override a node parameter, e.g. --param reproducer.stiffness_min=300.0 (repeatable)')
     args = parser.parse_args(argv)

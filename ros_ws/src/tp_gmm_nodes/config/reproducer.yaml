@@ -1,0 +1,28 @@
+# reproducer parameters (defaults). Use with:
+#   python -m tp_gmm_nodes.reproducer --ros-args --params-file config/reproducer.yaml
+# `python -m tp_gmm_nodes.reproducer --help` describes each one.
+reproducer:
+  ros__parameters:
+    model_path: ""                          # model file to load at start-up (empty: wait for the model topic)
+    model_topic: /tp_gmm/model              # topic carrying model files (std_msgs/UInt8MultiArray, transient local)
+    dough_pose_topic: /dough/pose           # dough frame (geometry_msgs/PoseStamped in base_frame)
+    dough_status_topic: /dough/status       # detector status ('tracking' / 'lost: ...')
+    tool_pose_topic: /wam/tool_pose         # tool pose from the robot driver (liveness of the driver)
+    command_topic: /wam/impedance_command   # impedance command to the driver (19-value layout)
+    mode_topic: /wam/mode                   # driver mode switch ('impedance' / 'hold')
+    base_frame: wam_base                    # frame of every published pose, path and marker
+    control_rate: 200.0                     # rate of GMR steps and impedance commands while moving (Hz)
+    duration: 0.0                           # movement duration (s); 0 = from the model (longest demonstration)
+    stiffness_scale: 0.01                   # stiffness per unit of retrieved precision (N/m per 1/m^2)
+    stiffness_min: 300.0                    # lower bound of the stiffness eigenvalues (N/m): keeps the pin tracking along directions the demonstrations varied in (friction on the dough)
+    stiffness_max: 2000.0                   # upper bound of the stiffness eigenvalues (N/m)
+    max_attractor_speed: 0.5                # the commanded attractor moves at most this fast (m/s)
+    pin_radius: 0.03                        # rolling-pin radius (m): the tool point rolls this high above the dough surface
+    max_penetration: 0.005                  # the attractor never goes more than this (m) below the rolling height
+    driver_timeout: 0.3                     # no tool pose for this long (s): stop commanding, pause the movement
+    dough_timeout: 1.0                      # no dough pose for this long (s) while moving: warn, keep the last frames
+    position_threshold: 0.001               # dough moves below this (m) keep the current products
+    angle_threshold_deg: 0.5                # dough rotations below this (deg) keep the current products
+    path_steps: 100                         # points of the published planned path
+    visualisation_rate: 10.0                # highest rate of marker and path updates (Hz); products are never delayed
+    use_clock: "ros"                        # time base of the movement: 'ros' (node clock, follows use_sim_time) or 'wall'
