@@ -9,7 +9,11 @@ the topics, measures, and writes ``results/``:
   centre while rolling, the RMSE against the demonstration where one exists, the detection
   error; and the training answer;
 * ``demo_top_view.png``: demonstrations and reproductions, doughs drawn;
-* ``demo_camera_view.png``: a camera image with the detected ellipse.
+* ``demo_camera_view.png``: a camera image with the detected ellipse;
+* ``demo_paths.npz``: every measured path (plain arrays).
+
+The ``reproduce`` and ``train`` subcommands write the same files with their own prefix
+(``reproduce_*``, ``train_metrics.json``), so they never overwrite the demo's.
 
 Subcommands: ``all`` (default: teach, train, reproduce), ``train`` (train from existing
 bags only), ``reproduce`` (reproduce with an existing model file). ``--gui`` shows the
@@ -128,6 +132,7 @@ class Pipeline:
         self.env = ros_environment(self.domain, log_dir=self.work / 'ros_log')
         self.group = ProcessGroup(self.env, self.work)
         self.overrides = _parse_overrides(args.param)
+        self.prefix = {'all': 'demo'}.get(args.command, args.command)
         self.client: Any = None
         self.tool: list[tuple[float, float, float, float]] = []
         self.tool_lock = threading.Lock()
@@ -359,7 +364,8 @@ class Pipeline:
         camera = PinholeCamera.from_ros(np.array(info.k).reshape(3, 3), info.width, info.height, position, quaternion)
         image = image_from_buffer(img_msg.data, img_msg.height, img_msg.width, img_msg.encoding, img_msg.step)
         result = detect_dough(image, camera)
-        return camera_view_figure(self.results / 'demo_camera_view.png', image, camera, result.detection, truth)
+        return camera_view_figure(self.results / f'{self.prefix}_camera_view.png', image, camera, result.detection,
+                                  truth)
 
 
 def _demo_runs_from_bags(pipeline: Pipeline) -> list[Any]:
@@ -447,11 +453,11 @@ def run(args: argparse.Namespace) -> int:
         if not pipeline.stop():
             failed.append('a process did not exit cleanly')
     if reproductions or demos:
-        save_paths(pipeline.results / 'demo_paths.npz', demos + reproductions)
-        fig = top_view_figure(pipeline.results / 'demo_top_view.png', demos, reproductions,
+        save_paths(pipeline.results / f'{pipeline.prefix}_paths.npz', demos + reproductions)
+        fig = top_view_figure(pipeline.results / f'{pipeline.prefix}_top_view.png', demos, reproductions,
                               {m.name: m for m in metrics})
         _log(f'top view -> {_show(fig)}')
-    out = write_metrics(pipeline.results / ('demo_metrics.json' if args.command != 'train' else 'train_metrics.json'),
+    out = write_metrics(pipeline.results / f'{pipeline.prefix}_metrics.json',
                         metrics, {'command': args.command, 'training': training_message,
                                   'bag_dir': str(pipeline.bag_dir), 'model': str(pipeline.model_path),
                                   'failed': failed, 'seconds': round(time.monotonic() - t0, 1)})

@@ -214,7 +214,13 @@ def camera_view_figure(path: str | Path, image: NDArray[np.uint8], camera: Any, 
         ring = np.c_[truth.outline(200), np.full(200, truth.thickness)]
         uv = camera.project(ring)
         ax.plot(uv[:, 0], uv[:, 1], 'w--', lw=1, label='ground truth')
-    ax.set_title('camera view with the detected dough frame')
+    title = 'camera view (from above; image top = +x of wam_base) with the detected dough frame'
+    if detection is not None:
+        title += (f'\ndetected: ({detection.position[0]:.3f}, {detection.position[1]:.3f}) m, '
+                  f'yaw {math.degrees(detection.yaw):.1f} deg')
+        if truth is not None:
+            title += f'; true: ({truth.x:.3f}, {truth.y:.3f}) m, yaw {math.degrees(truth.yaw):.1f} deg'
+    ax.set_title(title, fontsize=10)
     ax.legend(loc='lower right', fontsize=8)
     ax.set_xlabel('u [px]')
     ax.set_ylabel('v [px]')
