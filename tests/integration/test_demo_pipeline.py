@@ -1,0 +1,46 @@
+"""The main job end to end, as `make demo` runs it (every node its own process over DDS)."""
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import pytest
+
+from tp_gmm_core import TPGMM
+from tp_gmm_nodes.bag_io import find_bags, read_bag
+
+pytestmark = [pytest.mark.ros, pytest.mark.sim, pytest.mark.slow]
+
+
+def test_demo_teaches_trains_reproduces_and_reports(tmp_path, ros_domain):
+    res = subprocess.run([sys.executable, '-m', 'tp_gmm_nodes.demo_pipeline', '--data-root', str(tmp_path),
+                          '--domain', str(ros_domain)], capture_output=True, text=True, timeout=600)
+    print(res.stdout[-5000:])
+    assert res.returncode == 0, res.stdout[-5000:] + res.stderr[-3000:]
+    assert 'all steps succeeded' in res.stdout
+    assert 'every process stopped cleanly' in res.stdout
+
+    # One complete bag per demonstration, with the three topics at their rates.
+    bags, ignored = find_bags(next((tmp_path / 'bags').glob('run_*')))
+    assert len(bags) == 4 and not ignored
+    for bag in bags:
+        read = read_bag(bag)
+        assert read.summary.state == 'complete'
+        counts = {name: topic.count for name, topic in read.summary.topics.items()}
+        assert counts['/wam/tool_pose'] > 3000 and counts['/wam/joint_states'] > 3000 and counts['/dough/pose'] > 20
+
+    model = TPGMM.load(tmp_path / 'results' / 'demo_model.npz')
+    assert model.n_components == 6 and model.n_demonstrations_ == 4
+
+    metrics = json.loads((tmp_path / 'results' / 'demo_metrics.json').read_text())
+    assert metrics['failed'] == [] and 'trained TPGMM: K=6' in metrics['training']
+    runs = {r['name']: r for r in metrics['runs']}
+    assert len(runs) == 5
+    for run in runs.values():
+        assert run['elongation_m'] > 0.15, run                       # rolled on the (true) dough
+        assert run['rolled_minor_m'] > 2 * run['rolled_major_m'], run
+        assert run['detection_position_error_m'] < 0.005 and run['detection_angle_error_deg'] < 3.0
+    assert runs['demonstrated']['rmse_vs_demonstration_m'] < 0.1
+    for name in ('demo_top_view.png', 'demo_camera_view.png', 'demo_paths.npz'):
+        assert (tmp_path / 'results' / name).stat().st_size > 10_000, name
