@@ -115,6 +115,30 @@ class TaskParameterizedModel:
         raise NotImplementedError
 
     # ------------------------------------------------------------------- files
+    def _common_fit_info(self) -> dict[str, Any]:
+        """The fitted scalars every model writes to the header's ``fit`` object."""
+        return {'converged': bool(self.converged_), 'n_iter': int(self.n_iter_),  # type: ignore[attr-defined]
+                'n_demonstrations': int(getattr(self, 'n_demonstrations_', 0)),
+                'n_samples': int(getattr(self, 'n_samples_fit_', 0))}
+
+    @classmethod
+    def _new_from_header(cls, header: Mapping[str, Any], options: Sequence[str]) -> Any:
+        """An unfitted model with the options stored in the header (those named in ``options``)."""
+        params = dict(header.get('params', {}))
+        return cls(header['n_components'], **{key: params[key] for key in options if key in params})  # type: ignore[call-arg]
+
+    def _restore_common(self, header: Mapping[str, Any]) -> None:
+        """Set the fitted attributes every model shares from a validated header."""
+        fit_info = header.get('fit', {})
+        self.converged_ = bool(fit_info.get('converged', False))
+        self.n_iter_ = int(fit_info.get('n_iter', 0))
+        self.n_features_in_ = int(header['n_dims'])
+        self.n_frames_ = int(header['n_frames'])
+        self.n_demonstrations_ = int(fit_info.get('n_demonstrations', 0))
+        self.n_samples_fit_ = int(fit_info.get('n_samples', 0))
+        self.dim_names_ = list(header['dim_names'])
+        self.training_metadata_ = dict(header.get('training', {}))
+
     def save(self, path: str | os.PathLike[str], *, training: Mapping[str, Any] | None = None) -> Path:
         """Write the model file atomically (see :mod:`tp_gmm_core.model_io` for the format)."""
         self._check_fitted()

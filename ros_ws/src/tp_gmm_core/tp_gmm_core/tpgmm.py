@@ -475,12 +475,7 @@ class TPGMM(TaskParameterizedModel):
             'n_init': int(self.n_init), 'e_step': self.e_step, 'chunk_size': int(self.chunk_size),
             'random_state': self.random_state if isinstance(self.random_state, int) else None,
         }
-        fit_info = {
-            'converged': bool(self.converged_), 'n_iter': int(self.n_iter_),
-            'lower_bound': float(self.lower_bound_),
-            'n_demonstrations': int(getattr(self, 'n_demonstrations_', 0)),
-            'n_samples': int(getattr(self, 'n_samples_fit_', 0)),
-        }
+        fit_info = {**self._common_fit_info(), 'lower_bound': float(self.lower_bound_)}
         arrays = {'priors': self.priors_, 'means': self.means_, 'covariances': self.covariances_,
                   'log_likelihood_trace': np.asarray(self.log_likelihood_trace_, dtype=np.float64)}
         return params, fit_info, arrays
@@ -500,25 +495,15 @@ class TPGMM(TaskParameterizedModel):
             raise ValueError('priors must be non-negative and sum to 1')
         covs = arrays['covariances']
         check_spd(covs, 'covariances')
-        params = dict(header.get('params', {}))
-        model = cls(k, **{key: params[key] for key in
-                          ('reg_covar', 'max_iter', 'tol', 'init', 'n_init', 'random_state', 'e_step', 'chunk_size')
-                          if key in params})
-        fit_info = header.get('fit', {})
+        model = cls._new_from_header(header, ('reg_covar', 'max_iter', 'tol', 'init', 'n_init', 'random_state',
+                                              'e_step', 'chunk_size'))
+        model._restore_common(header)
         # Kept bit-for-bit as stored: a loaded model reproduces exactly what the saved one did.
         model.priors_ = priors
         model.means_ = arrays['means']
         model.covariances_ = covs
-        model.converged_ = bool(fit_info.get('converged', False))
-        model.n_iter_ = int(fit_info.get('n_iter', 0))
-        model.lower_bound_ = float(fit_info.get('lower_bound', np.nan))
+        model.lower_bound_ = float(header.get('fit', {}).get('lower_bound', np.nan))
         model.log_likelihood_trace_ = arrays.get('log_likelihood_trace', np.zeros(0))
-        model.n_features_in_ = d
-        model.n_frames_ = p
-        model.n_demonstrations_ = int(fit_info.get('n_demonstrations', 0))
-        model.n_samples_fit_ = int(fit_info.get('n_samples', 0))
-        model.dim_names_ = list(header['dim_names'])
-        model.training_metadata_ = dict(header.get('training', {}))
         model._factors = None
         return model
 

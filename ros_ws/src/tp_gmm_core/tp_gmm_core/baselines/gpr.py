@@ -366,10 +366,7 @@ class GPRTrajectoryModels(TaskParameterizedModel):
         for n in _HYPER_NAMES:
             v = getattr(self, n)
             params[n] = None if v is None else float(v)
-        fit_info = {'converged': bool(self.converged_), 'n_iter': int(self.n_iter_),
-                    'n_demonstrations': int(self.n_demonstrations_),
-                    'n_samples': int(getattr(self, 'n_samples_fit_', 0)),
-                    'log_marginal_likelihood': float(self.log_marginal_likelihood_)}
+        fit_info = {**self._common_fit_info(), 'log_marginal_likelihood': float(self.log_marginal_likelihood_)}
         arrays = {'demo_priors': self.demo_priors_, 'demo_means': self.demo_means_,
                   'demo_covariances': self.demo_covariances_, 'queries': self.queries_,
                   'hyperparameters': np.array([self.hyperparameters_[n] for n in _HYPER_NAMES]),
@@ -394,24 +391,15 @@ class GPRTrajectoryModels(TaskParameterizedModel):
         hyper = check_array(arrays, 'hyperparameters', (3,), where)
         if np.any(hyper <= 0):
             raise ValueError('hyperparameters must be positive')
-        params = dict(header.get('params', {}))
-        options = {key: params[key] for key in ('reg_covar', 'max_iter', 'tol', 'init', 'n_init', 'random_state',
-                                                'hyperparameters', *_HYPER_NAMES) if key in params}
-        model = cls(k, **options)
-        fit_info = header.get('fit', {})
+        model = cls._new_from_header(header, ('reg_covar', 'max_iter', 'tol', 'init', 'n_init', 'random_state',
+                                              'hyperparameters', *_HYPER_NAMES))
+        model._restore_common(header)
         model.demo_priors_ = priors
         model.demo_means_ = means
         model.demo_covariances_ = 0.5 * (covs + np.swapaxes(covs, -1, -2))
         model.queries_ = queries
         model._encoder = encoder
-        model.converged_ = bool(fit_info.get('converged', False))
-        model.n_iter_ = int(fit_info.get('n_iter', 0))
-        model.n_features_in_ = d
-        model.n_frames_ = p
-        model.n_demonstrations_ = m
-        model.n_samples_fit_ = int(fit_info.get('n_samples', 0))
-        model.dim_names_ = list(header['dim_names'])
-        model.training_metadata_ = dict(header.get('training', {}))
+        model.n_demonstrations_ = m          # the stored per-demonstration models are the truth
         Y = model._standardised_outputs()
         try:
             model._set_hyper(hyper, _sq_dist(queries, queries), Y)

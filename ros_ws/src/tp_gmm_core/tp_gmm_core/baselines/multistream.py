@@ -185,9 +185,7 @@ class MultiStreamGMR(TaskParameterizedModel):
                   'max_iter': int(self.max_iter), 'tol': float(self.tol), 'init': self.init,
                   'n_init': int(self.n_init),
                   'random_state': self.random_state if isinstance(self.random_state, int) else None}
-        fit_info = {'converged': bool(self.converged_), 'n_iter': int(self.n_iter_),
-                    'n_demonstrations': int(getattr(self, 'n_demonstrations_', 0)),
-                    'n_samples': int(getattr(self, 'n_samples_fit_', 0))}
+        fit_info = self._common_fit_info()
         arrays = {'priors': self.priors_, 'means': self.means_, 'covariances': self.covariances_,
                   'lower_bounds': np.asarray(self.lower_bounds_, dtype=np.float64)}
         return params, fit_info, arrays
@@ -202,22 +200,12 @@ class MultiStreamGMR(TaskParameterizedModel):
         check_spd(covs, 'covariances')
         lower = check_array(arrays, 'lower_bounds', (p,), where) if 'lower_bounds' in arrays \
             else np.full(p, np.nan)
-        params = dict(header.get('params', {}))
-        model = cls(k, **{key: params[key] for key in
-                          ('reg_covar', 'max_iter', 'tol', 'init', 'n_init', 'random_state') if key in params})
-        fit_info = header.get('fit', {})
+        model = cls._new_from_header(header, ('reg_covar', 'max_iter', 'tol', 'init', 'n_init', 'random_state'))
+        model._restore_common(header)
         model.priors_ = priors
         model.means_ = means
         model.covariances_ = 0.5 * (covs + np.swapaxes(covs, -1, -2))
         model.lower_bounds_ = lower
-        model.converged_ = bool(fit_info.get('converged', False))
-        model.n_iter_ = int(fit_info.get('n_iter', 0))
-        model.n_features_in_ = d
-        model.n_frames_ = p
-        model.n_demonstrations_ = int(fit_info.get('n_demonstrations', 0))
-        model.n_samples_fit_ = int(fit_info.get('n_samples', 0))
-        model.dim_names_ = list(header['dim_names'])
-        model.training_metadata_ = dict(header.get('training', {}))
         model._mixtures = None
         return model
 

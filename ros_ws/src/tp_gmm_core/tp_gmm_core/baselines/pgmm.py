@@ -235,10 +235,7 @@ class ParametricGMM(TaskParameterizedModel):
                   'reg_task': float(self.reg_task), 'max_iter': int(self.max_iter), 'tol': float(self.tol),
                   'init': self.init, 'n_init': int(self.n_init),
                   'random_state': self.random_state if isinstance(self.random_state, int) else None}
-        fit_info = {'converged': bool(self.converged_), 'n_iter': int(self.n_iter_),
-                    'lower_bound': float(self.lower_bound_),
-                    'n_demonstrations': int(getattr(self, 'n_demonstrations_', 0)),
-                    'n_samples': int(getattr(self, 'n_samples_fit_', 0))}
+        fit_info = {**self._common_fit_info(), 'lower_bound': float(self.lower_bound_)}
         arrays = {'priors': self.priors_, 'centres': self.centres_, 'covariances': self.covariances_,
                   'log_likelihood_trace': np.asarray(self.log_likelihood_trace_, dtype=np.float64),
                   **self._encoder.arrays()}
@@ -253,25 +250,15 @@ class ParametricGMM(TaskParameterizedModel):
         centres = check_array(arrays, 'centres', (k, d, encoder.n_features + 1), where)
         covs = check_array(arrays, 'covariances', (k, d, d), where)
         check_spd(covs, 'covariances')
-        params = dict(header.get('params', {}))
-        model = cls(k, **{key: params[key] for key in
-                          ('reg_covar', 'reg_task', 'max_iter', 'tol', 'init', 'n_init', 'random_state')
-                          if key in params})
-        fit_info = header.get('fit', {})
+        model = cls._new_from_header(header, ('reg_covar', 'reg_task', 'max_iter', 'tol', 'init', 'n_init',
+                                              'random_state'))
+        model._restore_common(header)
         model.priors_ = priors
         model.centres_ = centres
         model.covariances_ = 0.5 * (covs + np.swapaxes(covs, -1, -2))
         model._encoder = encoder
-        model.converged_ = bool(fit_info.get('converged', False))
-        model.n_iter_ = int(fit_info.get('n_iter', 0))
-        model.lower_bound_ = float(fit_info.get('lower_bound', np.nan))
+        model.lower_bound_ = float(header.get('fit', {}).get('lower_bound', np.nan))
         model.log_likelihood_trace_ = arrays.get('log_likelihood_trace', np.zeros(0))
-        model.n_features_in_ = d
-        model.n_frames_ = p
-        model.n_demonstrations_ = int(fit_info.get('n_demonstrations', 0))
-        model.n_samples_fit_ = int(fit_info.get('n_samples', 0))
-        model.dim_names_ = list(header['dim_names'])
-        model.training_metadata_ = dict(header.get('training', {}))
         return model
 
     def __repr__(self) -> str:
