@@ -154,3 +154,24 @@ def test_unfitted_model_cannot_be_saved(tmp_path):
 def test_training_metadata_must_be_json(model, tmp_path):
     with pytest.raises(ValueError, match='JSON'):
         save_model(model, tmp_path / 'm.npz', training={'when': object()})
+
+
+def test_stale_temporaries_of_a_killed_writer_are_removed_live_ones_kept(model, tmp_path):
+    import fcntl
+    import os
+    from tp_gmm_core.model_io import remove_stale_temporaries
+    path = model.save(tmp_path / 'm.npz')
+    stale = tmp_path / '.m.npz.dead1234.tmp'
+    stale.write_bytes(path.read_bytes()[:100])          # what a SIGKILL during the write leaves
+    live = tmp_path / '.m.npz.live5678.tmp'
+    live.write_bytes(b'')
+    fd = os.open(live, os.O_RDWR)
+    fcntl.flock(fd, fcntl.LOCK_EX)                      # a writer at work (save_model holds this lock)
+    other = tmp_path / '.other.npz.x.tmp'
+    other.write_bytes(b'')
+    try:
+        assert remove_stale_temporaries(path) == [stale]
+    finally:
+        os.close(fd)
+    assert not stale.exists() and live.exists() and other.exists()
+    assert TPGMM.load(path).n_components == model.n_components

@@ -19,7 +19,10 @@ Header (JSON object)::
     created           ISO 8601 time of writing;  library_version
 
 Files are written atomically (temporary file in the same folder, fsync, rename), so a
-reader sees either the old file or the new one, never a half-written one. Loading uses
+reader sees either the old file or the new one, never a half-written one. The temporary file
+``.<name>.<random>.tmp`` is locked (``flock``) while it is written; a writer killed before the
+rename leaves it behind, and :func:`remove_stale_temporaries` removes such leftovers (those
+no live writer holds). Loading uses
 ``allow_pickle=False`` and checks every array against the header; anything else is
 rejected with a :class:`ValueError` that names the file and the problem.
 """
@@ -35,6 +38,11 @@ from pathlib import Path
 from typing import IO, Any, Mapping
 
 import numpy as np
+
+try:
+    import fcntl
+except ImportError:  # pragma: no cover - not on Windows: temporaries are then not locked
+    fcntl = None  # type: ignore[assignment]
 from numpy.typing import NDArray
 
 __all__ = [
@@ -46,6 +54,7 @@ __all__ = [
     'model_to_bytes',
     'read_header',
     'register_model_type',
+    'remove_stale_temporaries',
     'save_model',
 ]
 
@@ -113,11 +122,13 @@ def save_model(model: Any, path: str | os.PathLike[str], *,
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp_name = tempfile.mkstemp(prefix=f'.{path.name}.', suffix='.tmp', dir=path.parent)
     try:
+        if fcntl is not None:
+            fcntl.flock(fd, fcntl.LOCK_EX)   # a live write: remove_stale_temporaries leaves it alone
         with os.fdopen(fd, 'wb') as tmp:
             tmp.write(data)
             tmp.flush()
             os.fsync(tmp.fileno())
-        os.replace(tmp_name, path)
+            os.replace(tmp_name, path)       # still locked: never taken for a stale leftover
     except BaseException:
         try:
             os.unlink(tmp_name)
@@ -133,6 +144,41 @@ def save_model(model: Any, path: str | os.PathLike[str], *,
     except OSError:  # pragma: no cover - fsync of a folder is not supported everywhere
         pass
     return path
+
+
+def remove_stale_temporaries(path: str | os.PathLike[str]) -> list[Path]:
+    """Remove the temporary files an interrupted :func:`save_model` of ``path`` left behind.
+
+    A writer killed between creating ``.<name>.<random>.tmp`` and the rename leaves that
+    partial file next to the model (the model itself is intact). Files still locked by a live
+    writer are kept. Returns the removed paths; errors (missing folder, permissions) are
+    ignored, nothing else is touched.
+    """
+    path = Path(path)
+    removed: list[Path] = []
+    try:
+        candidates = sorted(path.parent.glob(f'.{path.name}.*.tmp'))
+    except OSError:
+        return removed
+    for tmp in candidates:
+        try:
+            fd = os.open(tmp, os.O_RDONLY)
+        except OSError:
+            continue
+        try:
+            if fcntl is not None:
+                try:
+                    fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+                except OSError:
+                    continue                     # being written right now
+            try:
+                os.unlink(tmp)
+                removed.append(tmp)
+            except OSError:
+                pass
+        finally:
+            os.close(fd)
+    return removed
 
 
 def _open(source: str | os.PathLike[str] | bytes, what: str) -> IO[bytes]:

@@ -7,7 +7,8 @@ fits ``model_type`` with ``n_components`` (0: BIC over ``bic_candidates``), writ
 log-likelihood, the numbers of demonstrations and datapoints and the path, or
 ``success: false`` with what is wrong (and which bag). A training runs in its own executor
 thread: parameter services keep answering, a second request is answered "busy". At
-start-up the existing ``output_path`` is published if it loads. The logic lives in
+start-up the existing ``output_path`` is published if it loads, and partial temporary files
+that a killed trainer left next to it are removed. The logic lives in
 :mod:`tp_gmm_nodes.training`; this node only wires ROS to it.
 """
 from __future__ import annotations
@@ -87,6 +88,11 @@ class Trainer(Node):
         except (ValueError, TrainingError) as exc:
             self.get_logger().warning(f'no model published at start-up: {exc}')
             return
+        removed = model_io.remove_stale_temporaries(path)
+        if removed:
+            self.get_logger().warning(f'removed {len(removed)} partial temporary file(s) of an interrupted write of '
+                                      f'{path.name} ({", ".join(p.name for p in removed)}); the model file itself '
+                                      'was never touched by it')
         if not path.exists():
             self.get_logger().info(f'no model file at {path} yet; nothing published')
             return
