@@ -344,6 +344,22 @@ def test_dough_command_and_parameters_move_the_dough(processes, client):
     res = client.call(SetParameters, '/wam_sim/set_parameters',
                       SetParameters.Request(parameters=[_param('dough_minor', 0.5)]))  # minor > major
     assert not res.results[0].successful and 'minor' in res.results[0].reason
+    # The camera can be switched off and on at run time; start-up-only parameters are refused.
+    res = client.call(SetParameters, '/wam_sim/set_parameters', SetParameters.Request(parameters=[
+        Parameter(name='camera_enabled', value=ParameterValue(type=ParameterType.PARAMETER_BOOL, bool_value=False))]))
+    assert res.results[0].successful
+    assert wait_for(lambda: 'camera off' in proc.output(), 5.0)
+    time.sleep(0.3)
+    n = len(images)
+    time.sleep(0.5)
+    assert len(images) == n and len(dough) > 0
+    res = client.call(SetParameters, '/wam_sim/set_parameters', SetParameters.Request(parameters=[
+        Parameter(name='camera_enabled', value=ParameterValue(type=ParameterType.PARAMETER_BOOL, bool_value=True))]))
+    assert res.results[0].successful
+    assert wait_for(lambda: len(images) > n + 3, 5.0)
+    res = client.call(SetParameters, '/wam_sim/set_parameters',
+                      SetParameters.Request(parameters=[_param('command_timeout', 1.0)]))
+    assert not res.results[0].successful and 'read at start-up only' in res.results[0].reason
     assert proc.running
     stop_cleanly(proc)
 

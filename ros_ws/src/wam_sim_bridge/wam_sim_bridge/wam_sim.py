@@ -61,10 +61,12 @@ PARAMETERS: dict[str, tuple[Any, str]] = {
     'real_time': (True, 'Pace the simulation to the wall clock; false runs as fast as possible (use /clock). '
                         'Start-up only.'),
     'gui': (False, 'Open the PyBullet GUI (needs a display) instead of headless DIRECT. Start-up only.'),
-    'publish_clock': (True, 'Publish /clock (simulated time) every control step, for use_sim_time.'),
+    'publish_clock': (True, 'Publish /clock (simulated time) every control step, for use_sim_time; can be '
+                            'switched at run time.'),
     'frame_id': ('wam_base', 'Frame of the robot base: tool, camera and dough poses are expressed in it.'),
     'camera_frame_id': ('camera_optical', 'Frame id of the image and camera info (z forward, x right, y down).'),
-    'camera_enabled': (True, 'Render and publish /camera/image_raw and /camera/camera_info.'),
+    'camera_enabled': (True, 'Render and publish /camera/image_raw and /camera/camera_info; can be switched at '
+                             'run time (false: the camera stops, as when its cable drops).'),
     'camera_rate': (15.0, 'Camera (and /dough/ground_truth) rate, in simulated time (Hz).'),
     'camera_width': (640, 'Image width (pixels).'),
     'camera_height': (480, 'Image height (pixels).'),
@@ -110,6 +112,8 @@ PARAMETERS: dict[str, tuple[Any, str]] = {
     'teacher_press_force': (4.0, 'Downward force of the teacher while rolling over the dough (N).'),
 }
 _DOUGH_PARAMS = ('dough_x', 'dough_y', 'dough_yaw', 'dough_minor', 'dough_major', 'dough_thickness')
+_SWITCHES = ('camera_enabled', 'publish_clock')
+_RUNTIME_PARAMS = _DOUGH_PARAMS + _SWITCHES
 
 
 def _stamp(t: float) -> Time:
@@ -378,8 +382,19 @@ class WamSimNode(Node):
         self.get_logger().info(f'dough moved to ({dough.x:.3f}, {dough.y:.3f}) yaw {dough.yaw:.3f} rad')
 
     def _on_parameters(self, params: list[Any]) -> SetParametersResult:
-        changed = {prm.name: prm.value for prm in params if prm.name in _DOUGH_PARAMS}
+        own = {prm.name: prm.value for prm in params if prm.name in PARAMETERS}
+        fixed = [name for name in own if name not in _RUNTIME_PARAMS]
+        if fixed:   # accepted but ignored would be a lie: refuse, with what can be set
+            return SetParametersResult(successful=False, reason=(
+                f'{", ".join(fixed)}: read at start-up only (restart wam_sim to change it); at run time '
+                f'only {", ".join(_RUNTIME_PARAMS)} can be set'))
+        switches = {name: own[name] for name in _SWITCHES if name in own}
+        for name, value in switches.items():
+            if not isinstance(value, bool):
+                return SetParametersResult(successful=False, reason=f'{name} must be true or false, got {value!r}')
+        changed = {name: value for name, value in own.items() if name in _DOUGH_PARAMS}
         if not changed:
+            self._apply_switches(switches)
             return SetParametersResult(successful=True)
         d = self.sim.dough
         current = {'dough_x': d.x, 'dough_y': d.y, 'dough_yaw': d.yaw, 'dough_minor': d.minor,
@@ -393,7 +408,16 @@ class WamSimNode(Node):
         self._dough_dirty = True
         self.get_logger().info(f'dough set to ({dough.x:.3f}, {dough.y:.3f}) yaw {dough.yaw:.3f}, '
                                f'{dough.minor:.3f} x {dough.major:.3f} x {dough.thickness:.3f} m')
+        self._apply_switches(switches)
         return SetParametersResult(successful=True)
+
+    def _apply_switches(self, switches: dict[str, bool]) -> None:
+        if 'camera_enabled' in switches and switches['camera_enabled'] != self.camera_enabled:
+            self.camera_enabled = switches['camera_enabled']
+            self.get_logger().info('camera ' + ('on: publishing images again' if self.camera_enabled
+                                                else 'off: no images until camera_enabled is true'))
+        if 'publish_clock' in switches:
+            self.publish_clock = switches['publish_clock']
 
     async def _on_teach(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
         """Answers when the demonstration is over, without blocking the executor meanwhile.
