@@ -312,6 +312,10 @@ def load_model(source: str | os.PathLike[str] | bytes, *, expected_type: type | 
         model = cls._from_state(header, arrays)
     except ValueError as exc:
         raise ValueError(f'{what}: {exc}') from None
+    except (TypeError, KeyError, IndexError, AttributeError, OverflowError) as exc:
+        # e.g. "fit": {"n_iter": null}: valid JSON, not a value the model can take
+        raise ValueError(f'{what}: the header holds a value of the wrong type or range '
+                         f'({type(exc).__name__}: {exc})') from None
     return model
 
 
