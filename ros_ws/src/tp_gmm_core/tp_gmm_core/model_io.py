@@ -61,7 +61,8 @@ __all__ = [
 FORMAT_NAME = 'tp_gmm_core.model'
 FORMAT_VERSION = 1
 MAX_FILE_BYTES = 256 * 1024 * 1024
-"""Larger files are refused before being read (a model of K=100, P=10, D=20 is ~3 MB)."""
+"""Larger files are refused before being read (a model of K=100, P=10, D=20 is ~3 MB); so are
+files that would expand beyond it (compressed members, declared array sizes)."""
 
 _REGISTRY: dict[str, type] = {}
 
@@ -208,6 +209,14 @@ def _read(source: str | os.PathLike[str] | bytes) -> tuple[dict[str, Any], dict[
     what = 'model bytes' if isinstance(source, (bytes, bytearray, memoryview)) else f'model file {os.fspath(source)!r}'
     stream = _open(source, what)
     try:
+        # A compressed member can expand a thousandfold: check the sizes the archive declares
+        # (zipfile never reads a member past its declared size) before anything is read.
+        with zipfile.ZipFile(stream) as archive:
+            expanded = sum(info.file_size for info in archive.infolist())
+        stream.seek(0)
+        if expanded > MAX_FILE_BYTES:
+            raise ValueError(f'{what}: expands to {expanded} bytes when decompressed, more than the '
+                             f'{MAX_FILE_BYTES} accepted')
         with np.load(stream, allow_pickle=False) as npz:
             names = list(npz.files)
             if 'header' not in names:
@@ -221,6 +230,10 @@ def _read(source: str | os.PathLike[str] | bytes) -> tuple[dict[str, Any], dict[
                 raise ValueError(f'{what}: the header is not valid JSON ({exc})') from None
             _check_header(header, what)
             declared = header['arrays']
+            n_values = sum(int(np.prod(shape, dtype=object)) for shape in declared.values())
+            if 8 * n_values > MAX_FILE_BYTES:
+                raise ValueError(f'{what}: the header declares arrays of {8 * n_values} bytes, more than the '
+                                 f'{MAX_FILE_BYTES} accepted')
             extra = sorted(set(names) - set(declared) - {'header'})
             missing = sorted(set(declared) - set(names))
             if extra or missing:
