@@ -54,10 +54,12 @@ services:
               "--params-file", "/ws/install/tp_gmm_nodes/share/tp_gmm_nodes/config/trainer.yaml",
               "-p", "data_root:=/data", "-p", "bag_dir:=bags/compose"]
 
+  # use_sim_time: the movement follows the simulator's /clock (drop it with a real robot).
   reproducer:
     <<: *node
     command: ["ros2", "run", "tp_gmm_nodes", "reproducer", "--ros-args",
-              "--params-file", "/ws/install/tp_gmm_nodes/share/tp_gmm_nodes/config/reproducer.yaml"]
+              "--params-file", "/ws/install/tp_gmm_nodes/share/tp_gmm_nodes/config/reproducer.yaml",
+              "-p", "use_sim_time:=true"]
 
   # The operator drives the running nodes through their services (teach, record, train,
   # reproduce) and writes results/; it starts no node itself.
