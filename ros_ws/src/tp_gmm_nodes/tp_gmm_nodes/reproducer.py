@@ -10,6 +10,7 @@ clipped precision). The logic lives in :mod:`tp_gmm_nodes.reproduction` and
 from __future__ import annotations
 
 import math
+import re
 import sys
 import time
 from pathlib import Path
@@ -89,6 +90,7 @@ class Reproducer(Node):
         self.dough_warned = False
         self.clamp_warned = False
         self.status_text = ''
+        self._rejected_logged: dict[str, float] = {}
 
         self.pub_products = self.create_publisher(Float64MultiArray, '/tp_gmm/products', _LATCHED)
         self.pub_markers = self.create_publisher(MarkerArray, '/tp_gmm/markers', _LATCHED)
@@ -166,8 +168,7 @@ class Reproducer(Node):
         try:
             moved = self.frames.update(position, quaternion)
         except ValueError as exc:
-            self.get_logger().warning(f'rejected dough pose: {exc}; keeping the last valid frames',
-                                      throttle_duration_sec=1.0)
+            self._log_rejected_pose(str(exc))
             return
         self.last_dough_pose = self._now()
         if self.dough_warned:
@@ -176,6 +177,18 @@ class Reproducer(Node):
         if moved:
             self.frames_stamp = stamp_to_seconds(msg.header.stamp)
             self._publish_products()
+
+    def _log_rejected_pose(self, reason: str) -> None:
+        """Log a rejected dough pose at most once a second per kind of problem.
+
+        rclpy's throttle is per call site: a burst of different bad poses (NaN, then a non-unit
+        quaternion) would log only the first reason. The kind is the reason without its numbers.
+        """
+        kind = re.sub(r'\[[^\]]*\]|[-+]?\d[\d.e+-]*|\b(nan|inf)\b', '#', reason)
+        now = time.monotonic()
+        if now - self._rejected_logged.get(kind, -math.inf) >= 1.0:
+            self._rejected_logged[kind] = now
+            self.get_logger().warning(f'rejected dough pose: {reason}; keeping the last valid frames')
 
     def _on_dough_status(self, msg: String) -> None:
         if msg.data.startswith('lost'):
