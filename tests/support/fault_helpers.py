@@ -70,6 +70,16 @@ class FakeToolPoses:
                 self.pub.publish(self._pose())
             time.sleep(self.period)
 
+    def wait_matched(self, timeout: float = 10.0) -> bool:
+        """Wait until a subscriber is matched and has had a few poses (a node's driver check)."""
+        deadline = time.monotonic() + timeout
+        while self.pub.get_subscription_count() == 0:
+            if time.monotonic() > deadline:
+                return False
+            time.sleep(0.02)
+        time.sleep(5 * self.period)
+        return True
+
     def stop(self) -> None:
         self._running = False
         self.thread.join(2.0)
