@@ -107,6 +107,17 @@ def test_bad_bags_are_skipped_with_their_reasons(root, demos):
     assert result.n_demonstrations == 5 and 'used recovered messages of bags/demo_007' in result.message
 
 
+def test_a_bag_linked_from_outside_the_data_root_is_refused(root, demos, tmp_path_factory):
+    outside = tmp_path_factory.mktemp('outside')
+    write_demo_bag(outside / 'demo_x', demos[0])
+    (root / 'bags' / 'demo_000').symlink_to(outside / 'demo_x')
+    result = train(_cfg(root, resample_rate=10.0))
+    assert result.n_demonstrations == 4 and 'bags/demo_000' not in result.bags
+    assert f'skipped 1 bag: bags/demo_000: a link to {outside / "demo_x"}, outside data_root' in result.message
+    with pytest.raises(TrainingError, match=r'1 of 5 bags cannot be used .*bags/demo_000: a link to'):
+        train(_cfg(root, skip_bad_bags=False))
+
+
 def test_existing_model_survives_a_failed_training(root):
     good = train(_cfg(root, resample_rate=10.0))
     before = good.path.read_bytes()

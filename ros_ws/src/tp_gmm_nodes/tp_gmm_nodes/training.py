@@ -468,13 +468,24 @@ def train(config: TrainingConfig, *, progress: Progress | None = None,
     def name(p: Path) -> str:
         return _display(p, root)
 
+    # A bag that is a symlink out of data_root would be a way around the bag_dir check.
+    order = {name(b): i for i, b in enumerate(bags)}
+    n_bags = len(bags)
+    escaping = []
+    for bag in list(bags):
+        try:
+            resolve_under_root(bag, root, what=name(bag))
+        except ValueError:
+            escaping.append((name(bag), f'a link to {bag.resolve()}, outside data_root {root}; refused'))
+            bags.remove(bag)
     demoset: DemoSet = load_demonstrations(bags, options, name=name)
-    demos, rejected = demoset.demos, demoset.rejected
+    demos = demoset.demos
+    rejected = sorted(escaping + list(demoset.rejected), key=lambda r: order.get(r[0], len(order)))
     for label, reason in rejected:
         if log:
             log(f'{label}: {reason}')
     if rejected and not config.skip_bad_bags:
-        raise TrainingError(f'{len(rejected)} of {len(bags)} bags cannot be used (skip_bad_bags is false): '
+        raise TrainingError(f'{len(rejected)} of {n_bags} bags cannot be used (skip_bad_bags is false): '
                             + _list_reasons(rejected))
     if len(demos) < config.min_demonstrations:
         used = ', '.join(d.name for d in demos)
@@ -482,7 +493,7 @@ def train(config: TrainingConfig, *, progress: Progress | None = None,
                 f'only {len(demos)} usable demonstration{"s" if len(demos) > 1 else ""} ({used}) in '
                 f'{shown_dir}; min_demonstrations={config.min_demonstrations} are needed')
         tail = f': {_list_reasons(rejected)}' if rejected else ''
-        raise TrainingError(f'{head} ({len(bags)} bag{"s" if len(bags) != 1 else ""}){tail}')
+        raise TrainingError(f'{head} ({n_bags} bag{"s" if n_bags != 1 else ""}){tail}')
     X, A, b, lengths = build_dataset(demos)
     n = int(X.shape[0])
     if n < config.min_datapoints:
