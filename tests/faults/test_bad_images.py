@@ -2,10 +2,9 @@
 
 A real ``dough_detector`` process (real OpenCV) gets rendered camera images from the test,
 alternating a good scene (the dough tracked, so a stale or guessed pose would be easy to
-emit) with a bad one: a dough partly outside the image at each border, heavy pixel noise
-(sigma 110), pure noise, two doughs touching, two doughs
-far apart, a dough hidden under a box, an empty worktop. Checked: no pose carries the stamp of a bad image; each bad
-scene ends in ``lost: <reason>`` (the expected reason where it is deterministic); every good
+emit) with a bad one: a dough partly outside the image at three borders, heavy pixel noise
+(sigma 110), pure noise, two doughs touching, two doughs far apart, a dough hidden under a
+box, an empty worktop. Checked: no pose carries the stamp of a bad image; each bad scene ends in ``lost: <reason>`` (the expected reason where it is deterministic); every good
 scene is tracked again with an accurate pose; the node stays up. ``no dough`` and
 ``two doughs`` alone are also in ``tests/tp_gmm_nodes/test_dough_detector_node.py``; here
 they come right after a tracked dough.
