@@ -55,7 +55,6 @@ class Replayer:
     def play(self, demo, *, pace: bool, stop: threading.Event | None = None) -> None:
         q = rotation_to_quaternion(demo.dough.rotation)
         next_dough = 0.0
-        self.sent = 0
         start = time.monotonic()
         for i, (t, x) in enumerate(zip(demo.t, demo.x)):
             if stop is not None and stop.is_set():
@@ -92,6 +91,7 @@ def test_sigkill_mid_demonstration_keeps_earlier_bags_and_the_trainer_uses_the_r
             res = client.call(Trigger, '/demo_recorder/start')
             assert res.success, res.message
             bag = _bag_of(res.message)
+            replay.sent = 0
             replay.play(demo, pace=False)
             assert replay.acked()
             res = client.call(Trigger, '/demo_recorder/stop')
@@ -104,6 +104,7 @@ def test_sigkill_mid_demonstration_keeps_earlier_bags_and_the_trainer_uses_the_r
         assert res.success, res.message
         interrupted = _bag_of(res.message)
         stop = threading.Event()
+        replay.sent = 0
         player = threading.Thread(target=replay.play, args=(demos[3],), kwargs={'pace': True, 'stop': stop})
         player.start()
         assert wait_for(lambda: replay.sent >= 150, 10)          # 1.5 s of the 3 s demonstration
@@ -126,7 +127,7 @@ def test_sigkill_mid_demonstration_keeps_earlier_bags_and_the_trainer_uses_the_r
     assert summary.state == 'interrupted' and 'messages recovered' in summary.note, summary.note
     xs = np.array([[m.msg.pose.position.x, m.msg.pose.position.y, m.msg.pose.position.z]
                    for m in read_bag(tmp_path / interrupted, ['/wam/tool_pose']).topic('/wam/tool_pose')])
-    assert 0 < len(xs) <= sent_at_kill
+    assert 0 < len(xs) <= sent_at_kill, summary.note
     np.testing.assert_array_equal(xs, demos[3].x[:len(xs)])
     print(f'interrupted bag: {len(xs)} of the {sent_at_kill} tool poses sent before the SIGKILL recovered '
           f'({summary.note})')
