@@ -112,6 +112,26 @@ def test_each_bad_pose_is_rejected_by_task_frames_with_its_reason():
         np.testing.assert_array_equal(frames.b, b)
 
 
+def test_singular_and_non_finite_frames_are_rejected_by_the_validators(tmp_path):
+    from fault_helpers import small_model
+    model = small_model(tmp_path / 'm.npz', n_components=3)
+    good_A, good_b = np.tile(np.eye(4), (2, 1, 1)), np.zeros((2, 4))
+    singular = good_A.copy()
+    singular[1, 1:, 1:] = [[1, 0, 0], [0, 1, 0], [0, 0, 0]]           # a rotation with a zero axis
+    nan_b = good_b.copy()
+    nan_b[1, 2] = np.nan
+    for A, b, match in ((singular, good_b, 'singular'), (np.zeros((2, 4, 4)), good_b, 'singular'),
+                        (good_A, nan_b, 'NaN')):
+        with pytest.raises(ValueError, match=match):
+            validate_frames(A, b, n_dims=4, n_frames=2)
+        with pytest.raises(ValueError, match=match):
+            model.product(A, b)
+    with pytest.raises(ValueError, match='not orthonormal'):
+        object_frame([0.6, 0.0, 0.02], [[1, 0, 0], [0, 1, 0], [0, 0, 0]])
+    with pytest.raises(ValueError, match='reflection'):
+        validate_rotation(np.diag([1.0, 1.0, -1.0]))
+
+
 # ------------------------------------------------------------------------ properties
 _floats = st.floats(allow_nan=True, allow_infinity=True, width=64)
 _any_array = st.one_of(
