@@ -9,9 +9,9 @@ import pytest
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
 
-# Discovery on this host only; UDP transport avoids Fast DDS shared-memory leftovers after SIGKILL.
+# Discovery on this host only. (With LOCALHOST, rmw_fastrtps sets up its own shared-memory +
+# loopback-UDP transports and ignores FASTDDS_BUILTIN_TRANSPORTS, so that is not set here.)
 os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
-os.environ.setdefault('FASTDDS_BUILTIN_TRANSPORTS', 'UDPv4')
 os.environ.setdefault('AMENT_PREFIX_PATH', str(REPO_ROOT / '.venv'))
 
 

@@ -5,17 +5,17 @@ counts, rates, CPU) are printed for the README's reliability section.
 
 Transport (measured here, see test_recorder_records_every_message_under_load): the tests set
 ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``, and with it rmw_fastrtps configures the
-participant's transports itself (shared memory + UDP on localhost): the
-``FASTDDS_BUILTIN_TRANSPORTS=UDPv4`` of ``tests/conftest.py`` is then not applied (a node maps
-Fast DDS shared-memory segments in ``/proc/<pid>/maps`` with it; with
-``ROS_AUTOMATIC_DISCOVERY_RANGE=SUBNET`` it maps none). The default segment is 512 KiB: a
+participant's transports itself (shared memory + UDP on localhost) and ignores
+``FASTDDS_BUILTIN_TRANSPORTS`` (a node maps Fast DDS shared-memory segments in
+``/proc/<pid>/maps`` even with ``FASTDDS_BUILTIN_TRANSPORTS=UDPv4``; with
+``ROS_AUTOMATIC_DISCOVERY_RANGE=SUBNET`` and that variable it maps none). The default segment is 512 KiB: a
 publisher of 640x480 rgb8 images (900 kB) needs the large one of the wam_sim profile
 (``config/fastdds_wam_sim.xml``, 8 MiB), which a profile file does apply. Measured without it
 (10 s runs): best-effort images arrived at 7-9 of 15 Hz, and 1 to 18 of 5000 *reliable*
 joint states were lost (repairs came after the publisher's 100-deep history had moved on:
-with depth 3000 none were lost). With it: every image and every joint state arrived, both
+with depth 3000 none were lost; the simulator's history is now 1000 deep). With it: every image and every joint state arrived, both
 with best-effort and reliable images (60 s runs). The test publishes like the simulated
-driver (one process, the large segment, joint states reliable depth 100) with reliable images
+driver (one process, the large segment, joint states reliable) with reliable images
 so that the count comparison tests the recorder only: any message missing from the bag was
 dropped by the recorder, not by the transport.
 """

@@ -25,9 +25,9 @@ from tp_gmm_nodes.bench_detector import look_at_camera, render_synthetic
 from tp_gmm_nodes.dough_vision import PinholeCamera, angle_difference
 from tp_gmm_nodes.launching import node_command
 
-# 320x240 rgb8 (230 kB): the tests force Fast DDS onto UDP, where a best-effort 640x480 image
-# (920 kB, 15 datagrams) is dropped whole when one datagram overflows the 212 kB default socket
-# buffer, which happens under CPU load; 640x480 runs in the simulator integration test.
+# 320x240 rgb8 (230 kB) fits Fast DDS's default 512 KiB shared-memory segment; a best-effort
+# 640x480 image (920 kB) from a publisher without the simulator's large-segment profile is often
+# dropped whole. 640x480 runs in the simulator integration test (the simulator has the profile).
 CAMERA = look_at_camera(width=320, height=240)
 DOUGH_A = Dough(0.55, 0.12, 0.5)
 DOUGH_B = Dough(0.7, -0.2, -1.3, 0.18, 0.27)

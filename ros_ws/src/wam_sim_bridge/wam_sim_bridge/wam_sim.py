@@ -43,7 +43,9 @@ from .wam_model import HOME_JOINTS, JOINT_NAMES, ToolGeometry, package_file
 
 __all__ = ['PARAMETERS', 'WamSimNode', 'main', 'use_large_data_profile']
 
-QOS_STATE = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE,
+# 2 s at 500 Hz: a reliable writer keeps this many samples for retransmission; with 100
+# (0.2 s) a recorder briefly starved of CPU lost up to 18 of 5000 joint states (fault suite).
+QOS_STATE = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE,
                        history=HistoryPolicy.KEEP_LAST)
 QOS_COMMAND = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE,
                          history=HistoryPolicy.KEEP_LAST)
