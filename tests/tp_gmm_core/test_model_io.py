@@ -175,3 +175,15 @@ def test_stale_temporaries_of_a_killed_writer_are_removed_live_ones_kept(model, 
         os.close(fd)
     assert not stale.exists() and live.exists() and other.exists()
     assert TPGMM.load(path).n_components == model.n_components
+
+
+def test_invalid_stored_options_are_rejected(model, tmp_path):
+    src = model.save(tmp_path / 'm.npz')
+    with np.load(src, allow_pickle=False) as npz:
+        content = {k: npz[k] for k in npz.files}
+    header = json.loads(content['header'].tobytes())
+    header['params']['reg_covar'] = 'x'
+    content['header'] = np.frombuffer(json.dumps(header).encode(), dtype=np.uint8)
+    np.savez(tmp_path / 'bad.npz', **content)
+    with pytest.raises(ValueError, match='stored options are invalid: reg_covar'):
+        TPGMM.load(tmp_path / 'bad.npz')

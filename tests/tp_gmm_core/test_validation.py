@@ -108,3 +108,9 @@ def test_reproduce_checks_its_inputs(dough_data):
         TPGMM(6).reproduce(t, A[0], b[0])
     with pytest.raises(ValueError, match='D = 4, P = 2'):
         model.score(X[:, :3], A[:, :, :3, :3], b[:, :, :3])
+
+
+def test_complex_input_is_rejected_not_silently_truncated(dough_data):
+    X, A, b, lengths = dough_data
+    with pytest.raises(ValueError, match='X must be real'):
+        TPGMM(6).fit(X + 0j, A, b, lengths=lengths)

@@ -27,6 +27,8 @@ def as_float_array(value: ArrayLike, name: str, *, ndim: int | Sequence[int] | N
     allow_nonfinite : bool
         Accept NaN and inf (default: reject them).
     """
+    if np.iscomplexobj(value):
+        raise ValueError(f'{name} must be real, got complex values')
     try:
         arr = np.ascontiguousarray(value, dtype=np.float64)
     except (TypeError, ValueError) as exc:

@@ -125,7 +125,14 @@ class TaskParameterizedModel:
     def _new_from_header(cls, header: Mapping[str, Any], options: Sequence[str]) -> Any:
         """An unfitted model with the options stored in the header (those named in ``options``)."""
         params = dict(header.get('params', {}))
-        return cls(header['n_components'], **{key: params[key] for key in options if key in params})  # type: ignore[call-arg]
+        try:
+            model = cls(header['n_components'], **{key: params[key] for key in options if key in params})  # type: ignore[call-arg]
+            check = getattr(model, '_check_options', None)
+            if check is not None:
+                check()
+        except (TypeError, ValueError) as exc:
+            raise ValueError(f'stored options are invalid: {exc}') from None
+        return model
 
     def _restore_common(self, header: Mapping[str, Any]) -> None:
         """Set the fitted attributes every model shares from a validated header."""
