@@ -157,3 +157,10 @@ def test_reproducer_config_file_lists_the_code_defaults():
     path = Path(__file__).resolve().parents[2] / 'ros_ws/src/tp_gmm_nodes/config/reproducer.yaml'
     values = yaml.safe_load(path.read_text())['reproducer']['ros__parameters']
     assert values == {p.name: p.default for p in PARAMETERS}
+
+
+def test_a_late_tick_does_not_make_the_movement_jump_ahead():
+    mv = Movement(8.0, max_step=0.05)
+    mv.advance(0.0, driver_alive=True)
+    mv.advance(0.01, driver_alive=True)
+    assert mv.advance(3.0, driver_alive=True) == pytest.approx(0.06)   # frozen for 3 s: +0.05 only

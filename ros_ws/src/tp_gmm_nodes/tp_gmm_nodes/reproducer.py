@@ -254,7 +254,7 @@ class Reproducer(Node):
             response.success, response.message = False, f'cannot start: {problem}'
             self.get_logger().warning(response.message)
             return response
-        self.movement = Movement(self._duration())
+        self.movement = Movement(self._duration(), max_step=10 * self.period)
         self.movement.advance(now, driver_alive=True)
         self.last_attractor = None
         self.last_command_time = now

@@ -181,12 +181,15 @@ class Movement:
     ----------
     duration : float
         Length of the movement (s).
+    max_step : float
+        Largest advance of the movement time in one call (s).
     """
 
-    def __init__(self, duration: float) -> None:
+    def __init__(self, duration: float, *, max_step: float = math.inf) -> None:
         if not (math.isfinite(duration) and duration > 0):
             raise ValueError(f'movement duration must be positive, got {duration}')
         self.duration = float(duration)
+        self.max_step = float(max_step)
         self.elapsed = 0.0
         self._last_now: float | None = None
         self.paused = False
@@ -198,7 +201,9 @@ class Movement:
         commanded, so it must not be made to jump ahead when it comes back).
         """
         if self._last_now is not None and driver_alive and not self.paused:
-            self.elapsed += max(0.0, now - self._last_now)
+            # A late tick (the process was descheduled or frozen) advances at most max_step:
+            # the movement slows down instead of jumping ahead of the robot.
+            self.elapsed += min(max(0.0, now - self._last_now), self.max_step)
         self._last_now = now
         self.elapsed = min(self.elapsed, self.duration)
         return self.elapsed
