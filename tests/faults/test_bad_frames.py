@@ -41,10 +41,9 @@ BAD_POSES = [
 def test_bad_frames_never_reach_the_robot(processes, ros_context, tmp_path):
     from geometry_msgs.msg import PoseStamped
     from std_msgs.msg import Float64MultiArray, String
-    from std_srvs.srv import Trigger
 
     from fault_helpers import FakeToolPoses, dough_pose, small_model
-    from ros_helpers import LATCHED, RosClient, wait_for
+    from ros_helpers import LATCHED, RosClient, start_reproducer, wait_for
     from tp_gmm_core.frames import yaw_rotation
     from tp_gmm_nodes.launching import node_command
     from tp_gmm_nodes.messages import arrays_to_pose, decode_impedance, decode_products
@@ -65,7 +64,7 @@ def test_bad_frames_never_reach_the_robot(processes, ros_context, tmp_path):
         assert wait_for(lambda: (pub.publish(dough_pose(0.6, 0.1, yaw)), len(products) > 0)[1], 10)
         seq = decode_products(products.last).frames_seq
         assert driver.wait_matched()
-        res = client.call(Trigger, '/reproducer/start')
+        res = start_reproducer(client)
         assert res.success, res.message
         assert wait_for(lambda: len(commands) > 20, 10)
 

@@ -20,10 +20,9 @@ import numpy as np
 import pytest
 from geometry_msgs.msg import PoseStamped
 from std_msgs.msg import Float64MultiArray, String
-from std_srvs.srv import Trigger
 
 from fault_helpers import dough_pose, small_model
-from ros_helpers import LATCHED, RosClient, wait_for
+from ros_helpers import LATCHED, RosClient, start_reproducer, wait_for
 from tp_gmm_nodes.launching import node_command
 from tp_gmm_nodes.messages import decode_impedance
 
@@ -57,7 +56,7 @@ def test_reproducer_pauses_while_the_bridge_is_silent_and_the_bridge_holds_witho
         # the simulator's default dough: (0.6, 0.0), yaw 0, top surface at z = 0.02
         products = client.collect('/tp_gmm/products', Float64MultiArray, LATCHED)
         assert wait_for(lambda: (dough.publish(dough_pose(0.6, 0.0, 0.0)), len(products) > 0)[1], 10)
-        res = client.call(Trigger, '/reproducer/start')
+        res = start_reproducer(client)
         assert res.success, res.message
         assert wait_for(lambda: len(commands) > 50, 10)
 

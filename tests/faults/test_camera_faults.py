@@ -21,10 +21,9 @@ from geometry_msgs.msg import PoseStamped
 from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
 from rcl_interfaces.srv import SetParameters
 from std_msgs.msg import Float64MultiArray, String
-from std_srvs.srv import Trigger
 
 from fault_helpers import dough_pose, small_model
-from ros_helpers import LATCHED, RosClient, wait_for
+from ros_helpers import LATCHED, RosClient, start_reproducer, wait_for
 from tp_gmm_core.frames import quaternion_to_rotation
 from tp_gmm_nodes.launching import node_command
 from tp_gmm_nodes.messages import decode_impedance, decode_products
@@ -91,7 +90,7 @@ def test_dough_lost_gives_no_stale_pose_and_the_reproducer_holds_the_last_frames
         last_seen = poses.last        # from the last image taken before the camera stopped
         n_poses = len(poses)
         assert rep.wait_for_output("detector reports 'lost: no camera image for 1 s': holding the last valid frames", 5)
-        res = client.call(Trigger, '/reproducer/start')
+        res = start_reproducer(client)
         assert res.success, res.message
         assert rep.wait_for_output('no dough pose for 1.0 s: holding the last valid frames', 5), rep.output()
         assert len(poses) == n_poses, 'a pose was published while the camera was off'

@@ -10,7 +10,7 @@ from geometry_msgs.msg import PoseStamped
 from std_msgs.msg import Float64MultiArray, String, UInt8MultiArray
 from std_srvs.srv import Trigger
 
-from ros_helpers import LATCHED, RosClient, wait_for
+from ros_helpers import LATCHED, RosClient, start_reproducer, wait_for
 from tp_gmm_core import TPGMM
 from tp_gmm_core.frames import rotation_to_quaternion, yaw_rotation
 from tp_gmm_core.tasks import Dough, dataset_from_demos, dough_rolling_demo, task_frames
@@ -93,7 +93,7 @@ def test_products_commands_driver_loss_and_bad_frames(processes, ros_context, mo
         time.sleep(0.3)
         assert decode_products(products.last).frames_seq == first_seq and proc.running
 
-        res = client.call(Trigger, '/reproducer/start')
+        res = start_reproducer(client)
         assert res.success, res.message
         assert wait_for(lambda: len(commands) > 30, 10)
         assert modes.messages[0].data == 'impedance'

@@ -309,7 +309,17 @@ class Pipeline:
         moved: dict[str, float] = {}
 
         def run_movement() -> None:
-            self.call('/reproducer/start')
+            # Right after start-up the reproducer may not have discovered the driver yet and
+            # (rightly) refuses with 'driver is silent': ask again for a few seconds.
+            deadline = time.monotonic() + 10
+            while True:
+                try:
+                    self.call('/reproducer/start')
+                    break
+                except StepFailed as exc:
+                    if 'driver is silent' not in str(exc) or time.monotonic() > deadline:
+                        raise
+                    time.sleep(0.2)
             started = time.monotonic()
             while True:
                 self.check_alive()
