@@ -164,3 +164,28 @@ def test_a_late_tick_does_not_make_the_movement_jump_ahead():
     mv.advance(0.0, driver_alive=True)
     mv.advance(0.01, driver_alive=True)
     assert mv.advance(3.0, driver_alive=True) == pytest.approx(0.06)   # frozen for 3 s: +0.05 only
+
+
+@pytest.mark.parametrize('change, match', [
+    ({'control_rate': 0.0}, 'control_rate must be a positive'),
+    ({'stiffness_min': 3000.0}, 'must not exceed stiffness_max'),
+    ({'use_clock': 'sundial'}, "use_clock must be 'ros' or 'wall'"),
+    ({'path_steps': 1}, 'path_steps'),
+    ({'max_penetration': -0.1}, 'max_penetration'),
+])
+def test_reproducer_refuses_parameters_it_cannot_run_with(change, match):
+    from tp_gmm_nodes.reproducer import PARAMETERS, check_parameters
+    params = {p.name: p.default for p in PARAMETERS}
+    check_parameters(params)
+    with pytest.raises(ValueError, match=match):
+        check_parameters({**params, **change})
+
+
+@pytest.mark.ros
+def test_reproducer_process_exits_2_with_the_reason_on_a_bad_parameter(ros_env):
+    import subprocess
+    import sys
+    res = subprocess.run([sys.executable, '-m', 'tp_gmm_nodes.reproducer', '--ros-args', '-p', 'control_rate:=-5.0'],
+                         capture_output=True, text=True, timeout=60, env=ros_env)
+    assert res.returncode == 2
+    assert 'invalid parameters: control_rate must be a positive number' in res.stdout + res.stderr

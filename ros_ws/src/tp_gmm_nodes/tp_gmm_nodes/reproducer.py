@@ -35,7 +35,7 @@ from .node_params import Param, declare_parameters, handle_help
 from .reproduction import (ImpedancePolicy, Movement, TaskFrames, check_model, model_duration, safe_attractor,
                            tool_orientation)
 
-__all__ = ['PARAMETERS', 'Reproducer', 'main']
+__all__ = ['PARAMETERS', 'Reproducer', 'check_parameters', 'main']
 
 PARAMETERS = [
     Param('model_path', '', 'model file to load at start-up (empty: wait for the model topic)'),
@@ -69,12 +69,31 @@ _LATEST = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, history=Hi
 _COMMANDS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
 
 
+def check_parameters(p: dict[str, Any]) -> None:
+    """Refuse parameter values the node cannot run with, saying which and why."""
+    positive = ('control_rate', 'visualisation_rate', 'driver_timeout', 'dough_timeout', 'stiffness_scale',
+                'stiffness_min', 'stiffness_max', 'max_attractor_speed', 'pin_radius')
+    for name in positive:
+        if not (isinstance(p[name], (int, float)) and math.isfinite(p[name]) and p[name] > 0):
+            raise ValueError(f'{name} must be a positive number, got {p[name]!r}')
+    for name in ('duration', 'max_penetration', 'position_threshold', 'angle_threshold_deg'):
+        if not (isinstance(p[name], (int, float)) and math.isfinite(p[name]) and p[name] >= 0):
+            raise ValueError(f'{name} must be a number >= 0, got {p[name]!r}')
+    if p['stiffness_min'] > p['stiffness_max']:
+        raise ValueError(f"stiffness_min ({p['stiffness_min']}) must not exceed stiffness_max ({p['stiffness_max']})")
+    if p['use_clock'] not in ('ros', 'wall'):
+        raise ValueError(f"use_clock must be 'ros' or 'wall', got {p['use_clock']!r}")
+    if p['path_steps'] < 2:
+        raise ValueError(f"path_steps must be at least 2, got {p['path_steps']}")
+
+
 class Reproducer(Node):
     """Wires the reproduction logic to topics, services and a control timer."""
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__('reproducer', **kwargs)
         self.p = declare_parameters(self, PARAMETERS)
+        check_parameters(self.p)
         self.frames = TaskFrames(position_threshold=self.p['position_threshold'],
                                  angle_threshold=math.radians(self.p['angle_threshold_deg']))
         self.policy = ImpedancePolicy(self.p['stiffness_scale'], self.p['stiffness_min'], self.p['stiffness_max'])
@@ -341,7 +360,11 @@ def main(args: list[str] | None = None) -> int:
     rclpy.init(args=argv)
     node = None
     try:
-        node = Reproducer()
+        try:
+            node = Reproducer()
+        except ValueError as exc:
+            rclpy.logging.get_logger('reproducer').fatal(f'invalid parameters: {exc}')
+            return 2
         rclpy.spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
