@@ -63,7 +63,7 @@ SITUATIONS = [
     Situation('inside', 'interpolation', Dough(0.58, 0.02, math.radians(10))),
     Situation('far left, turned', 'extrapolation', Dough(0.70, 0.32, math.radians(80))),
     Situation('far right, turned', 'extrapolation', Dough(0.47, -0.33, math.radians(-75))),
-    Situation('moved while rolling', 'moving', Dough(0.60, -0.04, math.radians(30)),
+    Situation('moved during the motion', 'moving', Dough(0.60, -0.04, math.radians(30)),
               moved_to=Dough(0.66, 0.08, math.radians(-20)), move_at=2.0),
 ]
 
