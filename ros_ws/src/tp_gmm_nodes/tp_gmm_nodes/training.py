@@ -111,19 +111,20 @@ class TrainingConfig:
     model_type: str = 'TPGMM'
     n_components: int = 6
     bic_candidates: list[int] = field(default_factory=lambda: [2, 3, 4, 5, 6, 7, 8, 9, 10])
-    tool_pose_topic: str = '/wam/tool_pose'
-    dough_pose_topic: str = '/dough/pose'
-    pose_type: str = 'geometry_msgs/msg/PoseStamped'
-    dough_pose_type: str = ''
-    time_source: str = 'header'
-    dough_frame: str = 'start'
-    resample_rate: float = 50.0
+    # How bags become demonstrations: the defaults are DemoOptions' own (one place).
+    tool_pose_topic: str = DemoOptions.tool_pose_topic
+    dough_pose_topic: str = DemoOptions.dough_pose_topic
+    pose_type: str = DemoOptions.pose_type
+    dough_pose_type: str = DemoOptions.dough_pose_type
+    time_source: str = DemoOptions.time_source
+    dough_frame: str = DemoOptions.dough_frame
+    resample_rate: float = DemoOptions.resample_rate
     min_datapoints: int = 100
-    min_demo_datapoints: int = 10
+    min_demo_datapoints: int = DemoOptions.min_demo_datapoints
     min_demonstrations: int = 2
-    max_duration_ratio: float = 3.0
+    max_duration_ratio: float = DemoOptions.max_duration_ratio
     skip_bad_bags: bool = True
-    use_incomplete_bags: bool = False
+    use_incomplete_bags: bool = DemoOptions.use_incomplete_bags
     reg_covar: float = 1e-6
     max_iter: int = 200
     tol: float = 1e-4
