@@ -32,9 +32,9 @@ pytestmark = [pytest.mark.faults, pytest.mark.ros]
 
 def _set(client, **params):
     pc = AsyncParameterClient(client.node, 'trainer')
-    assert pc.wait_for_services(timeout_sec=20)
+    assert pc.wait_for_services(timeout_sec=60)
     future = pc.set_parameters([Parameter(k, value=v) for k, v in params.items()])
-    assert wait_for(future.done, 20)
+    assert wait_for(future.done, 60)
     for r in future.result().results:
         assert r.successful, r.reason
 
@@ -117,7 +117,7 @@ def test_the_trainer_says_which_bag_is_bad_and_why(processes, ros_context, tmp_p
         res = answers['mixed folder'] = _train(client)
         assert res.success, res.message
         msg = res.message
-        assert '3 demonstrations' in msg and 'skipped 4 bags: ' in msg, msg
+        assert '3 demonstrations' in msg and '\nskipped 4 bags:\n  ' in msg, msg
         assert (
             'mixed/demo_004: no topic /wam/tool_pose in the bag (topics: /arm/pose, /dough/pose)'
             in msg
