@@ -57,8 +57,11 @@ def test_bad_frames_never_reach_the_robot(processes, ros_context, tmp_path):
     from ros_helpers import LATCHED, RosClient, start_reproducer, wait_for
 
     small_model(tmp_path / 'model.npz')
+    # No start blend: every command is then oriented by the dough frame alone (with it, the
+    # first 1.5 s turn from the fake driver's orientation).
     proc = processes.start('reproducer', node_command('tp_gmm_nodes.reproducer', params={
-        'model_path': str(tmp_path / 'model.npz'), 'control_rate': 100.0, 'duration': 4.0}))
+        'model_path': str(tmp_path / 'model.npz'), 'control_rate': 100.0, 'duration': 4.0,
+        'start_blend_duration': 0.0}))
     client = RosClient(ros_context, 'bad_frames_test')
     driver = FakeToolPoses(client)
     try:
