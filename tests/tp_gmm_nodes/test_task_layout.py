@@ -24,9 +24,9 @@ def test_frame_specs_from_parallel_lists():
 @pytest.mark.parametrize('names, topics, modes, says', [
     ([], [], [], 'at least one'),
     (['a', 'b'], ['', '/b'], ['start'], 'one entry per frame'),
-    (['a', '2b'], ['', '/b'], [], 'frame_names[1]'),
-    (['a', 'b'], ['', 'b/pose'], [], 'frame_topics[1]'),
-    (['a', 'b'], ['', '/b'], ['start', 'first'], 'frame_modes[1]'),
+    (['a', '2b'], ['', '/b'], [], 'frame_names entry 1'),
+    (['a', 'b'], ['', 'b/pose'], [], 'frame_topics entry 1'),
+    (['a', 'b'], ['', '/b'], ['start', 'first'], 'frame_modes entry 1'),
     (['a', 'a'], ['', '/b'], [], 'must not repeat a'),
     (['a', 'b'], ['/p', '/p'], [], 'must not repeat /p'),
 ])
@@ -54,3 +54,27 @@ def test_mismatch_names_both_frame_lists():
     assert "['robot', 'dough']" in reason and "['robot', 'cup', 'plate']" in reason
     moved = model.mismatch(TaskLayout(frame_specs(['robot', 'dough'], ['/robot', ''])))
     assert 'fixed base' in moved
+
+
+def test_frame_parameters_are_declared_once_and_validated():
+    from dataclasses import dataclass
+
+    from tp_gmm_nodes.config import ParameterError, help_text
+    from tp_gmm_nodes.task_layout import task_frame_config
+
+    @dataclass(frozen=True)
+    class Config(task_frame_config(runtime=False)):
+        pass
+
+    assert Config().frames == DOUGH_FRAMES
+    assert not Config.spec('frame_topics').runtime
+    assert 'frame_modes' in help_text('x', 'y', Config)
+    three = Config(frame_names=['robot', 'fixture', 'target'],
+                   frame_topics=['', '/fixture/pose', '/target/pose'],
+                   frame_modes=['start', 'start', 'start'])
+    assert [f.name for f in three.frames] == ['robot', 'fixture', 'target']
+    with pytest.raises(ParameterError, match=r"^frame_topics entry 1 'fixture' must be"):
+        Config(frame_topics=['', 'fixture'])
+    with pytest.raises(ParameterError, match='one entry per frame') as err:
+        Config(frame_names=['robot'])
+    assert err.value.name == 'frame_names'

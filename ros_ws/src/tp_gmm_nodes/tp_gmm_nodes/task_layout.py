@@ -10,6 +10,8 @@ to subscribe to, which models it can serve).
   datapoint, the latest pose at or before it).
 * :func:`frame_specs` builds and validates them from the nodes' parallel string-array
   parameters ``frame_names``, ``frame_topics``, ``frame_modes``.
+* :func:`task_frame_config` makes the node-configuration mixin that declares those three
+  parameters once (with their validation) for the trainer, the recorder and the reproducer.
 * :class:`TaskLayout`: the frames plus the datapoint dimensions (``POSITION_DIMS`` for
   ``[t, x, y, z]`` models, ``POSE_DIMS`` when the tool orientation is learned); written to the
   model header's ``training['task']`` and read back from it (:meth:`TaskLayout.from_header`;
@@ -24,6 +26,8 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
+from .config import NodeConfig, parameter
+
 __all__ = [
     'DOUGH_FRAMES',
     'FRAME_MODES',
@@ -32,6 +36,7 @@ __all__ = [
     'FrameSpec',
     'TaskLayout',
     'frame_specs',
+    'task_frame_config',
 ]
 
 FRAME_MODES = ('start', 'latest')
@@ -68,12 +73,12 @@ DOUGH_FRAMES = (FrameSpec('robot', ''), FrameSpec('dough', '/dough/pose'))
 
 def _check_entry(i: int, name: str, topic: str, mode: str) -> None:
     if not _NAME.match(name):
-        raise ValueError(f"frame_names[{i}] {name!r} must be an identifier like 'dough'")
+        raise ValueError(f"frame_names entry {i} {name!r} must be an identifier like 'dough'")
     if topic and not (topic.startswith('/') and len(topic) >= 2 and topic.strip() == topic):
-        raise ValueError(f"frame_topics[{i}] {topic!r} must be an absolute topic name like "
+        raise ValueError(f"frame_topics entry {i} {topic!r} must be an absolute topic name like "
                          "/dough/pose, or '' for the fixed robot base frame")
     if mode not in FRAME_MODES:
-        raise ValueError(f"frame_modes[{i}] {mode!r} must be one of {', '.join(FRAME_MODES)}")
+        raise ValueError(f"frame_modes entry {i} {mode!r} must be one of {', '.join(FRAME_MODES)}")
 
 
 def frame_specs(names: Sequence[str], topics: Sequence[str],
@@ -99,6 +104,47 @@ def frame_specs(names: Sequence[str], topics: Sequence[str],
         if repeated:
             raise ValueError(f'{label} must not repeat {", ".join(repeated)}')
     return tuple(FrameSpec(n, t, m) for n, t, m in zip(names, topics, modes))
+
+
+def task_frame_config(*, runtime: bool) -> type[NodeConfig]:
+    """A :class:`NodeConfig` mixin declaring ``frame_names``, ``frame_topics``, ``frame_modes``.
+
+    Defaults are the dough task (:data:`DOUGH_FRAMES`). ``runtime`` says whether the node
+    accepts changes while it runs (the trainer reads them at each training; the reproducer
+    at start-up). The mixin's ``frames`` property gives the validated :class:`FrameSpec` s;
+    a bad combination raises the node's parameter error naming the entry.
+    """
+
+    @dataclass(frozen=True)
+    class TaskFrameConfig(NodeConfig):
+        frame_names: list[str] = parameter(
+            [f.name for f in DOUGH_FRAMES], 'Names of the task frames, in the model\'s frame '
+            'order (one entry per frame; frame_topics and frame_modes are parallel lists).',
+            runtime=runtime)
+        frame_topics: list[str] = parameter(
+            [f.topic for f in DOUGH_FRAMES], "Pose topic of each task frame; '' = the fixed "
+            'robot base frame (A = I, b = 0).', runtime=runtime)
+        frame_modes: list[str] = parameter(
+            [f.mode for f in DOUGH_FRAMES], "Per frame: 'start' (one pose per demonstration: "
+            "the latest at or before its start, else the first) or 'latest' (per datapoint, "
+            'the latest pose at or before it); the reproducer always uses the latest pose.',
+            runtime=runtime)
+
+        def _check(self) -> None:
+            super()._check()
+            try:
+                frame_specs(self.frame_names, self.frame_topics, self.frame_modes)
+            except ValueError as exc:
+                name = str(exc).split(' ', 1)[0]
+                name = name if name in ('frame_names', 'frame_topics', 'frame_modes') \
+                    else 'frame_names'
+                raise self.error_type(name, str(exc).removeprefix(name).lstrip(' ')) from exc
+
+        @property
+        def frames(self) -> tuple[FrameSpec, ...]:
+            return frame_specs(self.frame_names, self.frame_topics, self.frame_modes)
+
+    return TaskFrameConfig
 
 
 @dataclass(frozen=True)
