@@ -1,0 +1,31 @@
+# The three-frame approach-and-place task (tp_gmm_core.tasks.approach_place) as a configuration
+# of the nodes: the worked example of README "A new task: configuring frames". One file for
+# the three nodes; each reads its own section and the shared /** one. Use with:
+#   python -m tp_gmm_nodes.<node> --ros-args --params-file config/place/place_task.yaml
+#   ros2 run tp_gmm_nodes <node> --ros-args --params-file $(ros2 pkg prefix tp_gmm_nodes)/share/tp_gmm_nodes/config/place/place_task.yaml
+# `make example-place` (python -m tp_gmm_nodes.example_place) runs them with this file, and
+# reads the topic names it publishes and listens to from it.
+/**:
+  ros__parameters:
+    # Task frames, in the model's frame order: the fixed robot base, the object the tool
+    # approaches and grasps, the target it places the object on. 'start': one pose per
+    # demonstration (the objects stand still while the teacher demonstrates).
+    frame_names: [robot, fixture, target]
+    frame_topics: ["", /fixture/pose, /target/pose]
+    frame_modes: [start, start, start]
+    tool_pose_topic: /arm/tool_pose          # the tool pose the arm's driver publishes
+demo_recorder:
+  ros__parameters:
+    bag_dir: bags/place
+    topics: [/arm/tool_pose, /fixture/pose, /target/pose]
+trainer:
+  ros__parameters:
+    bag_dir: bags/place
+    output_path: models/place_model.npz
+    learn_orientation: true                  # PoseTPGMM: [t, x, y, z, qx, qy, qz, qw]
+    n_components: 10                         # K fixed (cv over K = 2..20 would fit ~100 models)
+reproducer:
+  ros__parameters:
+    command_topic: /arm/impedance_command
+    mode_topic: /arm/mode
+    base_frame: arm_base                     # frame of the object and target poses

@@ -1,0 +1,404 @@
+"""The worked example's plain parts (no rclpy): its configuration, cases, nominal motion, metrics.
+
+:mod:`tp_gmm_nodes.example_place` drives the real nodes over DDS; everything it decides or
+measures that needs no ROS is here, so it is tested without ROS:
+
+* :class:`PlaceTaskConfig`: the task's parameters file (``config/place/place_task.yaml``), the
+  one place its frames and topic names are written; the operator reads its topics from it.
+* :class:`PlaceCase`, :func:`example_cases`: situations to reproduce, with the frames moved
+  during the movement (:class:`FrameMove`).
+* :func:`nominal_motion`: what the reproduction is compared with. **For moved frames it is the
+  task's noise-free demonstration for the situation the frames were in at the end** (the final
+  object and target, ``approach_place_demo(final, variability=0)``), over the whole movement.
+  A target moved before the carry starts (phase 0.52) changes nothing of that motion before
+  the move (the approach, grasp and lift depend on the start and the object only), so there
+  it is the nominal motion of the situation as it was then as well.
+* :func:`evaluate` (:class:`CaseMetrics`), :func:`write_results`: errors against it, the
+  figure ``example_place.png`` and ``example_place.json``.
+"""
+from __future__ import annotations
+
+import json
+import math
+import os
+from collections.abc import Mapping, Sequence
+from dataclasses import asdict, dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from tp_gmm_core import quaternion as quat
+from tp_gmm_core.tasks.approach_place import (
+    PlaceDemonstration,
+    PlaceSituation,
+    TablePose,
+    approach_place_demo,
+    new_place_situations,
+)
+
+from .task_layout import FrameSpec, frame_specs
+
+__all__ = [
+    'PLACE_PHASE',
+    'CaseMetrics',
+    'FrameMove',
+    'PlaceCase',
+    'PlaceTaskConfig',
+    'Reproduction',
+    'evaluate',
+    'example_cases',
+    'nominal_motion',
+    'write_results',
+]
+
+PLACE_PHASE = 0.88
+"""Fraction of the movement at which the object is set down (end of the descent onto the
+target, :mod:`tp_gmm_core.tasks.approach_place`)."""
+_NODES = ('demo_recorder', 'trainer', 'reproducer')
+
+
+# ------------------------------------------------------------------------------ configuration
+@dataclass(frozen=True)
+class PlaceTaskConfig:
+    """The task's parameters file: per node its parameters (``/**`` merged under each node's).
+
+    The three task frames must be, in order, the fixed robot base, the object the tool
+    approaches and grasps, the target it places the object on (the order of
+    :meth:`PlaceSituation.frames`).
+    """
+
+    path: Path
+    params: Mapping[str, Mapping[str, Any]]
+
+    @classmethod
+    def load(cls, path: str | os.PathLike[str]) -> PlaceTaskConfig:
+        """Read and check ``path``; ValueError with the reason on a bad file."""
+        import yaml
+        path = Path(path)
+        try:
+            raw = yaml.safe_load(path.read_text())
+        except (OSError, yaml.YAMLError) as exc:
+            raise ValueError(f'cannot read the task configuration {path}: {exc}') from None
+        if not isinstance(raw, dict):
+            raise ValueError(f'{path}: expected node sections with ros__parameters')
+        common = dict((raw.get('/**') or {}).get('ros__parameters') or {})
+        params = {node: {**common, **((raw.get(node) or {}).get('ros__parameters') or {})}
+                  for node in _NODES}
+        config = cls(path, params)
+        config.frames      # checks them  # noqa: B018
+        for node, name in (('reproducer', 'tool_pose_topic'), ('reproducer', 'command_topic'),
+                           ('demo_recorder', 'topics')):
+            if not config.params[node].get(name):
+                raise ValueError(f'{path}: {node} needs {name}')
+        return config
+
+    @property
+    def frames(self) -> tuple[FrameSpec, ...]:
+        p = self.params['reproducer']
+        try:
+            frames = frame_specs(p.get('frame_names', ()), p.get('frame_topics', ()),
+                                 p.get('frame_modes', ()))
+        except ValueError as exc:
+            raise ValueError(f'{self.path}: {exc}') from None
+        if len(frames) != 3 or not frames[0].fixed or frames[1].fixed or frames[2].fixed:
+            raise ValueError(f'{self.path}: the place task has three frames, the fixed robot '
+                             'base first, then the object and the target (each a pose topic), '
+                             f'got {[f.describe() for f in frames]}')
+        return frames
+
+    @property
+    def object_frame(self) -> FrameSpec:
+        return self.frames[1]
+
+    @property
+    def target_frame(self) -> FrameSpec:
+        return self.frames[2]
+
+    @property
+    def tool_topic(self) -> str:
+        return str(self.params['reproducer']['tool_pose_topic'])
+
+    @property
+    def command_topic(self) -> str:
+        return str(self.params['reproducer']['command_topic'])
+
+    @property
+    def base_frame(self) -> str:
+        return str(self.params['reproducer'].get('base_frame', 'wam_base'))
+
+    @property
+    def recorded_topics(self) -> tuple[str, ...]:
+        return tuple(self.params['demo_recorder']['topics'])
+
+
+# ------------------------------------------------------------------------------------- cases
+@dataclass(frozen=True)
+class FrameMove:
+    """At ``at`` (fraction of the movement) the frame ``frame`` ('object' or 'target') jumps to
+    ``pose``."""
+
+    at: float
+    frame: str
+    pose: TablePose
+
+    def __post_init__(self) -> None:
+        if self.frame not in ('object', 'target'):
+            raise ValueError(f"a frame move names 'object' or 'target', got {self.frame!r}")
+        if not 0.0 < self.at < 1.0:
+            raise ValueError(f'a frame move happens during the movement (0 < at < 1), got '
+                             f'{self.at}')
+
+
+@dataclass(frozen=True)
+class PlaceCase:
+    """A situation to reproduce and the frame moves during its movement (in time order)."""
+
+    name: str
+    situation: PlaceSituation
+    moves: tuple[FrameMove, ...] = ()
+
+    @property
+    def final(self) -> PlaceSituation:
+        """The situation at the end of the movement (every move applied)."""
+        s = self.situation
+        for m in self.moves:
+            s = replace(s, obj=m.pose) if m.frame == 'object' else replace(s, target=m.pose)
+        return s
+
+
+def _moved(pose: TablePose, dx: float, dy: float, dyaw_deg: float) -> TablePose:
+    return TablePose(pose.x + dx, pose.y + dy, pose.yaw + math.radians(dyaw_deg), pose.height)
+
+
+def example_cases(demonstrated: Sequence[PlaceSituation], n: int, rng: np.random.Generator,
+                  ) -> list[PlaceCase]:
+    """``n`` new situations (:func:`new_place_situations`: beyond the demonstrated positions
+    and yaws), each with the target moved by 5 cm and 20 deg at 45 % of the movement (during
+    the lift, before the carry); the third also has the object moved by 4 cm and 15 deg at
+    8 % (during the approach, before the grasp)."""
+    cases = []
+    for i, s in enumerate(new_place_situations(demonstrated, n, rng)):
+        sign = 1.0 if i % 2 == 0 else -1.0
+        moves = [FrameMove(0.45, 'target', _moved(s.target, 0.03, sign * 0.04, -sign * 20.0))]
+        if i == 2:
+            moves.insert(0, FrameMove(0.08, 'object', _moved(s.obj, -0.04, 0.0, 15.0)))
+        cases.append(PlaceCase(f'new situation {i + 1}', s, tuple(moves)))
+    return cases
+
+
+# ---------------------------------------------------------------------------- nominal motion
+def nominal_motion(situation: PlaceSituation, t: NDArray[np.float64], duration: float, *,
+                   rate: float = 200.0) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """The task's noise-free motion for ``situation`` at times ``t`` (s): positions (T, 3),
+    quaternions (T, 4) (interpolated from ``rate`` Hz, at most 0.1 deg and 0.05 mm off)."""
+    demo = approach_place_demo(situation, variability=0.0, duration=duration, rate=rate)
+    t = np.clip(np.asarray(t, dtype=np.float64), 0.0, duration)
+    x = np.stack([np.interp(t, demo.t, demo.x[:, k]) for k in range(3)], axis=1)
+    q = demo.q.copy()
+    flip = np.cumprod(np.where(np.einsum('ij,ij->i', q[1:], q[:-1]) < 0, -1.0, 1.0))
+    q[1:] *= flip[:, None]                 # one hemisphere along the path, then interpolate
+    q = np.stack([np.interp(t, demo.t, q[:, k]) for k in range(4)], axis=1)
+    return x, q / np.linalg.norm(q, axis=1, keepdims=True)
+
+
+# ----------------------------------------------------------------------------------- metrics
+@dataclass
+class Reproduction:
+    """What the operator measured of one case.
+
+    ``t`` (C,) is the time of each impedance command since the first (s, the publisher's
+    clock), ``x`` (C, 3) and ``q`` (C, 4) the commanded attractor and orientation;
+    ``tool_start`` (3,) where the driver's tool was at the start; ``moved_at`` the movement
+    time of each move (s); ``products_after_move`` the products messages received after each
+    move; ``duration`` the model's movement duration (s).
+    """
+
+    case: PlaceCase
+    t: NDArray[np.float64]
+    x: NDArray[np.float64]
+    q: NDArray[np.float64]
+    tool_start: NDArray[np.float64]
+    duration: float
+    moved_at: list[float] = field(default_factory=list)
+    products_after_move: list[int] = field(default_factory=list)
+
+
+@dataclass
+class CaseMetrics:
+    """Errors of one reproduction against the nominal motion for the final frames."""
+
+    name: str
+    object: dict[str, float]
+    target: dict[str, float]
+    moves: list[dict[str, Any]]
+    n_commands: int
+    commanded_for_s: float
+    position_rmse_m: float
+    position_mean_m: float
+    position_max_m: float
+    orientation_mean_deg: float
+    orientation_max_deg: float
+    start_error_m: float
+    place_error_m: float
+    place_from_original_target_m: float
+    end_error_m: float
+    products_after_move: list[int]
+
+
+def _pose_dict(p: TablePose) -> dict[str, float]:
+    return {'x': p.x, 'y': p.y, 'yaw_deg': math.degrees(p.yaw)}
+
+
+def _place_point(s: PlaceSituation) -> NDArray[np.float64]:
+    return s.target.position + np.array([0.0, 0.0, s.obj.height])
+
+
+def evaluate(rep: Reproduction) -> CaseMetrics:
+    """Errors of the commanded motion against :func:`nominal_motion` of the final frames.
+
+    Position errors are the distances of the commanded attractor to the nominal tool point;
+    orientation errors the rotation angle between the commanded and the nominal orientation.
+    ``start_error_m``: the first command from where the tool was; ``place_error_m``: the
+    commanded position when the object is set down (:data:`PLACE_PHASE`) from the nominal one
+    (``place_from_original_target_m``: from where it would be set on the target as it was
+    before the move); ``end_error_m``: the last command from the nominal end.
+    """
+    case, final = rep.case, rep.case.final
+    x_nom, q_nom = nominal_motion(final, rep.t, rep.duration)
+    pos = np.linalg.norm(rep.x - x_nom, axis=1)
+    ori = np.degrees(quat.angle_between(rep.q, q_nom))
+    place_t = PLACE_PHASE * rep.duration
+    at_place = np.array([np.interp(place_t, rep.t, rep.x[:, k]) for k in range(3)])
+    nom_place, _ = nominal_motion(final, np.array([place_t]), rep.duration)
+    original = _place_point(case.situation)
+    end_nom, _ = nominal_motion(final, np.array([rep.duration]), rep.duration)
+    return CaseMetrics(
+        name=case.name, object=_pose_dict(case.situation.obj),
+        target=_pose_dict(case.situation.target),
+        moves=[{'at_fraction': m.at, 'at_s': a, 'frame': m.frame, 'to': _pose_dict(m.pose)}
+               for m, a in zip(case.moves, rep.moved_at)],
+        n_commands=int(len(rep.t)), commanded_for_s=float(rep.t[-1] - rep.t[0]),
+        position_rmse_m=float(np.sqrt(np.mean(pos ** 2))), position_mean_m=float(pos.mean()),
+        position_max_m=float(pos.max()), orientation_mean_deg=float(ori.mean()),
+        orientation_max_deg=float(ori.max()),
+        start_error_m=float(np.linalg.norm(rep.x[0] - rep.tool_start)),
+        place_error_m=float(np.linalg.norm(at_place - nom_place[0])),
+        place_from_original_target_m=float(np.linalg.norm(at_place - original)),
+        end_error_m=float(np.linalg.norm(rep.x[-1] - end_nom[0])),
+        products_after_move=list(rep.products_after_move))
+
+
+def metrics_line(m: CaseMetrics) -> str:
+    """One progress line of a case's figures."""
+    return (f'position RMSE {1e3 * m.position_rmse_m:.1f} mm (mean {1e3 * m.position_mean_m:.1f}'
+            f', max {1e3 * m.position_max_m:.1f}), orientation error mean '
+            f'{m.orientation_mean_deg:.2f} deg (max {m.orientation_max_deg:.1f}), start error '
+            f'{1e3 * m.start_error_m:.1f} mm, set down {1e3 * m.place_error_m:.1f} mm from the '
+            f'nominal place on the moved target ({1e3 * m.place_from_original_target_m:.0f} mm '
+            f'from the original), products republished after the moves: '
+            f'{m.products_after_move}')
+
+
+# ------------------------------------------------------------------------------------ output
+def _atomic_json(path: Path, data: Any) -> Path:
+    tmp = path.with_name(path.name + '.tmp')
+    tmp.write_text(json.dumps(data, indent=2, allow_nan=True) + '\n')
+    os.replace(tmp, path)
+    return path
+
+
+def write_results(folder: str | os.PathLike[str], reproductions: Sequence[Reproduction],
+                  metrics: Sequence[CaseMetrics], demos: Sequence[PlaceDemonstration],
+                  extra: Mapping[str, Any]) -> list[Path]:
+    """``example_place.json`` (``extra``, then one entry per case) and, when there is a
+    reproduction, ``example_place.png``, both written atomically; returns the paths."""
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    payload = {**extra, 'cases': [asdict(m) for m in metrics]}
+    written = [_atomic_json(folder / 'example_place.json', payload)]
+    if reproductions:
+        written.insert(0, _figure(folder / 'example_place.png', reproductions, metrics, demos))
+    return written
+
+
+def _draw_pose(ax: Any, pose: TablePose, colour: str, style: str = '-') -> None:
+    half = np.array([[-0.03, -0.02], [0.03, -0.02], [0.03, 0.02], [-0.03, 0.02], [-0.03, -0.02]])
+    corners = half @ pose.rotation[:2, :2].T + [pose.x, pose.y]
+    ax.fill(corners[:, 0], corners[:, 1], color=colour, alpha=0.35 if style == '-' else 0.1)
+    ax.plot(corners[:, 0], corners[:, 1], color='k', linestyle=style, linewidth=0.8)
+
+
+def _tool_axes(ax: Any, x: NDArray[np.float64], q: NDArray[np.float64], colour: str,
+               n: int = 14) -> None:
+    """The tool's x axis (top view) at ``n`` instants: how the orientation turns."""
+    idx = np.linspace(0, len(x) - 1, n).astype(int)
+    axis = quat.to_rotation_matrix(q[idx])[:, :, 0]
+    ax.quiver(x[idx, 0], x[idx, 1], axis[:, 0], axis[:, 1], color=colour, angles='xy',
+              scale_units='xy', scale=25, width=0.004, alpha=0.9)
+
+
+def _top_view(ax: Any, rep: Reproduction, m: CaseMetrics,
+              demos: Sequence[PlaceDemonstration]) -> None:
+    for d in demos:
+        ax.plot(d.x[:, 0], d.x[:, 1], color='0.8', linewidth=0.7)
+    case = rep.case
+    _draw_pose(ax, case.situation.obj, '#ebc88c', ':' if case.final.obj != case.situation.obj
+               else '-')
+    _draw_pose(ax, case.situation.target, '#8cc4eb', ':')
+    _draw_pose(ax, case.final.obj, '#ebc88c')
+    _draw_pose(ax, case.final.target, '#8cc4eb')
+    t = np.linspace(0.0, rep.duration, 400)
+    x_nom, q_nom = nominal_motion(case.final, t, rep.duration)
+    ax.plot(x_nom[:, 0], x_nom[:, 1], 'k:', linewidth=1.5, label='nominal, final frames')
+    _tool_axes(ax, x_nom, q_nom, 'k')
+    ax.plot(rep.x[:, 0], rep.x[:, 1], color='#d62728', linewidth=1.6,
+            label=f'commanded: RMSE {1e3 * m.position_rmse_m:.0f} mm')
+    _tool_axes(ax, rep.x, rep.q, '#d62728')
+    for at in rep.moved_at:
+        k = int(np.searchsorted(rep.t, at))
+        ax.plot(*rep.x[min(k, len(rep.x) - 1), :2], 'o', color='#d62728', markersize=6)
+    ax.set_title(f'{case.name}: top view (dotted outlines: frames before the move, '
+                 'dots: moves)', fontsize=8)
+    ax.set_aspect('equal', adjustable='datalim')
+    ax.set_xlabel('x [m]')
+    ax.set_ylabel('y [m]')
+    ax.grid(True, alpha=0.3)
+    ax.legend(fontsize=7, loc='best')
+
+
+def _error_curves(ax: Any, rep: Reproduction, m: CaseMetrics) -> None:
+    x_nom, q_nom = nominal_motion(rep.case.final, rep.t, rep.duration)
+    ax.plot(rep.t, np.degrees(quat.angle_between(rep.q, q_nom)), color='#d62728',
+            label=f'orientation [deg], mean {m.orientation_mean_deg:.1f}')
+    ax.plot(rep.t, 1e2 * np.linalg.norm(rep.x - x_nom, axis=1), color='#1f77b4',
+            label=f'position [cm], mean {1e2 * m.position_mean_m:.1f}')
+    for at, move in zip(rep.moved_at, rep.case.moves):
+        ax.axvline(at, color='k', linestyle='--', linewidth=0.8)
+        ax.text(at, ax.get_ylim()[1] * 0.95, f' {move.frame} moved', fontsize=7, va='top')
+    ax.set_title('error against the nominal motion for the final frames', fontsize=8)
+    ax.set_xlabel('movement time [s]')
+    ax.grid(True, alpha=0.3)
+    ax.legend(fontsize=7, loc='upper left')
+
+
+def _figure(path: Path, reproductions: Sequence[Reproduction], metrics: Sequence[CaseMetrics],
+            demos: Sequence[PlaceDemonstration]) -> Path:
+    import matplotlib
+    matplotlib.use('Agg')
+    import matplotlib.pyplot as plt
+    n = len(reproductions)
+    fig, axes = plt.subplots(n, 2, figsize=(13, 4.6 * n), squeeze=False,
+                             gridspec_kw={'width_ratios': [1, 1.3]})
+    for row, rep, m in zip(axes, reproductions, metrics):
+        _top_view(row[0], rep, m, demos)
+        _error_curves(row[1], rep, m)
+    fig.suptitle('Approach and place over DDS: recorded, trained (PoseTPGMM), reproduced with '
+                 'the frames moving', fontsize=10)
+    fig.tight_layout(rect=(0, 0, 1, 0.97))
+    tmp = path.with_name(path.name + '.tmp')
+    fig.savefig(tmp, dpi=90, format='png')
+    plt.close(fig)
+    os.replace(tmp, path)
+    return path
