@@ -16,13 +16,15 @@ NOBLE_VENV := .venv-noble
 NOBLE_PY := $(NOBLE_VENV)/bin/python
 NOBLE_STAMP := $(NOBLE_VENV)/.installed
 
-.PHONY: help venv venv-noble lint test test-noble test-faults demo train reproduce bench-core bench-paper bench-place bench-sim bench-detector bench-reproducer build clean
+.PHONY: help venv venv-noble lint test test-noble test-faults demo example-place train reproduce bench-core bench-paper bench-place bench-sim bench-detector bench-reproducer build clean
 
 # Shipped demonstrations (recorded by `make demo` itself) and the model `make train` makes from them.
 BAGS ?= bags/sample
 MODEL ?= models/sample_model.npz
 # e.g. make demo DEMO_ARGS=--gui
 DEMO_ARGS ?=
+# e.g. make example-place EXAMPLE_ARGS='--demos 8 --replay-speed 0'
+EXAMPLE_ARGS ?=
 # e.g. make bench-reproducer BENCH_ARGS='--rate 100 --seconds 20 --load 2 --realtime 50'
 BENCH_ARGS ?=
 
@@ -30,6 +32,7 @@ help:
 	@echo "make demo             set up .venv (if missing) and run the main job (DEMO_ARGS=--gui for the PyBullet window)"
 	@echo "make test             set up .venv (if missing) and run the whole test suite"
 	@echo "make test-faults      only the fault, bad-input and load suite"
+	@echo "make example-place    the worked example: a task of its own frames recorded, trained, reproduced (EXAMPLE_ARGS=...)"
 	@echo "make lint             ruff check of the repository (part of make test)"
 	@echo "make test-noble       the whole suite with Ubuntu 24.04's numpy, scipy, OpenCV, matplotlib (.venv-noble)"
 	@echo "make train            train a model from the shipped bags (BAGS=$(BAGS)) into MODEL=$(MODEL)"
@@ -78,6 +81,9 @@ test-faults: $(STAMP)
 
 demo: $(STAMP)
 	$(PY) -m tp_gmm_nodes.demo_pipeline all $(DEMO_ARGS)
+
+example-place: $(STAMP)
+	$(PY) -m tp_gmm_nodes.example_place $(EXAMPLE_ARGS)
 
 train: $(STAMP)
 	$(PY) -m tp_gmm_nodes.demo_pipeline train --bag-dir $(BAGS) --model $(MODEL)

@@ -49,6 +49,7 @@ __all__ = [
     'Reproduction',
     'evaluate',
     'example_cases',
+    'metrics_line',
     'nominal_motion',
     'write_results',
 ]
@@ -174,17 +175,23 @@ def _moved(pose: TablePose, dx: float, dy: float, dyaw_deg: float) -> TablePose:
 
 def example_cases(demonstrated: Sequence[PlaceSituation], n: int, rng: np.random.Generator,
                   ) -> list[PlaceCase]:
-    """``n`` new situations (:func:`new_place_situations`: beyond the demonstrated positions
-    and yaws), each with the target moved by 5 cm and 20 deg at 45 % of the movement (during
-    the lift, before the carry); the third also has the object moved by 4 cm and 15 deg at
-    8 % (during the approach, before the grasp)."""
+    """``n`` situations never demonstrated (:func:`new_place_situations`): the first just
+    outside the demonstrated ones (up to 4 cm, 9 deg), the others far outside (8-20 cm, yaws
+    14-57 deg beyond: extrapolation). In each the target moves by 5 cm and 20 deg at 45 % of
+    the movement (during the lift, before the carry); in the third the object also moves, by
+    4 cm and 15 deg at 8 % (during the approach, before the grasp)."""
+    situations = new_place_situations(demonstrated, 1, rng, distance=(0.0, 0.04),
+                                      yaw_beyond=(0.0, 0.15))
+    if n > 1:
+        situations += new_place_situations(demonstrated, n - 1, rng)
     cases = []
-    for i, s in enumerate(new_place_situations(demonstrated, n, rng)):
+    for i, s in enumerate(situations):
         sign = 1.0 if i % 2 == 0 else -1.0
         moves = [FrameMove(0.45, 'target', _moved(s.target, 0.03, sign * 0.04, -sign * 20.0))]
         if i == 2:
             moves.insert(0, FrameMove(0.08, 'object', _moved(s.obj, -0.04, 0.0, 15.0)))
-        cases.append(PlaceCase(f'new situation {i + 1}', s, tuple(moves)))
+        name = 'near the demonstrated' if i == 0 else f'extrapolation {i}'
+        cases.append(PlaceCase(name, s, tuple(moves)))
     return cases
 
 
