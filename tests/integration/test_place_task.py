@@ -1,4 +1,4 @@
-"""A task of its own frames over DDS: recorded into bags, trained, reproduced with the frames moving.
+"""A task of its own frames over DDS: recorded into bags, trained, reproduced, the frames moving.
 
 The three-frame approach-and-place task, configured only by ``config/place/place_task.yaml``
 (its own topic names: ``/arm/tool_pose``, ``/fixture/pose``, ``/target/pose``, commands on
@@ -17,10 +17,12 @@ as in the parameters file), per situation and against the nominal motion:
 * orientation error, mean over the motion: 4.63 +- 0.59 deg, largest 8.5 deg ->
   ``ORIENTATION_MEAN_DEG`` 12 deg; a reproducer that does not command the learned
   orientation is off by 20-70 deg (the benchmark's robot-frame-only model: 71.8 deg);
-* the placement and the end are where one frame rules: the benchmark's error curves stay
-  below 2 deg and ~1 cm there (10-20 mm at the end in extrapolation) -> ``PLACE_M`` 25 mm
-  from the nominal placement on the moved target, which the 5 cm move of the target takes
-  it out of if the reproducer ignored the move.
+* the placement is where one frame rules: the benchmark's error curves stay below 2 deg and
+  ~1 cm there (10-20 mm in extrapolation) -> ``PLACE_M`` 25 mm and ``PLACE_DEG`` 8 deg from
+  the nominal placement on the moved target. Both are below the move of the target (5 cm,
+  20 deg): a reproducer that ignored the move fails them, and so does one that computes the
+  tool orientation from the object frame (as the dough reproducer did: 9.7 deg on average
+  over the motion, within ``ORIENTATION_MEAN_DEG``, but the target's yaw at the placement).
 * the start: the reproducer blends from the measured tool pose -> 5 mm (the driver's first
   pose to the first command, after one control period of a follower).
 """
@@ -36,6 +38,7 @@ pytestmark = [pytest.mark.ros, pytest.mark.slow]
 POSITION_MEAN_M = 0.13
 ORIENTATION_MEAN_DEG = 12.0
 PLACE_M = 0.025
+PLACE_DEG = 8.0
 START_M = 0.005
 
 
@@ -64,5 +67,7 @@ def test_place_task_recorded_trained_and_reproduced_with_moving_frames(ros_domai
         # and the object set down on the moved target, not on the target as it was.
         assert m.moves[0]['frame'] == 'target' and m.products_after_move[0] >= 1, where
         assert m.place_error_m < PLACE_M < m.place_from_original_target_m, where
+        assert m.place_orientation_error_deg < PLACE_DEG < \
+            m.place_orientation_from_original_deg, where
     assert (tmp_path / 'results' / 'example_place.png').stat().st_size > 10_000
     assert (tmp_path / 'results' / 'example_place.json').is_file()

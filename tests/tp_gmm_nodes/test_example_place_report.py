@@ -134,6 +134,8 @@ def test_a_reproduction_that_follows_the_moved_frames_has_no_error():
     assert m.place_error_m < 1e-9 and m.end_error_m < 1e-9
     assert m.start_error_m == pytest.approx(0.01)
     assert m.place_from_original_target_m == pytest.approx(0.05)
+    assert m.place_orientation_error_deg < 1e-4
+    assert m.place_orientation_from_original_deg == pytest.approx(math.degrees(0.3), abs=0.1)
     assert m.moves[0]['frame'] == 'target' and m.products_after_move == [3]
 
 
@@ -142,6 +144,7 @@ def test_a_reproduction_that_ignores_the_move_is_measured_off_by_the_move():
     m = evaluate(_following(case.situation, case))       # kept the frames of before the move
     assert m.place_error_m == pytest.approx(0.05, abs=1e-6)
     assert m.place_from_original_target_m < 1e-9
+    assert m.place_orientation_error_deg == pytest.approx(math.degrees(0.3), abs=0.1)
     assert m.orientation_max_deg == pytest.approx(math.degrees(0.3), abs=0.5)
     t = _following(case.situation, case).t
     early = t < 5.2                       # before the carry (phase 0.52): no difference

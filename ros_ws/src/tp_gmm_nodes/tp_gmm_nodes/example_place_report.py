@@ -250,6 +250,8 @@ class CaseMetrics:
     start_error_m: float
     place_error_m: float
     place_from_original_target_m: float
+    place_orientation_error_deg: float
+    place_orientation_from_original_deg: float
     end_error_m: float
     products_after_move: list[int]
 
@@ -270,7 +272,9 @@ def evaluate(rep: Reproduction) -> CaseMetrics:
     ``start_error_m``: the first command from where the tool was; ``place_error_m``: the
     commanded position when the object is set down (:data:`PLACE_PHASE`) from the nominal one
     (``place_from_original_target_m``: from where it would be set on the target as it was
-    before the move); ``end_error_m``: the last command from the nominal end.
+    before the move), ``place_orientation_error_deg`` the same for the orientation (and
+    ``place_orientation_from_original_deg``); ``end_error_m``: the last command from the
+    nominal end.
     """
     case, final = rep.case, rep.case.final
     x_nom, q_nom = nominal_motion(final, rep.t, rep.duration)
@@ -278,7 +282,9 @@ def evaluate(rep: Reproduction) -> CaseMetrics:
     ori = np.degrees(quat.angle_between(rep.q, q_nom))
     place_t = PLACE_PHASE * rep.duration
     at_place = np.array([np.interp(place_t, rep.t, rep.x[:, k]) for k in range(3)])
-    nom_place, _ = nominal_motion(final, np.array([place_t]), rep.duration)
+    nom_place, q_place = nominal_motion(final, np.array([place_t]), rep.duration)
+    _, q_original = nominal_motion(case.situation, np.array([place_t]), rep.duration)
+    q_at_place = rep.q[min(int(np.searchsorted(rep.t, place_t)), len(rep.t) - 1)]
     original = _place_point(case.situation)
     end_nom, _ = nominal_motion(final, np.array([rep.duration]), rep.duration)
     return CaseMetrics(
@@ -293,6 +299,10 @@ def evaluate(rep: Reproduction) -> CaseMetrics:
         start_error_m=float(np.linalg.norm(rep.x[0] - rep.tool_start)),
         place_error_m=float(np.linalg.norm(at_place - nom_place[0])),
         place_from_original_target_m=float(np.linalg.norm(at_place - original)),
+        place_orientation_error_deg=float(np.degrees(quat.angle_between(q_at_place,
+                                                                         q_place[0]))),
+        place_orientation_from_original_deg=float(np.degrees(quat.angle_between(
+            q_at_place, q_original[0]))),
         end_error_m=float(np.linalg.norm(rep.x[-1] - end_nom[0])),
         products_after_move=list(rep.products_after_move))
 
@@ -302,9 +312,11 @@ def metrics_line(m: CaseMetrics) -> str:
     return (f'position RMSE {1e3 * m.position_rmse_m:.1f} mm (mean {1e3 * m.position_mean_m:.1f}'
             f', max {1e3 * m.position_max_m:.1f}), orientation error mean '
             f'{m.orientation_mean_deg:.2f} deg (max {m.orientation_max_deg:.1f}), start error '
-            f'{1e3 * m.start_error_m:.1f} mm, set down {1e3 * m.place_error_m:.1f} mm from the '
-            f'nominal place on the moved target ({1e3 * m.place_from_original_target_m:.0f} mm '
-            f'from the original), products republished after the moves: '
+            f'{1e3 * m.start_error_m:.1f} mm, set down {1e3 * m.place_error_m:.1f} mm and '
+            f'{m.place_orientation_error_deg:.1f} deg from the nominal placement on the moved '
+            f'target ({1e3 * m.place_from_original_target_m:.0f} mm and '
+            f'{m.place_orientation_from_original_deg:.0f} deg from that on the original), '
+            'products republished after the moves: '
             f'{m.products_after_move}')
 
 
