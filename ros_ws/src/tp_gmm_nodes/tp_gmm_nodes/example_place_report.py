@@ -395,7 +395,8 @@ def _error_curves(ax: Any, rep: Reproduction, m: CaseMetrics) -> None:
             label=f'position [cm], mean {1e2 * m.position_mean_m:.1f}')
     for at, move in zip(rep.moved_at, rep.case.moves):
         ax.axvline(at, color='k', linestyle='--', linewidth=0.8)
-        ax.text(at, ax.get_ylim()[1] * 0.95, f' {move.frame} moved', fontsize=7, va='top')
+        ax.text(at, 0.5, f' {move.frame} moved', fontsize=7, rotation=90, va='center',
+                transform=ax.get_xaxis_transform())
     ax.set_title('error against the nominal motion for the final frames', fontsize=8)
     ax.set_xlabel('movement time [s]')
     ax.grid(True, alpha=0.3)

@@ -29,3 +29,7 @@ reproducer:
     command_topic: /arm/impedance_command
     mode_topic: /arm/mode
     base_frame: arm_base                     # frame of the object and target poses
+    orientation: model                       # command the learned orientation (pose models only)
+    orientation_frame: ""                    # no orientation computed from a frame (the dough's)
+    floor_frame: ""                          # no dough to stay above; z_min (the worktop) holds
+    frame_status_topic: ""                   # no detector reporting lost frames
