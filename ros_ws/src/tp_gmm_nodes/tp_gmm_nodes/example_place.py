@@ -32,6 +32,7 @@ import threading
 import time
 import traceback
 from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
 from datetime import datetime
 from pathlib import Path
 from typing import Any
@@ -59,8 +60,8 @@ from .example_place_report import (
 )
 from .launching import ProcessGroup, acquire_domain, node_command, ros_environment
 
-__all__ = ['DEFAULT_CONFIG', 'FollowerDriver', 'PlaceExample', 'StepFailed', 'main',
-           'parse_args', 'run']
+__all__ = ['DEFAULT_CONFIG', 'FollowerDriver', 'Outcome', 'PlaceExample', 'StepFailed',
+           'Trackers', 'main', 'parse_args', 'run']
 
 DEFAULT_CONFIG = Path(__file__).resolve().parents[1] / 'config' / 'place' / 'place_task.yaml'
 """The task's parameters file in the source tree (a colcon install has it under
@@ -500,17 +501,17 @@ class PlaceExample:
         return [int(np.sum((times > a) & (times <= b))) for a, b in zip(move_clock, ends)]
 
 
+@dataclass
 class Outcome:
     """What a run produced: failed steps (one line each), the training answer and model
     header, the demonstrations published, the reproductions and their metrics."""
 
-    def __init__(self) -> None:
-        self.failed: list[str] = []
-        self.training = ''
-        self.header: dict[str, Any] = {}
-        self.demos: list[PlaceDemonstration] = []
-        self.reproductions: list[Reproduction] = []
-        self.metrics: list[CaseMetrics] = []
+    failed: list[str] = field(default_factory=list)
+    training: str = ''
+    header: dict[str, Any] = field(default_factory=dict)
+    demos: list[PlaceDemonstration] = field(default_factory=list)
+    reproductions: list[Reproduction] = field(default_factory=list)
+    metrics: list[CaseMetrics] = field(default_factory=list)
 
 
 def _steps(example: PlaceExample, args: argparse.Namespace, outcome: Outcome) -> None:
