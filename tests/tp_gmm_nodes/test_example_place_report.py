@@ -166,3 +166,24 @@ def test_results_are_written_whole(tmp_path):
         'example_place.json', 'example_place.png']
     assert write_results(tmp_path / 'none', [], [], [], {'failed': ['x']})[0].name == \
         'example_place.json'
+
+
+def test_a_bad_task_file_is_a_failed_step_with_the_results_written(tmp_path):
+    from tp_gmm_nodes.example_place import main, parse_args, run
+    args = ['--config', str(tmp_path / 'missing.yaml'), '--data-root', str(tmp_path)]
+    outcome = run(parse_args(args))
+    assert len(outcome.failed) == 1
+    assert outcome.failed[0].startswith('configuration: cannot read the task configuration ')
+    data = json.loads((tmp_path / 'results' / 'example_place.json').read_text())
+    assert data['failed'] == outcome.failed and data['cases'] == []
+    assert main(args) == 1
+
+
+@pytest.mark.parametrize('argv, reason', [(['--demos', '1'], '--demos must be at least 2'),
+                                          (['--cases', '0'], '--cases must be at least 1'),
+                                          (['--replay-speed', '-1'], '--replay-speed must be')])
+def test_bad_options_are_refused(argv, reason, capsys):
+    from tp_gmm_nodes.example_place import parse_args
+    with pytest.raises(SystemExit):
+        parse_args(argv)
+    assert reason in capsys.readouterr().err

@@ -503,10 +503,12 @@ class PlaceExample:
 
 @dataclass
 class Outcome:
-    """What a run produced: failed steps (one line each), the training answer and model
-    header, the demonstrations published, the reproductions and their metrics."""
+    """What a run produced: failed steps (each ``'<step>: <why>'``), the step under way, the
+    training answer and model header, the demonstrations published, the reproductions and
+    their metrics."""
 
     failed: list[str] = field(default_factory=list)
+    step: str = 'starting the nodes'
     training: str = ''
     header: dict[str, Any] = field(default_factory=dict)
     demos: list[PlaceDemonstration] = field(default_factory=list)
@@ -521,24 +523,45 @@ def _steps(example: PlaceExample, args: argparse.Namespace, outcome: Outcome) ->
     cases = example_cases(situations, args.cases, np.random.default_rng(args.seed + 1))
     example.start()
     example.connect()
+    outcome.step = 'recording'
     example.wait_recorder()
     _log(f'step 1: {args.demos} demonstrations published as the driver and the trackers '
          f'would, recorded into {example.bag_dir}/')
     example.record(outcome.demos, args.replay_speed)
     _log('step 2: training through /trainer/train')
+    outcome.step = 'training'
     outcome.training, outcome.header = example.train()
     _log(f'  {outcome.training}')
     _log(f'step 3: {len(cases)} reproductions in new situations, the frames moving')
     for case in cases:
+        outcome.step = f'reproducing {case.name}'
         try:
             rep = example.reproduce(case)
         except StepFailed as exc:
-            outcome.failed.append(str(exc))
+            outcome.failed.append(f'{outcome.step}: {exc}')
             _log(f'  FAILED {exc}')
             continue
         outcome.reproductions.append(rep)
         outcome.metrics.append(evaluate(rep))
         _log(f'  {case.name}: {metrics_line(outcome.metrics[-1])}')
+
+
+def _attempt(example: PlaceExample, args: argparse.Namespace, outcome: Outcome) -> None:
+    """The steps; a failure ends them, recorded as ``'<step>: <why>'``; the nodes stopped."""
+    try:
+        _steps(example, args, outcome)
+    except StepFailed as exc:
+        outcome.failed.append(f'{outcome.step}: {exc}')
+        _log(f'FAILED {outcome.failed[-1]}')
+    except KeyboardInterrupt:      # Ctrl-C: a failed step like any other, the nodes stopped
+        outcome.failed.append(f'{outcome.step}: interrupted (Ctrl-C)')
+        _log(f'FAILED {outcome.failed[-1]}')
+    except Exception as exc:       # reported with its trace, the processes still stopped
+        outcome.failed.append(f'{outcome.step}: unexpected {type(exc).__name__}: {exc}')
+        _log(f'FAILED with an unexpected error:\n{traceback.format_exc()}')
+    finally:
+        if not example.stop():
+            outcome.failed.append('stopping the nodes: one did not exit cleanly (see its log)')
 
 
 def run(args: argparse.Namespace) -> Outcome:
@@ -556,27 +579,16 @@ def run(args: argparse.Namespace) -> Outcome:
         config = PlaceTaskConfig.load(args.config)
     except ValueError as exc:
         outcome.failed.append(f'configuration: {exc}')
-        _log(f'FAILED configuration: {exc}')
-        return outcome
-    example = PlaceExample(config, root, bag_dir, model, log_dir, args.domain)
-    try:
-        _steps(example, args, outcome)
-    except StepFailed as exc:
-        outcome.failed.append(str(exc))
-        _log(f'FAILED {exc}')
-    except Exception as exc:       # reported with its trace, the processes still stopped
-        outcome.failed.append(f'unexpected {type(exc).__name__}: {exc}')
-        _log(f'FAILED with an unexpected error:\n{traceback.format_exc()}')
-    finally:
-        if not example.stop():
-            outcome.failed.append('a node did not exit cleanly (see its log)')
+        _log(f'FAILED {outcome.failed[-1]}')
+    else:
+        _attempt(PlaceExample(config, root, bag_dir, model, log_dir, args.domain), args, outcome)
     written = write_results(results, outcome.reproductions, outcome.metrics, outcome.demos, {
         'description': 'The three-frame approach-and-place task over DDS: recorded by '
                        'demo_recorder, trained by trainer (PoseTPGMM), reproduced by '
                        'reproducer with the frames moving (tp_gmm_nodes.example_place).',
         'nominal': 'approach_place_demo(final situation, variability=0): the noise-free '
                    'demonstration for the object and target where they were at the end',
-        'config': str(config.path), 'bag_dir': str(bag_dir), 'model': str(model),
+        'config': str(args.config), 'bag_dir': str(bag_dir), 'model': str(model),
         'demonstrations': args.demos, 'seed': args.seed, 'replay_speed': args.replay_speed,
         'training': outcome.training, 'failed': outcome.failed,
         'seconds': round(time.monotonic() - t0, 1)})
@@ -615,8 +627,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     outcome = run(parse_args(argv))
     if outcome.failed:
         _log(f'{len(outcome.failed)} step(s) FAILED after {time.monotonic() - t0:.0f} s:')
-        for line in outcome.failed:
-            print(f'  - {line}', flush=True)
+        for line in outcome.failed:       # one line each; the log above has any details
+            first, *more = line.splitlines()
+            print(f'  - {first}' + (f' (+{len(more)} lines above)' if more else ''), flush=True)
         return 1
     _log(f'all steps succeeded in {time.monotonic() - t0:.0f} s')
     return 0
