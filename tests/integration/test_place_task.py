@@ -58,7 +58,11 @@ def test_place_task_recorded_trained_and_reproduced_with_moving_frames(ros_domai
     for m, rep in zip(outcome.metrics, outcome.reproductions):
         where = f'{m.name}: {m}'
         assert rep.duration == pytest.approx(10.0, abs=0.05), where
-        assert m.commanded_for_s == pytest.approx(rep.duration, abs=0.3), where
+        # The commands' movement time, rebuilt from when they were sent, ends at the duration
+        # (within scheduling delays: it is then scaled to end there); a loaded host makes the
+        # wall-clock span longer (late ticks slow the movement down).
+        assert m.movement_time_s == pytest.approx(rep.duration, abs=0.2), where
+        assert m.commanded_for_s >= rep.duration - 0.02, where
         assert m.n_commands > 1000, where      # 200 Hz for 10 s; a loaded host drops ticks
         assert m.position_mean_m < POSITION_MEAN_M, where
         assert m.orientation_mean_deg < ORIENTATION_MEAN_DEG, where

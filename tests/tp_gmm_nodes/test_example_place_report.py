@@ -23,6 +23,7 @@ from tp_gmm_nodes.example_place_report import (
     Reproduction,
     evaluate,
     example_cases,
+    movement_times,
     nominal_motion,
     write_results,
 )
@@ -124,7 +125,8 @@ def _case() -> PlaceCase:
 def _following(situation: PlaceSituation, case: PlaceCase) -> Reproduction:
     t = np.arange(0.0, 10.0 + 1e-9, 0.005)
     x, q = nominal_motion(situation, t, 10.0)
-    return Reproduction(case, t, x, -q, x[0] + [0.0, 0.0, 0.01], 10.0, [4.5], [3])
+    return Reproduction(case, t, x, -q, x[0] + [0.0, 0.0, 0.01], 10.0, 10.0, 10.0, [4.5],
+                        [3])
 
 
 def test_a_reproduction_that_follows_the_moved_frames_has_no_error():
@@ -187,3 +189,19 @@ def test_bad_options_are_refused(argv, reason, capsys):
     with pytest.raises(SystemExit):
         parse_args(argv)
     assert reason in capsys.readouterr().err
+
+
+def test_movement_time_is_rebuilt_as_the_reproducer_counts_it():
+    """Commands carry no time: a tick late by more than 10 periods advanced the movement by 10
+    periods only (the movement slows down on a loaded host), so its commands are that late."""
+    sent = 1000.0 + np.r_[np.arange(0, 1.0, 0.005), 1.3 + np.arange(0, 1.0, 0.005)]
+    t = movement_times(sent, 200.0)
+    assert t[0] == 0.0 and t[199] == pytest.approx(0.995)
+    assert t[200] == pytest.approx(0.995 + 0.05)           # 0.305 s late: 10 periods counted
+    assert t[-1] == pytest.approx(1.045 + 0.995)
+    assert np.all(np.diff(movement_times(sent[::-1], 200.0)) == 0.0)   # never backwards
+
+
+def test_the_control_rate_is_the_reproducers_unless_the_file_sets_one():
+    config = PlaceTaskConfig.load(DEFAULT_CONFIG)
+    assert config.control_rate == 200.0

@@ -48,6 +48,7 @@ from tp_gmm_core.tasks.approach_place import (
 )
 
 from .example_place_report import (
+    LATE_TICK_PERIODS,
     CaseMetrics,
     PlaceCase,
     PlaceTaskConfig,
@@ -55,6 +56,7 @@ from .example_place_report import (
     evaluate,
     example_cases,
     metrics_line,
+    movement_times,
     nominal_motion,
     write_results,
 )
@@ -434,8 +436,9 @@ class PlaceExample:
         for frame, pose in (('object', case.situation.obj), ('target', case.situation.target)):
             self.trackers.set(frame, pose)
         self.driver.follow_from(x0[0], q0[0])
-        self.wait('the products for the new frames', lambda: len(self.products) > n_products,
-                  30)
+        # Object and target arrive on two topics: products for the first, then for both.
+        self.wait('the products for the new frames', lambda: len(self.products) > n_products
+                  and time.monotonic() - self.products.times[-1] > 2.0 / TRACKER_RATE, 30)
         n_status = len(self.status)
         answer = self.start_movement()
         found = re.search(r'started: ([0-9.]+) s movement', answer)
@@ -446,28 +449,39 @@ class PlaceExample:
         deadline = time.monotonic() + timeout
         while not self._ended(n_status):
             self.check_alive()
-            first = self._first_command()
-            if first is not None and moves and time.time() - first >= moves[0].at * duration:
+            now = self._movement_time()
+            if now is not None and moves and now >= moves[0].at * duration:
                 move = moves.pop(0)
                 self.trackers.set(move.frame, move.pose)
-                moved_at.append(time.time() - first)
+                moved_at.append(now)
                 move_clock.append(time.monotonic())
                 _log(f'  moved the {move.frame} to ({move.pose.x:.3f}, {move.pose.y:.3f}) m, '
-                     f'{math.degrees(move.pose.yaw):.0f} deg at t = {moved_at[-1]:.2f} s')
+                     f'{math.degrees(move.pose.yaw):.0f} deg at t = {now:.2f} s')
             if time.monotonic() > deadline:
-                raise StepFailed(f'{case.name}: the movement did not end within {timeout:.0f} s')
+                raise StepFailed(f'the movement did not end within {timeout:.0f} s')
             time.sleep(0.005)
         final = self.status.messages[-1].data
         if final != 'done':
-            raise StepFailed(f'{case.name}: the movement ended with status {final!r}')
+            raise StepFailed(f'the movement ended with status {final!r}')
         self._wait_commands_quiet()
         commands = np.array(self.driver.idle(), dtype=float).reshape(-1, 8)
         if len(commands) < 2:
-            raise StepFailed(f'{case.name}: {len(commands)} impedance commands received on '
+            raise StepFailed(f'{len(commands)} impedance commands received on '
                              f'{self.config.command_topic}')
-        return Reproduction(case, commands[:, 0] - commands[0, 0], commands[:, 1:4],
-                            commands[:, 4:8], x0[0], duration, moved_at,
-                            self._products_after(move_clock))
+        t = movement_times(commands[:, 0], self.config.control_rate)
+        return Reproduction(case, t * (duration / t[-1]), commands[:, 1:4], commands[:, 4:8],
+                            x0[0], duration, float(commands[-1, 0] - commands[0, 0]),
+                            float(t[-1]), moved_at, self._products_after(move_clock))
+
+    def _movement_time(self) -> float | None:
+        """The movement time now, from the commands so far (None before the first)."""
+        assert self.driver is not None
+        with self.driver.lock:
+            sent = np.array([c[0] for c in self.driver.commands])
+        if not len(sent):
+            return None
+        late = min(time.time() - sent[-1], LATE_TICK_PERIODS / self.config.control_rate)
+        return float(movement_times(sent, self.config.control_rate)[-1] + max(late, 0.0))
 
     def _model_loaded(self) -> bool:
         last = self.status.last
@@ -477,11 +491,6 @@ class PlaceExample:
     def _ended(self, since: int) -> bool:
         texts = [m.data for m in self.status.messages[since:]]
         return any(t in ('done', 'stopped') or t.startswith('error') for t in texts)
-
-    def _first_command(self) -> float | None:
-        assert self.driver is not None
-        with self.driver.lock:
-            return self.driver.commands[0][0] if self.driver.commands else None
 
     def _wait_commands_quiet(self, quiet: float = 0.3) -> None:
         """Commands and statuses travel on different topics: take the last commands too."""

@@ -50,10 +50,16 @@ __all__ = [
     'evaluate',
     'example_cases',
     'metrics_line',
+    'movement_times',
     'nominal_motion',
     'write_results',
 ]
 
+LATE_TICK_PERIODS = 10
+"""A late control tick advances a movement by at most this many control periods (the
+reproducer's ``MovementController``: on a loaded host the movement slows down instead of
+jumping ahead). Commands carry no time of their own, so :func:`movement_times` rebuilds the
+movement's clock from their publication times the same way."""
 PLACE_PHASE = 0.88
 """Fraction of the movement at which the object is set down (end of the descent onto the
 target, :mod:`tp_gmm_core.tasks.approach_place`)."""
@@ -126,6 +132,13 @@ class PlaceTaskConfig:
         return str(self.params['reproducer']['command_topic'])
 
     @property
+    def control_rate(self) -> float:
+        """The reproducer's command rate (Hz): its parameter, or its declared default."""
+        from .reproduction import ReproducerConfig
+        default = {s.name: s.default for s in ReproducerConfig.parameters()}['control_rate']
+        return float(self.params['reproducer'].get('control_rate', default))
+
+    @property
     def base_frame(self) -> str:
         return str(self.params['reproducer'].get('base_frame', 'wam_base'))
 
@@ -195,6 +208,15 @@ def example_cases(demonstrated: Sequence[PlaceSituation], n: int, rng: np.random
     return cases
 
 
+def movement_times(sent: NDArray[np.float64], control_rate: float) -> NDArray[np.float64]:
+    """The movement time (s) of each command from the times it was sent (C,): each tick
+    advances it by the clock time since the previous one, at most :data:`LATE_TICK_PERIODS`
+    control periods; the first command is at 0."""
+    sent = np.asarray(sent, dtype=np.float64)
+    steps = np.clip(np.diff(sent, prepend=sent[:1]), 0.0, LATE_TICK_PERIODS / control_rate)
+    return np.cumsum(steps)
+
+
 # ---------------------------------------------------------------------------- nominal motion
 def nominal_motion(situation: PlaceSituation, t: NDArray[np.float64], duration: float, *,
                    rate: float = 200.0) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
@@ -215,8 +237,12 @@ def nominal_motion(situation: PlaceSituation, t: NDArray[np.float64], duration: 
 class Reproduction:
     """What the operator measured of one case.
 
-    ``t`` (C,) is the time of each impedance command since the first (s, the publisher's
-    clock), ``x`` (C, 3) and ``q`` (C, 4) the commanded attractor and orientation;
+    ``t`` (C,) is the movement time of each impedance command (s): :func:`movement_times`,
+    scaled to end at ``duration`` (where the reproducer's last command is: it clamps its
+    movement time to the duration), by ``rebuilt_end / duration``, ``rebuilt_end`` being the
+    unscaled end (the commands' publication times are not quite the reproducer's ticks, GIL
+    and scheduler delays in between); ``sent_for`` the clock time from the first to the last
+    command (s); ``x`` (C, 3) and ``q`` (C, 4) the commanded attractor and orientation;
     ``tool_start`` (3,) where the driver's tool was at the start; ``moved_at`` the movement
     time of each move (s); ``products_after_move`` the products messages received after each
     move; ``duration`` the model's movement duration (s).
@@ -228,6 +254,8 @@ class Reproduction:
     q: NDArray[np.float64]
     tool_start: NDArray[np.float64]
     duration: float
+    sent_for: float
+    rebuilt_end: float
     moved_at: list[float] = field(default_factory=list)
     products_after_move: list[int] = field(default_factory=list)
 
@@ -242,6 +270,7 @@ class CaseMetrics:
     moves: list[dict[str, Any]]
     n_commands: int
     commanded_for_s: float
+    movement_time_s: float
     position_rmse_m: float
     position_mean_m: float
     position_max_m: float
@@ -292,7 +321,8 @@ def evaluate(rep: Reproduction) -> CaseMetrics:
         target=_pose_dict(case.situation.target),
         moves=[{'at_fraction': m.at, 'at_s': a, 'frame': m.frame, 'to': _pose_dict(m.pose)}
                for m, a in zip(case.moves, rep.moved_at)],
-        n_commands=int(len(rep.t)), commanded_for_s=float(rep.t[-1] - rep.t[0]),
+        n_commands=int(len(rep.t)), commanded_for_s=float(rep.sent_for),
+        movement_time_s=float(rep.rebuilt_end),
         position_rmse_m=float(np.sqrt(np.mean(pos ** 2))), position_mean_m=float(pos.mean()),
         position_max_m=float(pos.max()), orientation_mean_deg=float(ori.mean()),
         orientation_max_deg=float(ori.max()),
