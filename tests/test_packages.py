@@ -90,8 +90,9 @@ def test_installed_executable_starts(colcon_install, pkg, exe, tmp_path):
 
 # Imports that are no rosdep key of their own: pip-only (the Dockerfile pip-installs pybullet
 # and rosbags, pinned; their rosdep keys would install them unpinned), or modules rosbags
-# brings along, which bag_io's mcap reader uses for compressed chunks.
-PIP_ONLY = {'pybullet', 'rosbags', 'lz4', 'backports', 'compression'}
+# brings along, which bag_io uses: lz4/zstd for compressed mcap chunks, ruamel.yaml for
+# metadata.yaml (the parser rosbags itself uses).
+PIP_ONLY = {'pybullet', 'rosbags', 'lz4', 'backports', 'compression', 'ruamel'}
 # Python modules whose rosdep key is not their name; any other non-stdlib import is a ROS
 # package of that name (rclpy, std_msgs, launch, launch_ros, ...).
 ROSDEP_KEYS = {'numpy': 'python3-numpy', 'scipy': 'python3-scipy', 'cv2': 'python3-opencv',

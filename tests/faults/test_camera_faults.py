@@ -52,7 +52,9 @@ def test_dough_lost_gives_no_stale_pose_and_the_reproducer_holds_the_last_frames
                                                   params={'real_time': True}))
     detector = processes.start('dough_detector', node_command('tp_gmm_nodes.dough_detector'))
     rep = processes.start('reproducer', node_command('tp_gmm_nodes.reproducer', params={
-        'model_path': str(tmp_path / 'model.npz'), 'control_rate': 100.0, 'duration': 3.0}))
+        'model_path': str(tmp_path / 'model.npz'), 'control_rate': 100.0, 'duration': 3.0,
+        # no start blend: every command is then oriented by the held dough frame alone
+        'start_blend_duration': 0.0}))
     client = RosClient(ros_context, 'camera_fault_test')
     try:
         poses = client.collect('/dough/pose', PoseStamped)
@@ -113,10 +115,13 @@ def test_dough_lost_gives_no_stale_pose_and_the_reproducer_holds_the_last_frames
         expected = tool_orientation(quaternion_to_rotation([q.x, q.y, q.z, q.w]))
         cmds = [decode_impedance(m) for m in list(commands.messages)]
         orientations = np.array([c.quaternion for c in cmds])
-        assert np.abs(orientations - orientations[0]).max() < 1e-12  # one set of frames throughout
-        angle = 2 * math.acos(min(1.0, abs(float(np.dot(orientations[0], expected)))))
-        assert angle < math.radians(1.0), (
-            f'commands not oriented on the last detected dough ({math.degrees(angle):.2f} deg)'
+        # Every command oriented on the last dough detected before the camera stopped. Within
+        # 1 deg, not exactly: on a loaded host the detector may still be working through images
+        # taken before the camera stopped, and a pose from one of them (the same dough, a
+        # slightly different estimate) may land after this test's client last looked.
+        angles = 2 * np.arccos(np.minimum(1.0, np.abs(orientations @ expected)))
+        assert angles.max() < math.radians(1.0), (
+            f'commands not oriented on the last detected dough ({np.degrees(angles.max()):.2f}°)'
         )
 
         # ---- the camera comes back: tracked again, the reproducer follows again

@@ -562,8 +562,8 @@ def _answer(result: TrainingResult, demos: Sequence[RecordedDemo]) -> str:
     msg = (f'trained {result.model_type}: K={result.n_components}, log-likelihood {ll}, '
            f'{result.n_demonstrations} demonstrations, {result.n_datapoints} datapoints; '
            f'model written to {result.display_path}')
-    if result.selection_text:
-        msg += f'; {result.selection_text}'
+    if result.selection_text:      # a line of its own: each line of the answer <= 200 chars
+        msg += f'\n{result.selection_text}'
     if result.skipped:
         msg += f'\nskipped {_count(len(result.skipped), "bag")}:' + _bag_lines(result.skipped)
     incomplete = [d.name for d in demos if d.state != 'complete']
