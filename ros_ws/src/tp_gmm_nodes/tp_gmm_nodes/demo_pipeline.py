@@ -529,6 +529,9 @@ def run(args: argparse.Namespace) -> int:
     except StepFailed as exc:
         outcome.failed.append(str(exc))
         _log(f'FAILED: {exc}')
+    except KeyboardInterrupt:    # Ctrl-C: say so, stop the nodes, keep what was measured
+        outcome.failed.append('interrupted (SIGINT)')
+        _log('interrupted: stopping the nodes')
     except Exception as exc:  # report, clean up, fail
         outcome.failed.append(f'{type(exc).__name__}: {exc}')
         _log(f'FAILED with an unexpected error:\n{traceback.format_exc()}')
