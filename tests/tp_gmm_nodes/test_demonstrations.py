@@ -67,14 +67,14 @@ def test_other_pose_types_and_topic_names(tmp_path, demos, pose_type):
     bag = write_demo_bag(tmp_path / 'd', demos[1], pose_type=pose_type,
                          tool_pose_topic='/robot/ee',
                          dough_pose_topic='/mocap/dough', storage='sqlite3')
-    opts = DemoOptions(tool_pose_topic='/robot/ee', dough_pose_topic='/mocap/dough',
+    opts = DemoOptions(tool_pose_topic='/robot/ee', frame_topics=['', '/mocap/dough'],
                        pose_type=pose_type.rsplit('/', 1)[1], resample_rate=0)
     rec = load_demonstration(bag, opts)
     np.testing.assert_allclose(rec.x, demos[1].x, atol=1e-9)
     with pytest.raises(BagError, match=f'/robot/ee has type {pose_type}, expected '
                                        'geometry_msgs/msg/PoseStamped'):
         load_demonstration(bag, DemoOptions(tool_pose_topic='/robot/ee',
-                                            dough_pose_topic='/mocap/dough'))
+                                            frame_topics=['', '/mocap/dough']))
 
 
 def test_time_source_and_dough_frame_modes(tmp_path, demos):
@@ -85,13 +85,16 @@ def test_time_source_and_dough_frame_modes(tmp_path, demos):
     np.testing.assert_allclose(rec.t, demo.t, atol=1e-9)
     # The detector sees the dough only 1 s after the start: 'start' takes the first pose.
     late = write_demo_bag(tmp_path / 'late', demo, dough_delay=1.0)
-    rec = load_demonstration(late, DemoOptions(dough_frame='start'))
-    assert rec.dough_position.shape == (1, 3) and np.all(rec.frame_index == 0)
-    rec = load_demonstration(late, DemoOptions(dough_frame='latest', resample_rate=10.0))
-    assert rec.dough_position.shape[0] > 1
-    assert np.all(np.diff(rec.frame_index) >= 0)
-    with pytest.raises(ValueError, match='dough_frame'):
-        DemoOptions(dough_frame='median')
+    rec = load_demonstration(late, DemoOptions(frame_modes=['start', 'start']))
+    dough = rec.frame_poses[1]
+    assert dough.position.shape == (1, 3) and np.all(dough.index == 0)
+    rec = load_demonstration(late, DemoOptions(frame_modes=['start', 'latest'],
+                                               resample_rate=10.0))
+    dough = rec.frame_poses[1]
+    assert dough.position.shape[0] > 1
+    assert np.all(np.diff(dough.index) >= 0)
+    with pytest.raises(ValueError, match='frame_modes'):
+        DemoOptions(frame_modes=['start', 'median'])
     # A detector stamping with another clock (wall time vs sim time): refused, bag times suggested.
     skewed = write_demo_bag(tmp_path / 'skew', demo, dough_stamp_offset=-1.6e9)
     with pytest.raises(BagError, match=r'header times of /dough/pose and /wam/tool_pose are '
@@ -120,7 +123,7 @@ def test_each_bad_bag_is_rejected_with_its_reason(tmp_path, demos):
     demo = demos[0]
     cases = {
         'no_dough_topic': (write_demo_bag(tmp_path / 'a', demo, dough_pose_topic=None),
-                           r'no topic /dough/pose in the bag \(topics: /wam/tool_pose\)'),
+                           r'no topic /dough/pose in the bag \(frame dough; topics: /wam/tool_pose\)'),
         'empty_dough': (_bag_with_empty_dough_topic(tmp_path / 'b', demo),
                         'no messages on /dough/pose'),
         'nan_tool': (write_demo_bag(tmp_path / 'c', demo, nan_tool_indices=[100, 101]),
@@ -181,12 +184,12 @@ def test_interrupted_bags_are_skipped_unless_allowed(tmp_path, demos):
 
 
 def test_options_are_validated():
-    for bad in (dict(tool_pose_topic='wam/tool_pose'), dict(dough_pose_topic='/wam/tool_pose'),
+    for bad in (dict(tool_pose_topic='wam/tool_pose'), dict(frame_topics=['', '/wam/tool_pose']),
                 dict(time_source='wall'), dict(resample_rate=-1.0),
                 dict(resample_rate=float('nan')),
                 dict(min_demo_datapoints=1), dict(max_duration_ratio=0.5),
                 dict(pose_type='Odometry')):
         with pytest.raises(ValueError):
             DemoOptions(**bad)
-    assert DemoOptions(dough_pose_type='').dough_pose_type == 'geometry_msgs/msg/PoseStamped'
+    assert DemoOptions(frame_pose_type='').frame_pose_type == 'geometry_msgs/msg/PoseStamped'
     assert DEFAULT_START_NS > 0

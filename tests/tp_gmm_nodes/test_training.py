@@ -90,7 +90,7 @@ def test_by_default_k_is_cross_validated_and_the_answer_says_how(root):
     assert sel.criterion == 'cv' and result.n_components == sel.n_components
     k = sel.n_components
     # One line: which K, by what, among which, its score (and the best K when not the same).
-    assert re.search(rf'; K={k} chosen by cv among 2\.\.20 \(leave-one-out RMSE '
+    assert re.search(rf'\nK={k} chosen by cv among 2\.\.20 \(leave-one-out RMSE '
                      rf'{sel.scores[k]:.3f} \+- {sel.standard_errors[k]:.3f} m', result.message)
     assert f'trained TPGMM: K={k},' in result.message
     # Progress went to the log, one line per K, for the order it will be served with.

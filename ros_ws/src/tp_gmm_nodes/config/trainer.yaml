@@ -12,12 +12,18 @@ trainer:
     selection_criterion: cv                # cv (leave-one-demonstration-out) | bic (TPGMM only)
     k_candidates: [2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15, 16, 17, 18, 19, 20]
     retrieval_order: gmr-product           # the order cv reproduces with (serve with the same)
+    # Task frames, in the model's frame order: '' = the fixed robot base; modes start | latest.
+    # The dough task; a task of your own, e.g. frame_names: [robot, object, target],
+    # frame_topics: ["", /object/pose, /target/pose], frame_modes: [start, start, start].
+    frame_names: [robot, dough]
+    frame_topics: ["", /dough/pose]
+    frame_modes: [start, start]
     tool_pose_topic: /wam/tool_pose
-    dough_pose_topic: /dough/pose
     pose_type: geometry_msgs/msg/PoseStamped   # or PoseWithCovarianceStamped, TransformStamped
-    dough_pose_type: ""                    # empty: same as pose_type
+    frame_pose_type: ""                    # type of every frame topic; empty: same as pose_type
+    learn_orientation: false               # true: [t, x, y, z, qx, qy, qz, qw], a PoseTPGMM
+    covariance_type: time_coupled          # time_coupled | full (PoseTPGMM only)
     time_source: header                    # header | bag
-    dough_frame: start                     # start | latest
     resample_rate: 50.0                    # Hz; 0.0 keeps every recorded pose
     min_datapoints: 100
     min_demo_datapoints: 10

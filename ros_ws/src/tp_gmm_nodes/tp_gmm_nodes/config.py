@@ -27,7 +27,7 @@ import dataclasses
 import functools
 import math
 import typing
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any, ClassVar, NoReturn
 
@@ -278,6 +278,8 @@ class NodeConfig:
     """
 
     error_type: ClassVar[type[ParameterError]] = ParameterError
+    renamed: ClassVar[Mapping[str, str]] = {}
+    """Former parameter names -> the parameters that replaced them (refused with a hint)."""
 
     def __post_init__(self) -> None:
         for spec in self.parameters():
@@ -315,10 +317,20 @@ class NodeConfig:
         """
         names = {s.name for s in cls.parameters()}
         unknown = sorted(set(values) - names)
+        if not ignore_unknown:
+            cls.check_renamed(unknown)
         if unknown and not ignore_unknown:
             raise cls.error_type(unknown[0], f'is not a parameter; known: '
                                              f'{", ".join(sorted(names))}')
         return cls(**{k: v for k, v in values.items() if k in names})
+
+    @classmethod
+    def check_renamed(cls, names: Iterable[str]) -> None:
+        """Raise for the first former parameter name: ``'<old> was renamed: <old> -> <new>'``."""
+        for name in sorted(names):
+            if name in cls.renamed:
+                raise cls.error_type(name, f'was renamed: {name} -> {cls.renamed[name]} '
+                                           '(see --help)')
 
     def as_mapping(self) -> dict[str, Any]:
         """``{name: value}`` of every parameter, as ROS parameter values (lists, never tuples)."""

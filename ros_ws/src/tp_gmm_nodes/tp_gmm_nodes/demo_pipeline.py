@@ -496,7 +496,7 @@ def _demo_runs_from_bags(folder: Path) -> list[Any]:
         raise StepFailed(f'reading the demonstrations back: no usable bag in {_show(folder)}')
     runs = []
     for i, demo in enumerate(demos, start=1):
-        p, R = demo.dough_position[0], demo.dough_rotation[0]
+        p, R = demo.frame_pose('dough')
         dough = Dough(p[0], p[1], math.atan2(R[1, 0], R[0, 0]))
         runs.append(Run(f'demonstration {i}', 'demonstration', dough, np.asarray(demo.t),
                         np.asarray(demo.x)))

@@ -2,38 +2,48 @@
 
 One bag is one demonstration. From it:
 
-* **datapoints** ``[t, x, y, z]``: the tool point's position (``tool_pose_topic``, in
-  ``wam_base``) and ``t`` the time since the demonstration's first tool pose, in seconds;
-  optionally resampled at ``resample_rate`` Hz on a uniform grid from 0 to the duration by
-  linear interpolation (0 keeps every recorded pose);
-* **frames** (docs/interfaces.md): frame 1 = robot (``A = I``, ``b = 0``), frame 2 = dough
-  (``A = blkdiag(1, R)``, ``b = [0, p]``) from ``dough_pose_topic``. ``dough_frame``:
+* **datapoints** ``[t, x, y, z]``: the tool point's position (``tool_pose_topic``, in the
+  robot base frame) and ``t`` the time since the demonstration's first tool pose, in
+  seconds; with ``learn_orientation`` ``[t, x, y, z, qx, qy, qz, qw]``, the tool's
+  orientation too, its quaternions made continuous along the demonstration (each in the
+  hemisphere of the previous one, so ``q`` and ``-q`` never alternate). Optionally resampled
+  at ``resample_rate`` Hz on a uniform grid from 0 to the duration (positions linearly,
+  orientations along the geodesic between neighbours); 0 keeps every recorded pose;
+* **frames** (docs/interfaces.md), one per entry of ``frame_names`` / ``frame_topics`` /
+  ``frame_modes`` (:func:`tp_gmm_nodes.task_layout.task_frame_config`), in that order: a
+  frame with topic ``''`` is the fixed robot base (``A = I``, ``b = 0``); any other is the
+  pose of an object on its topic (``A = blkdiag(1, R)``, ``b = [0, p]``), by its mode:
 
-  ``'start'`` (default, the paper's setting): one dough frame for the whole demonstration,
-  the latest dough pose at or before the first datapoint, or the first one after it if
-  none came before (the detector may see the dough only once the recording runs);
-  ``'latest'``: per datapoint, the latest dough pose at or before it (datapoints before the
-  first dough pose use the first one).
+  ``'start'`` (the paper's setting): one pose for the whole demonstration, the latest at or
+  before the first datapoint, or the first one after it if none came before (a detector may
+  see the object only once the recording runs); ``'latest'``: per datapoint, the latest pose
+  at or before it (datapoints before the first pose use the first one).
+
+  The defaults are the dough task: ``robot`` (fixed) and ``dough`` on ``/dough/pose``, both
+  ``'start'``. Every frame goes through :func:`tp_gmm_core.frames.task_frames_from_poses`
+  (a fixed frame as the identity pose), one path for any number of frames.
 
 Times come from the messages' ``header.stamp`` (``time_source='header'``, default: the
-driver's and the detector's clocks, sim time in simulation) or from the bag's receive
-timestamps (``'bag'``). If a pose on either topic has a zero stamp (an unstamped driver),
-the bag's timestamps are used for both topics and the demonstration's notes say so.
+driver's and the detectors' clocks, sim time in simulation) or from the bag's receive
+timestamps (``'bag'``). If a pose on any of the topics has a zero stamp (an unstamped
+driver), the bag's timestamps are used for every topic and the demonstration's notes say so.
 Poses are sorted by time; repeated times are dropped.
 
-Only the two pose topics are decoded: other topics (camera images, service events of
+Only the pose topics are decoded: other topics (camera images, service events of
 ``ros2 bag record -a``, types outside the typestore) are never a reason to reject a bag; those
 whose messages could not be decoded anyway are named in the demonstration's notes.
 
 A bag is **rejected** with a reason (:class:`~tp_gmm_nodes.bag_io.BagError`, message
 ``'<bag>: <reason>'``, one line; more for the log in ``detail``) when: it is unreadable or
-damaged, interrupted (unless ``use_incomplete_bags``), being recorded, lacks one of the two
-topics or has no messages on it, has a topic of another type than ``pose_type``, has a
-NaN/inf tool position, a NaN/inf or non-unit dough pose ("frames with NaN"), has a
-non-positive duration, too few datapoints (``min_demo_datapoints``), or times of the two
-topics from different clocks (their medians more than an hour apart). Across bags, a
-demonstration whose duration differs from the median duration by more than
-``max_duration_ratio`` (either way) is rejected.
+damaged, interrupted (unless ``use_incomplete_bags``), being recorded, lacks the tool topic
+or a frame topic (the reason names the topic and its frame) or has no messages on it, has a
+topic of another type than ``pose_type`` (``frame_pose_type`` for the frame topics), has a
+NaN/inf tool position (or, learning orientation, a NaN/inf or non-unit tool quaternion), a
+NaN/inf or non-unit frame pose ("frames with NaN"), has a non-positive duration, too few
+datapoints (``min_demo_datapoints``), or times of a frame topic and the tool topic from
+different clocks (their medians more than an hour apart). Across bags, a demonstration whose
+duration differs from the median duration by more than ``max_duration_ratio`` (either way)
+is rejected.
 """
 from __future__ import annotations
 
@@ -45,15 +55,17 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
+from tp_gmm_core import quaternion as quat
 from tp_gmm_core.frames import quaternion_to_rotation, task_frames_from_poses
 
 from .bag_io import BagError, BagMessage, BagSummary, read_bag
-from .config import NodeConfig, parameter
+from .config import parameter
+from .task_layout import FrameSpec, task_frame_config
 
 __all__ = [
-    'DOUGH_FRAME_MODES',
     'DemoOptions',
     'DemoSet',
+    'FramePoses',
     'POSE_TYPES',
     'PoseSeries',
     'RecordedDemo',
@@ -68,9 +80,10 @@ __all__ = [
 POSE_TYPES = ('geometry_msgs/msg/PoseStamped', 'geometry_msgs/msg/PoseWithCovarianceStamped',
               'geometry_msgs/msg/TransformStamped')
 TIME_SOURCES = ('header', 'bag')
-DOUGH_FRAME_MODES = ('start', 'latest')
 MAX_CLOCK_GAP = 3600.0
-"""Seconds between the median times of the two topics beyond which their clocks differ."""
+"""Seconds between the median times of two topics beyond which their clocks differ."""
+UNIT_TOLERANCE = 1e-3
+"""Largest accepted ``| |q| - 1 |`` of a recorded quaternion (as :mod:`tp_gmm_core.frames`)."""
 
 
 def normalize_pose_type(name: str) -> str:
@@ -95,36 +108,36 @@ def _ratio(value: float) -> str | None:
 
 
 @dataclass(frozen=True)
-class DemoOptions(NodeConfig):
-    """How bags become demonstrations (see the module docstring); the trainer's parameters."""
+class DemoOptions(task_frame_config(runtime=True)):  # type: ignore[misc]
+    """How bags become demonstrations (see the module docstring); the trainer's parameters.
+
+    The task frames (``frame_names``, ``frame_topics``, ``frame_modes``; ``.frames``) come
+    from :func:`tp_gmm_nodes.task_layout.task_frame_config`.
+    """
 
     tool_pose_topic: str = parameter('/wam/tool_pose', 'Topic of the tool point pose '
-                                                       '(datapoints [t, x, y, z]).',
+                                                       '(the datapoints).',
                                      check=_absolute_topic, runtime=True)
-    dough_pose_topic: str = parameter('/dough/pose', 'Topic of the dough pose '
-                                                     '(the second task frame).',
-                                      check=_absolute_topic, runtime=True)
     pose_type: str = parameter('geometry_msgs/msg/PoseStamped',
                                'Message type of tool_pose_topic: geometry_msgs/msg/PoseStamped, '
                                'PoseWithCovarianceStamped or TransformStamped.',
                                convert=lambda v: normalize_pose_type(v), runtime=True)
-    dough_pose_type: str = parameter('', 'Message type of dough_pose_topic; empty: '
-                                         'same as pose_type.',
+    frame_pose_type: str = parameter('', 'Message type of every frame topic (one of those of '
+                                         'pose_type); empty: same as pose_type.',
                                      convert=lambda v: normalize_pose_type(v) if v else v,
                                      runtime=True)
+    learn_orientation: bool = parameter(
+        False, 'Learn the tool orientation too: datapoints [t, x, y, z, qx, qy, qz, qw] and a '
+        'PoseTPGMM (model_type TPGMM only); false: [t, x, y, z], the orientation is not read.',
+        runtime=True)
     time_source: str = parameter('header', "'header': times from header.stamp "
                                            "(falls back to bag times if a stamp is zero); 'bag': "
                                            "the bag's receive timestamps.",
                                  choices=TIME_SOURCES, runtime=True)
-    dough_frame: str = parameter('start', "'start': one dough frame per demonstration "
-                                          "(latest dough pose at or before its start, else "
-                                          "the first one); 'latest': per datapoint, "
-                                          "the latest dough pose at or before it.",
-                                 choices=DOUGH_FRAME_MODES,
-                                 runtime=True)
     resample_rate: float = parameter(50.0, 'Datapoints per second after resampling each '
-                                           'demonstration uniformly (linear interpolation); '
-                                           '0 keeps every recorded pose.', ge=0, runtime=True)
+                                           'demonstration uniformly (linear interpolation; '
+                                           'orientations along the geodesic); 0 keeps every '
+                                           'recorded pose.', ge=0, runtime=True)
     min_demo_datapoints: int = parameter(10, 'Fewest datapoints of one demonstration; '
                                              'shorter ones are rejected.', ge=2, runtime=True)
     max_duration_ratio: float = parameter(3.0, 'Reject a demonstration whose duration differs '
@@ -137,10 +150,10 @@ class DemoOptions(NodeConfig):
 
     def _check(self) -> None:
         super()._check()
-        if self.tool_pose_topic == self.dough_pose_topic:
-            self._fail('dough_pose_topic', 'differ from tool_pose_topic')
-        if not self.dough_pose_type:
-            object.__setattr__(self, 'dough_pose_type', self.pose_type)
+        if self.tool_pose_topic in self.frame_topics:
+            self._fail('frame_topics', f'not include tool_pose_topic {self.tool_pose_topic}')
+        if not self.frame_pose_type:
+            object.__setattr__(self, 'frame_pose_type', self.pose_type)
 
 
 @dataclass
@@ -182,6 +195,32 @@ def poses_from_messages(messages: Sequence[BagMessage]) -> PoseSeries:
 
 
 @dataclass
+class FramePoses:
+    """The poses of one task frame that a demonstration uses.
+
+    Attributes
+    ----------
+    spec : FrameSpec
+        The frame (name, topic, mode); a fixed frame has one identity pose.
+    position : ndarray, shape (M, 3)
+    rotation : ndarray, shape (M, 3, 3)
+        The M distinct poses used (M = 1 for a fixed frame and in ``'start'`` mode).
+    index : ndarray of int, shape (T,)
+        Which pose each datapoint uses.
+    """
+
+    spec: FrameSpec
+    position: NDArray[np.float64]
+    rotation: NDArray[np.float64]
+    index: NDArray[np.intp]
+
+    @classmethod
+    def fixed(cls, spec: FrameSpec, n: int) -> FramePoses:
+        """The robot base frame: the identity pose for all ``n`` datapoints."""
+        return cls(spec, np.zeros((1, 3)), np.eye(3)[None], np.zeros(n, dtype=np.intp))
+
+
+@dataclass
 class RecordedDemo:
     """One demonstration read from a bag.
 
@@ -193,12 +232,12 @@ class RecordedDemo:
     t : ndarray, shape (T,)
         Seconds since the first tool pose.
     x : ndarray, shape (T, 3)
-        Tool point positions in ``wam_base`` (m).
-    dough_position : ndarray, shape (M, 3)
-    dough_rotation : ndarray, shape (M, 3, 3)
-        The M distinct dough frames used.
-    frame_index : ndarray of int, shape (T,)
-        Which dough frame each datapoint uses.
+        Tool point positions in the robot base frame (m).
+    q : ndarray, shape (T, 4), or None
+        Tool orientations ``(x, y, z, w)``, continuous along the demonstration (each in the
+        hemisphere of the previous one); None unless ``learn_orientation``.
+    frame_poses : list of FramePoses
+        One per task frame, in the configured (the model's) frame order.
     start_ns : int
         Absolute time of ``t = 0`` (ns, in the chosen time source).
     time_source : str
@@ -217,9 +256,8 @@ class RecordedDemo:
     name: str
     t: NDArray[np.float64]
     x: NDArray[np.float64]
-    dough_position: NDArray[np.float64]
-    dough_rotation: NDArray[np.float64]
-    frame_index: NDArray[np.intp]
+    q: NDArray[np.float64] | None
+    frame_poses: list[FramePoses]
     start_ns: int
     time_source: str
     state: str = 'complete'
@@ -236,14 +274,30 @@ class RecordedDemo:
 
     @property
     def data(self) -> NDArray[np.float64]:
-        """Datapoints ``[t, x, y, z]``, shape (T, 4)."""
-        return np.c_[self.t, self.x]
+        """Datapoints ``[t, x, y, z]`` (T, 4), or ``[t, x, y, z, qx, qy, qz, qw]`` (T, 8)."""
+        return np.c_[self.t, self.x] if self.q is None else np.c_[self.t, self.x, self.q]
 
     def frames(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        """Task parameters ``A`` (T, 2, 4, 4) and ``b`` (T, 2, 4): robot frame, dough frame."""
-        i = self.frame_index
-        return task_frames_from_poses(self.dough_position[i][:, None], self.dough_rotation[i][:,
-                                                                                              None])
+        """Task parameters ``A`` (T, P, 4, 4) and ``b`` (T, P, 4), frames in configured order."""
+        positions = np.stack([f.position[f.index] for f in self.frame_poses], axis=1)
+        rotations = np.stack([f.rotation[f.index] for f in self.frame_poses], axis=1)
+        return task_frames_from_poses(positions, rotations, robot=False)
+
+    def frame_pose(self, name: str, datapoint: int = 0,
+                   ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """Position (3,) and rotation (3, 3) of frame ``name`` at a datapoint (default the first).
+
+        Raises
+        ------
+        KeyError
+            If no frame has that name.
+        """
+        for f in self.frame_poses:
+            if f.spec.name == name:
+                i = int(f.index[datapoint])
+                return f.position[i], f.rotation[i]
+        raise KeyError(f'no task frame {name!r}; frames: '
+                       f'{", ".join(f.spec.name for f in self.frame_poses)}')
 
 
 def _first_bad_time(bad: NDArray[np.bool_], times_ns: NDArray[np.int64], start_ns: int) -> str:
@@ -272,22 +326,29 @@ def load_demonstration(bag: str | os.PathLike[str], options: DemoOptions | None 
     opts = options or DemoOptions()
     bag = Path(bag)
     label = name or os.fspath(bag)
-    summary, tool, dough, notes, ignored = _read_poses(bag, label, opts)
-    tool_t, dough_t, time_source = _times(tool, dough, label, opts, notes)
-    start_ns, t, x = _datapoints(tool_t, tool.position, label, opts, notes)
-    positions, rotations, frame_index = _dough_frames(dough_t, dough, start_ns, t, label, opts)
-    return RecordedDemo(bag=bag, name=label, t=t, x=x, dough_position=positions,
-                        dough_rotation=rotations,
-                        frame_index=frame_index, start_ns=start_ns, time_source=time_source,
-                        state=summary.state, notes=notes, ignored=ignored)
+    summary, tool, frame_series, notes, ignored = _read_poses(bag, label, opts)
+    tool_t, frame_t, time_source = _times(tool, frame_series, label, opts, notes)
+    start_ns, t, x, q = _datapoints(tool_t, tool, label, opts, notes)
+    frame_poses = []
+    for spec in opts.frames:
+        if spec.fixed:
+            frame_poses.append(FramePoses.fixed(spec, len(t)))
+        else:
+            frame_poses.append(_frame_poses(spec, frame_t[spec.topic], frame_series[spec.topic],
+                                            start_ns, t, label))
+    return RecordedDemo(bag=bag, name=label, t=t, x=x, q=q, frame_poses=frame_poses,
+                        start_ns=start_ns, time_source=time_source, state=summary.state,
+                        notes=notes, ignored=ignored)
 
 
 def _read_poses(bag: Path, label: str, opts: DemoOptions,
-                ) -> tuple[BagSummary, PoseSeries, PoseSeries, list[str], dict[str, str]]:
-    """The bag's summary, tool and dough poses, notes and ignored topics; BagError if a topic
-    is missing or wrong."""
+                ) -> tuple[BagSummary, PoseSeries, dict[str, PoseSeries], list[str],
+                           dict[str, str]]:
+    """The bag's summary, the tool poses, each frame topic's poses, notes and ignored topics;
+    BagError if a topic is missing or wrong."""
+    objects = [f for f in opts.frames if not f.fixed]
     try:
-        read = read_bag(bag, [opts.tool_pose_topic, opts.dough_pose_topic])
+        read = read_bag(bag, [opts.tool_pose_topic, *(f.topic for f in objects)])
     except BagError as exc:
         raise BagError(label, exc.reason, detail=exc.detail) from None
     summary = read.summary
@@ -303,64 +364,111 @@ def _read_poses(bag: Path, label: str, opts: DemoOptions,
     ignored = {f'{topic} ({summary.topics[topic].msgtype})': why
                for topic, why in summary.ignored.items()}
     notes += [f'ignored {topic}: {why}' for topic, why in ignored.items()]
-    series = []
-    for topic, expected, which in ((opts.tool_pose_topic, opts.pose_type, 'pose_type'),
-                                   (opts.dough_pose_topic, opts.dough_pose_type,
-                                    'dough_pose_type')):
+    wanted = [(opts.tool_pose_topic, 'the tool pose', opts.pose_type, 'pose_type')]
+    wanted += [(f.topic, f'frame {f.name}', opts.frame_pose_type, 'frame_pose_type')
+               for f in objects]
+    series = {}
+    for topic, what, expected, which in wanted:
         info = summary.topics.get(topic)
         if info is None:
             listed = ', '.join(sorted(summary.topics)) or 'none'
-            raise BagError(label, f'no topic {topic} in the bag (topics: {listed})')
+            raise BagError(label, f'no topic {topic} in the bag ({what}; topics: {listed})')
         if info.msgtype != expected:
             raise BagError(label, f'{topic} has type {info.msgtype}, expected {expected} '
                                   f'(set {which})')
         msgs = read.topic(topic)
         if not msgs:
-            raise BagError(label, f'no messages on {topic}')
-        series.append(poses_from_messages(msgs))
-    return summary, series[0], series[1], notes, ignored
+            raise BagError(label, f'no messages on {topic} ({what})')
+        series[topic] = poses_from_messages(msgs)
+    tool = series.pop(opts.tool_pose_topic)
+    return summary, tool, series, notes, ignored
 
 
-def _times(tool: PoseSeries, dough: PoseSeries, label: str, opts: DemoOptions, notes: list[str],
-           ) -> tuple[NDArray[np.int64], NDArray[np.int64], str]:
-    """Times (ns) of the tool and dough poses in the time source used, and that source."""
+def _times(tool: PoseSeries, frames: dict[str, PoseSeries], label: str, opts: DemoOptions,
+           notes: list[str]) -> tuple[NDArray[np.int64], dict[str, NDArray[np.int64]], str]:
+    """Times (ns) of the tool poses and of each frame topic's poses in the time source used,
+    and that source."""
     time_source = opts.time_source
-    if time_source == 'header' and (np.any(tool.stamp_ns == 0) or np.any(dough.stamp_ns == 0)):
+    every = [tool, *frames.values()]
+    if time_source == 'header' and any(np.any(s.stamp_ns == 0) for s in every):
         time_source = 'bag'
-        notes.append('zero header stamps: bag receive times used for both topics')
-    tool_t = tool.stamp_ns if time_source == 'header' else tool.bag_ns
-    dough_t = dough.stamp_ns if time_source == 'header' else dough.bag_ns
-    gap = abs(float(np.median(dough_t)) - float(np.median(tool_t))) * 1e-9
-    if gap > MAX_CLOCK_GAP:
-        raise BagError(
-            label,
-            f'{time_source} times of {opts.dough_pose_topic} and {opts.tool_pose_topic} are '
-            f'{gap:.3g} s apart (two different clocks, e.g. sim time and wall time?); '
-            + ("set time_source:=bag" if time_source == 'header' else 'check the recording'),
-        )
-    return tool_t, dough_t, time_source
+        notes.append('zero header stamps: bag receive times used for every topic')
+
+    def times(s: PoseSeries) -> NDArray[np.int64]:
+        return s.stamp_ns if time_source == 'header' else s.bag_ns
+
+    tool_t = times(tool)
+    frame_t = {topic: times(s) for topic, s in frames.items()}
+    for topic, ft in frame_t.items():
+        gap = abs(float(np.median(ft)) - float(np.median(tool_t))) * 1e-9
+        if gap > MAX_CLOCK_GAP:
+            raise BagError(
+                label,
+                f'{time_source} times of {topic} and {opts.tool_pose_topic} are {gap:.3g} s '
+                'apart (two different clocks, e.g. sim time and wall time?); '
+                + ("set time_source:=bag" if time_source == 'header' else 'check the recording'),
+            )
+    return tool_t, frame_t, time_source
 
 
-def _datapoints(tool_t: NDArray[np.int64], position: NDArray[np.float64], label: str,
-                opts: DemoOptions,
-                notes: list[str]) -> tuple[int, NDArray[np.float64], NDArray[np.float64]]:
-    """Start time (ns), times (s) and tool positions of the datapoints: sorted, checked,
-    resampled."""
+def _check_quaternions(q: NDArray[np.float64], times_ns: NDArray[np.int64], start_ns: int,
+                       label: str, topic: str) -> None:
+    """BagError if a quaternion of ``topic`` is not unit length (round-off aside)."""
+    norms = np.linalg.norm(q, axis=1)
+    bad = np.abs(norms - 1.0) > UNIT_TOLERANCE
+    if bad.any():
+        i = int(np.flatnonzero(bad)[0])
+        raise BagError(label, f'{int(bad.sum())} of {len(q)} poses on {topic} have a non-unit '
+                              f'quaternion (norm {norms[i]:.4g} at '
+                              f'{(times_ns[i] - start_ns) * 1e-9:.3f} s)')
+
+
+def _continuous(q: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Unit quaternions (T, 4) with each in the hemisphere of the previous one."""
+    q = q / np.linalg.norm(q, axis=1, keepdims=True)
+    flips = np.einsum('ij,ij->i', q[1:], q[:-1]) < 0
+    sign = np.where(np.cumsum(np.r_[False, flips]) % 2 == 1, -1.0, 1.0)
+    return q * sign[:, None]
+
+
+def _resample_orientation(t: NDArray[np.float64], t_rec: NDArray[np.float64],
+                          q: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Continuous quaternions ``q`` at ``t_rec`` interpolated at ``t`` along the geodesics."""
+    i = np.clip(np.searchsorted(t_rec, t, side='right') - 1, 0, len(t_rec) - 2)
+    span = t_rec[i + 1] - t_rec[i]
+    s = np.clip((t - t_rec[i]) / span, 0.0, 1.0)
+    return _continuous(quat.exp_map(q[i], quat.log_map(q[i], q[i + 1]) * s[:, None]))
+
+
+def _datapoints(tool_t: NDArray[np.int64], tool: PoseSeries, label: str, opts: DemoOptions,
+                notes: list[str],
+                ) -> tuple[int, NDArray[np.float64], NDArray[np.float64],
+                           NDArray[np.float64] | None]:
+    """Start time (ns), times (s), tool positions and orientations (None unless learned) of the
+    datapoints: sorted, checked, resampled."""
+    topic = opts.tool_pose_topic
     order = np.argsort(tool_t, kind='stable')
     if np.any(np.diff(order) != 1):
-        notes.append(f'{opts.tool_pose_topic}: poses out of time order were sorted')
-    tool_t, pos = tool_t[order], position[order]
+        notes.append(f'{topic}: poses out of time order were sorted')
+    tool_t, pos, q = tool_t[order], tool.position[order], tool.quaternion[order]
     keep = np.r_[True, np.diff(tool_t) > 0]
     if not keep.all():
-        notes.append(f'{opts.tool_pose_topic}: {int((~keep).sum())} poses with a '
-                     'repeated time dropped')
-        tool_t, pos = tool_t[keep], pos[keep]
+        notes.append(f'{topic}: {int((~keep).sum())} poses with a repeated time dropped')
+        tool_t, pos, q = tool_t[keep], pos[keep], q[keep]
     start_ns = int(tool_t[0])
     bad = ~np.all(np.isfinite(pos), axis=1)
     if bad.any():
-        raise BagError(label, f'{int(bad.sum())} of {len(pos)} poses on '
-                              f'{opts.tool_pose_topic} hold NaN or infinite positions '
-                              f'(first at {_first_bad_time(bad, tool_t, start_ns)})')
+        raise BagError(label, f'{int(bad.sum())} of {len(pos)} poses on {topic} hold NaN or '
+                              f'infinite positions (first at '
+                              f'{_first_bad_time(bad, tool_t, start_ns)})')
+    if opts.learn_orientation:
+        bad = ~np.all(np.isfinite(q), axis=1)
+        if bad.any():
+            raise BagError(label, f'{int(bad.sum())} of {len(q)} poses on {topic} hold NaN or '
+                                  f'infinite orientations (first at '
+                                  f'{_first_bad_time(bad, tool_t, start_ns)})')
+        _check_quaternions(q, tool_t, start_ns, label, topic)
+        q = _continuous(q)
     duration = (int(tool_t[-1]) - start_ns) * 1e-9
     if duration <= 0:
         raise BagError(label, f'{len(tool_t)} tool pose(s) at one instant; a demonstration needs '
@@ -369,6 +477,7 @@ def _datapoints(tool_t: NDArray[np.int64], position: NDArray[np.float64], label:
     if opts.resample_rate > 0:
         t = np.arange(0.0, duration + 1e-9, 1.0 / opts.resample_rate)
         x = np.stack([np.interp(t, t_rec, pos[:, j]) for j in range(3)], axis=1)
+        q = _resample_orientation(t, t_rec, q) if opts.learn_orientation else q
     else:
         t, x = t_rec, pos
     if len(t) < opts.min_demo_datapoints:
@@ -379,40 +488,32 @@ def _datapoints(tool_t: NDArray[np.int64], position: NDArray[np.float64], label:
         )
         raise BagError(label, f'only {len(t)} datapoints {how} over {duration:.3f} s '
                               f'(min_demo_datapoints={opts.min_demo_datapoints})')
-    return start_ns, t, x
+    return start_ns, t, x, (q if opts.learn_orientation else None)
 
 
-def _dough_frames(dough_t: NDArray[np.int64], dough: PoseSeries, start_ns: int,
-                  t: NDArray[np.float64],
-                  label: str, opts: DemoOptions,
-                  ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.intp]]:
-    """The dough poses used (positions (M, 3), rotations (M, 3, 3)) and each datapoint's index."""
-    order = np.argsort(dough_t, kind='stable')
-    dough_t = dough_t[order]
-    d_pos, d_quat = dough.position[order], dough.quaternion[order]
-    bad = ~(np.all(np.isfinite(d_pos), axis=1) & np.all(np.isfinite(d_quat), axis=1))
+def _frame_poses(spec: FrameSpec, times_ns: NDArray[np.int64], series: PoseSeries,
+                 start_ns: int, t: NDArray[np.float64], label: str) -> FramePoses:
+    """The poses of an object frame that the datapoints use, by the frame's mode."""
+    order = np.argsort(times_ns, kind='stable')
+    times_ns = times_ns[order]
+    pos, q = series.position[order], series.quaternion[order]
+    bad = ~(np.all(np.isfinite(pos), axis=1) & np.all(np.isfinite(q), axis=1))
     if bad.any():
-        raise BagError(label, f'frames with NaN: {int(bad.sum())} of {len(d_pos)} poses on '
-                              f'{opts.dough_pose_topic} hold NaN or infinite values (first at '
-                              f'{_first_bad_time(bad, dough_t, start_ns)})')
-    norms = np.linalg.norm(d_quat, axis=1)
-    bad = np.abs(norms - 1.0) > 1e-3
-    if bad.any():
-        i = int(np.flatnonzero(bad)[0])
-        raise BagError(label, f'{int(bad.sum())} of {len(d_pos)} poses on '
-                              f'{opts.dough_pose_topic} have a non-unit quaternion '
-                              f'(norm {norms[i]:.4g} at {(dough_t[i] - start_ns) * 1e-9:.3f} s)')
-    if opts.dough_frame == 'start':
-        i = int(np.searchsorted(dough_t, start_ns, side='right')) - 1
+        raise BagError(label, f'frames with NaN: {int(bad.sum())} of {len(pos)} poses on '
+                              f'{spec.topic} hold NaN or infinite values (first at '
+                              f'{_first_bad_time(bad, times_ns, start_ns)})')
+    _check_quaternions(q, times_ns, start_ns, label, spec.topic)
+    if spec.mode == 'start':
+        i = int(np.searchsorted(times_ns, start_ns, side='right')) - 1
         used = np.array([max(i, 0)])
-        frame_index = np.zeros(len(t), dtype=np.intp)
+        index = np.zeros(len(t), dtype=np.intp)
     else:
         abs_t = start_ns + np.round(t * 1e9).astype(np.int64)
-        idx = np.clip(np.searchsorted(dough_t, abs_t, side='right') - 1, 0, None)
-        used, frame_index = np.unique(idx, return_inverse=True)
-        frame_index = frame_index.astype(np.intp)
-    rotations = np.stack([quaternion_to_rotation(q) for q in d_quat[used]])
-    return d_pos[used].copy(), rotations, frame_index
+        idx = np.clip(np.searchsorted(times_ns, abs_t, side='right') - 1, 0, None)
+        used, index = np.unique(idx, return_inverse=True)
+        index = index.astype(np.intp)
+    rotations = np.stack([quaternion_to_rotation(v) for v in q[used]])
+    return FramePoses(spec, pos[used].copy(), rotations, index)
 
 
 @dataclass
@@ -482,7 +583,8 @@ def load_demonstrations(bags: Sequence[str | os.PathLike[str]], options: DemoOpt
 def build_dataset(demos: Sequence[RecordedDemo],
                   ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64],
                              NDArray[np.int64]]:
-    """Stack demonstrations: ``X`` (N, 4), ``A`` (N, 2, 4, 4), ``b`` (N, 2, 4), lengths (M,)."""
+    """Stack demonstrations: ``X`` (N, 4) or (N, 8) with orientation, ``A`` (N, P, 4, 4),
+    ``b`` (N, P, 4), lengths (M,)."""
     if not demos:
         raise ValueError('no demonstration to build a dataset from')
     X = np.concatenate([d.data for d in demos])

@@ -54,6 +54,8 @@ class ParameterBinding:
         self._class = config_class
         self._apply = apply
         self._values: dict[str, Any] = {}
+        # rclpy ignores overrides of undeclared names: a former name would be lost silently
+        config_class.check_renamed(getattr(node, '_parameter_overrides', {}))
         for spec in config_class.parameters():
             notes = ', '.join(x for x in (spec.constraints(),
                                           '' if spec.runtime else 'start-up only') if x)

@@ -2,13 +2,24 @@
 
 :func:`train` does everything the ``/trainer/train`` service does, without ROS: path checks
 (``bag_dir`` and ``output_path`` must resolve inside ``data_root``), bag discovery, per-bag
-validation (:mod:`tp_gmm_nodes.demonstrations`), fitting any of the four model types of
-``tp_gmm_core`` with a fixed K or K chosen by :func:`tp_gmm_core.select_n_components`
+validation (:mod:`tp_gmm_nodes.demonstrations`: the task frames of ``frame_names`` /
+``frame_topics`` / ``frame_modes``), fitting any of the four model types of ``tp_gmm_core``
+with a fixed K or K chosen by :func:`tp_gmm_core.select_n_components`
 (``selection_criterion`` over ``k_candidates``: leave-one-demonstration-out
 cross-validation for every model type, reproducing in ``retrieval_order``; BIC for
 TP-GMM), an atomic write of the model file (:func:`tp_gmm_core.model_io.save_model`, its
-header's ``training`` holding the demonstrations' durations and ``t_max``) and its bytes
-for the model topic.
+header's ``training`` holding the task (``training['task']``: frames and datapoint
+dimensions, :class:`tp_gmm_nodes.task_layout.TaskLayout`), the demonstrations' durations and
+``t_max``) and its bytes for the model topic.
+
+With ``learn_orientation`` the datapoints are ``[t, x, y, z, qx, qy, qz, qw]`` and the model
+is a :class:`tp_gmm_core.PoseTPGMM` (``model_type`` TPGMM; ``covariance_type``, default
+``'time_coupled'``: 4.1 deg against 6.4 deg for ``'full'`` in new situations of the
+three-frame task, ``make bench-place``). Its K, when chosen, is chosen by BIC whatever
+``selection_criterion`` says: the cross-validation of :func:`tp_gmm_core.select_n_components`
+reproduces each left-out demonstration from its start position and scores metres, which a
+pose model's ``reproduce`` (no start, quaternions in its output) does not fit. The baselines
+learn positions only: ``learn_orientation`` is refused for them before any bag is read.
 
 Every problem raises :class:`TrainingError` whose message says what is wrong and, for a
 bag, which one (``'bags/demo_003: no messages on /dough/pose'``). Bags that cannot be used
@@ -32,6 +43,7 @@ from tp_gmm_core import (
     GPRTrajectoryModels,
     MultiStreamGMR,
     ParametricGMM,
+    PoseTPGMM,
     model_io,
     select_n_components,
 )
@@ -48,9 +60,13 @@ from .bag_io import find_bags
 from .config import ParameterError, parameter
 from .demonstrations import DemoOptions, RecordedDemo, build_dataset, load_demonstrations
 from .paths import display_path, resolve_under_root
+from .task_layout import POSE_DIMS, POSITION_DIMS, TaskLayout
 
 __all__ = [
+    'COVARIANCE_TYPES',
     'MODEL_TYPES',
+    'RENAMED_PARAMETERS',
+    'check_orientation',
     'check_selection',
     'TrainingCancelled',
     'TrainingConfig',
@@ -64,6 +80,10 @@ __all__ = [
 MODEL_CLASSES: dict[str, type] = {cls.model_type: cls for cls in
                                   (TPGMM, GPRTrajectoryModels, MultiStreamGMR, ParametricGMM)}
 MODEL_TYPES = tuple(MODEL_CLASSES)
+COVARIANCE_TYPES = ('time_coupled', 'full')
+RENAMED_PARAMETERS = {'dough_pose_topic': 'frame_topics', 'dough_frame': 'frame_modes',
+                      'dough_pose_type': 'frame_pose_type'}
+"""Parameters of the dough-only trainer -> what replaced them (refused with that hint)."""
 
 Progress = Callable[[int, int, float], None]
 """``progress(n_components, iteration, log_likelihood)`` after every EM iteration."""
@@ -94,6 +114,7 @@ class TrainingConfig(DemoOptions):
     """Every input of a training: how bags become demonstrations, then the model and its fit."""
 
     error_type = TrainingParameterError
+    renamed = RENAMED_PARAMETERS
 
     bag_dir: str = parameter('bags', 'Folder of the demonstration bags (one bag per '
                                      'demonstration), absolute or relative to data_root; '
@@ -108,13 +129,20 @@ class TrainingConfig(DemoOptions):
                                  runtime=True)
     model_type: str = parameter('TPGMM', 'Model to fit (TP-GMM or one of the baselines).',
                                 choices=MODEL_TYPES, runtime=True)
+    covariance_type: str = parameter(
+        'time_coupled', "Covariances of a PoseTPGMM (learn_orientation): 'time_coupled' "
+        '(position and orientation independent given time; 4.1 deg in new situations of the '
+        "three-frame task) or 'full' (6.4 deg; README, Learning orientation).",
+        choices=COVARIANCE_TYPES, runtime=True)
     n_components: int = parameter(
         0, 'Number of Gaussian components K; 0 chooses K by selection_criterion among '
         'k_candidates.', ge=0, runtime=True)
     selection_criterion: str = parameter(
         DEFAULT_CRITERION, "How K is chosen when n_components is 0: 'cv' (leave-one-"
         'demonstration-out cross-validation: the smallest K within one standard error of the '
-        "best RMSE; every model type) or 'bic' (TPGMM only).", choices=CRITERIA, runtime=True)
+        "best RMSE; every model type) or 'bic' (TPGMM only). With learn_orientation K is "
+        'chosen by BIC (cross-validation scores positions only).', choices=CRITERIA,
+        runtime=True)
     k_candidates: list[int] = parameter(
         list(DEFAULT_CANDIDATES), 'Values of K tried when n_components is 0 (those above the '
         'number of datapoints are skipped; cv stops 4 candidates after the best).', ge=1,
@@ -143,15 +171,34 @@ class TrainingConfig(DemoOptions):
         10, 'Log EM progress every this many iterations (and the first and last).', ge=1,
         runtime=True)
 
+    @property
+    def model_class(self) -> type:
+        """The class fitted: :class:`PoseTPGMM` when learning orientation, else model_type's."""
+        return PoseTPGMM if self.learn_orientation else MODEL_CLASSES[self.model_type]
+
+    @property
+    def criterion(self) -> str:
+        """The selection criterion used: BIC for a pose model (see the module docstring)."""
+        return 'bic' if self.learn_orientation else self.selection_criterion
+
+    @property
+    def layout(self) -> TaskLayout:
+        """The task the model is trained for (the header's ``training['task']``)."""
+        return TaskLayout(self.frames, POSE_DIMS if self.learn_orientation else POSITION_DIMS)
+
     def model_options(self) -> dict[str, Any]:
-        """Keyword options of the model classes (all four take these)."""
-        return {'reg_covar': self.reg_covar, 'max_iter': self.max_iter, 'tol': self.tol,
-                'init': self.init, 'random_state': self.random_seed}
+        """Keyword options of :attr:`model_class` (all five take these, a PoseTPGMM also its
+        covariance_type)."""
+        options = {'reg_covar': self.reg_covar, 'max_iter': self.max_iter, 'tol': self.tol,
+                   'init': self.init, 'random_state': self.random_seed}
+        if self.learn_orientation:
+            options['covariance_type'] = self.covariance_type
+        return options
 
     def selection_options(self) -> dict[str, Any]:
         """Keyword options of :func:`tp_gmm_core.select_n_components` beyond the estimator."""
-        options: dict[str, Any] = {'criterion': self.selection_criterion}
-        if self.model_type == 'TPGMM':       # the baselines retrieve one way only
+        options: dict[str, Any] = {'criterion': self.criterion}
+        if self.model_class is TPGMM:       # the baselines retrieve one way only
             options['reproduce_options'] = {'order': self.retrieval_order}
         return options
 
@@ -194,14 +241,14 @@ def fit_model(X: np.ndarray, A: np.ndarray, b: np.ndarray, lengths: np.ndarray,
 def _fit_fixed(X: np.ndarray, A: np.ndarray, b: np.ndarray, lengths: np.ndarray,
                config: TrainingConfig, progress: Progress | None,
                should_stop: Callable[[], bool] | None) -> Any:
-    cls = MODEL_CLASSES[config.model_type]
+    cls = config.model_class
     k, n = config.n_components, int(X.shape[0])
     if k > n:
         raise TrainingError(f'n_components={k} is larger than the {n} datapoints; refused '
                             '(lower n_components or record more demonstrations)')
     model = cls(k, **config.model_options())
-    kwargs: dict[str, Any] = {'lengths': lengths, 'dim_names': ['t', 'x', 'y', 'z']}
-    if cls is TPGMM:   # EM reports every iteration: progress, and a way to stop it
+    kwargs: dict[str, Any] = {'lengths': lengths, 'dim_names': list(config.layout.dims)}
+    if cls in _EM_CALLBACK:   # EM reports every iteration: progress, and a way to stop it
 
         def callback(iteration: int, ll: float) -> None:
             _check_cancel(should_stop)
@@ -211,7 +258,19 @@ def _fit_fixed(X: np.ndarray, A: np.ndarray, b: np.ndarray, lengths: np.ndarray,
     try:
         return model.fit(X, A, b, **kwargs)
     except ValueError as exc:
-        raise TrainingError(f'fitting {config.model_type} with K={k} failed: {exc}') from None
+        raise TrainingError(f'fitting {cls.model_type} with K={k} failed: {exc}') from None
+
+
+_EM_CALLBACK = (TPGMM, PoseTPGMM)
+"""Classes whose ``fit`` takes ``callback(iteration, log_likelihood)``."""
+
+
+def check_orientation(config: TrainingConfig) -> None:
+    """Refuse ``learn_orientation`` for a baseline (they learn positions only) before any work."""
+    if config.learn_orientation and config.model_type != 'TPGMM':
+        raise TrainingError(f'learn_orientation works with model_type TPGMM only (a '
+                            f'PoseTPGMM); {config.model_type} learns positions only: set '
+                            'learn_orientation:=false or model_type:=TPGMM')
 
 
 def check_selection(config: TrainingConfig) -> None:
@@ -224,18 +283,20 @@ def check_selection(config: TrainingConfig) -> None:
 
 
 class _StoppableFit:
-    """An unfitted TP-GMM whose ``fit`` polls ``should_stop`` at every EM iteration.
+    """An unfitted TP-GMM (or PoseTPGMM) whose ``fit`` polls ``should_stop`` at every EM
+    iteration.
 
     :func:`tp_gmm_core.select_n_components` calls ``estimator(k).fit(X, A, b,
-    lengths=...)`` and uses what it returns: the fitted TP-GMM itself.
+    lengths=...)`` and uses what it returns: the fitted model itself.
     """
 
-    def __init__(self, model: TPGMM, should_stop: Callable[[], bool] | None) -> None:
-        self._model, self._should_stop = model, should_stop
+    def __init__(self, model: TPGMM | PoseTPGMM, should_stop: Callable[[], bool] | None,
+                 dim_names: Sequence[str]) -> None:
+        self._model, self._should_stop, self._dim_names = model, should_stop, list(dim_names)
 
     def fit(self, X: np.ndarray, A: np.ndarray, b: np.ndarray, *,
-            lengths: np.ndarray | None = None) -> TPGMM:
-        return self._model.fit(X, A, b, lengths=lengths,
+            lengths: np.ndarray | None = None) -> TPGMM | PoseTPGMM:
+        return self._model.fit(X, A, b, lengths=lengths, dim_names=self._dim_names,
                                callback=lambda it, ll: _check_cancel(self._should_stop))
 
 
@@ -243,21 +304,23 @@ def _select(X: np.ndarray, A: np.ndarray, b: np.ndarray, lengths: np.ndarray,
             config: TrainingConfig, should_stop: Callable[[], bool] | None,
             log: Callable[[str], None]) -> tuple[Any, Selection]:
     check_selection(config)
-    cls, n = MODEL_CLASSES[config.model_type], int(X.shape[0])
+    cls, n = config.model_class, int(X.shape[0])
     candidates = sorted(set(config.k_candidates))
     usable = [k for k in candidates if k <= n]
     if not usable:
         raise TrainingError(f'every K in k_candidates={candidates} is larger than the '
                             f'{n} datapoints; refused (give smaller candidates)')
-    criterion = config.selection_criterion
+    criterion = config.criterion
     options = config.selection_options()
     order = options.get('reproduce_options', {}).get('order')
     log(f'choosing K by {criterion} among {_span(usable)}'
-        + (f' (reproducing with retrieval {order})' if criterion == 'cv' and order else ''))
+        + (f' (reproducing with retrieval {order})' if criterion == 'cv' and order else '')
+        + (f' ({POSE_SELECTION})' if criterion != config.selection_criterion else ''))
+    dims = config.layout.dims
 
     def estimator(k: int) -> Any:
         model = cls(k, **config.model_options())
-        return _StoppableFit(model, should_stop) if cls is TPGMM else model
+        return _StoppableFit(model, should_stop, dims) if cls in _EM_CALLBACK else model
 
     def report(line: str) -> None:          # after every K: log it, and a way to stop
         log(f'{criterion}: {line}')
@@ -269,6 +332,10 @@ def _select(X: np.ndarray, A: np.ndarray, b: np.ndarray, lengths: np.ndarray,
     except ValueError as exc:
         raise TrainingError(f'choosing K failed: {exc}') from None
     return model, model.selection_
+
+
+POSE_SELECTION = 'cross-validation scores positions reproduced from a start, not poses'
+"""Why a pose model's K is chosen by BIC (said in the log and the answer)."""
 
 
 def _span(ks: Sequence[int]) -> str:
@@ -406,6 +473,7 @@ def train(config: TrainingConfig, *, progress: Progress | None = None,
     """
     started = time.monotonic()
     say = log or (lambda text: None)
+    check_orientation(config)
     check_selection(config)
     root, bag_dir, out_path = _resolve_paths(config)
     bags, ignored = _find_bags(bag_dir, root)
@@ -419,13 +487,14 @@ def train(config: TrainingConfig, *, progress: Progress | None = None,
     for d in demos:
         for note in d.notes:
             say(f'{d.name}: {note}')
-    say(f'fitting {config.model_type} on {len(demos)} demonstrations, {n} datapoints')
+    say(f'fitting {config.model_class.model_type} on {len(demos)} demonstrations, {n} '
+        f'datapoints; {_task_text(config.layout)}')
     model, selection = fit_model(X, A, b, lengths, config, progress=progress,
                                  should_stop=should_stop, log=log)
     _check_cancel(should_stop)
     training = _training_metadata(config, demos, rejected, lengths, bag_dir, root)
     data = _write_model(model, out_path, root, training)
-    result = TrainingResult(model=model, model_type=config.model_type, path=out_path,
+    result = TrainingResult(model=model, model_type=model.model_type, path=out_path,
                             display_path=display_path(out_path, root),
                             n_components=int(model.dims[0]),
                             log_likelihood=_log_likelihood(model, X, A, b),
@@ -436,7 +505,9 @@ def train(config: TrainingConfig, *, progress: Progress | None = None,
     if selection is not None:
         result.selection_text = selection_summary(
             selection, [k for k in sorted(set(config.k_candidates)) if k <= n])
-    result.message = _answer(result, demos)
+        if selection.criterion != config.selection_criterion:
+            result.selection_text += f' (bic for a pose model: {POSE_SELECTION})'
+    result.message = _answer(result, demos, config.layout)
     return result
 
 
@@ -445,8 +516,9 @@ def _training_metadata(config: TrainingConfig, demos: Sequence[RecordedDemo],
                        root: Path) -> dict[str, Any]:
     """The header's ``training`` record: what was trained on, and how long it lasts.
 
-    ``durations`` (s) are the demonstrations' spans (on the resampling grid); ``t_max``,
-    the longest, is the movement's duration for the reproducer (``duration: 0``).
+    ``task`` is :meth:`TaskLayout.to_header` (frames: name, topic, mode; dims), always
+    written. ``durations`` (s) are the demonstrations' spans (on the resampling grid);
+    ``t_max``, the longest, is the movement's duration for the reproducer (``duration: 0``).
     ``retrieval_order`` is the order a TP-GMM was meant to be served with (and its K
     cross-validated for).
     """
@@ -460,10 +532,11 @@ def _training_metadata(config: TrainingConfig, demos: Sequence[RecordedDemo],
         'durations': durations,
         't_max': max(durations),
         'n_datapoints': int(np.sum(lengths)),
+        'task': config.layout.to_header(),
         'tool_pose_topic': config.tool_pose_topic,
-        'dough_pose_topic': config.dough_pose_topic,
+        'pose_type': config.pose_type,
+        'frame_pose_type': config.frame_pose_type,
         'time_source': config.time_source,
-        'dough_frame': config.dough_frame,
         'resample_rate': float(config.resample_rate),
     }
     if config.model_type == 'TPGMM':
@@ -555,15 +628,23 @@ def _write_model(model: Any, path: Path, root: Path, training: dict[str, Any]) -
     return data
 
 
-def _answer(result: TrainingResult, demos: Sequence[RecordedDemo]) -> str:
-    """The service's answer: what was trained, on what, what was skipped."""
+def _task_text(layout: TaskLayout) -> str:
+    """``'frames robot (fixed base), dough (/dough/pose, start); orientation not learned'``."""
+    learned = ('orientation learned ([t, x, y, z, qx, qy, qz, qw])' if layout.learns_orientation
+               else 'orientation not learned ([t, x, y, z])')
+    return f'frames {", ".join(f.describe() for f in layout.frames)}; {learned}'
+
+
+def _answer(result: TrainingResult, demos: Sequence[RecordedDemo], layout: TaskLayout) -> str:
+    """The service's answer: what was trained, on what (its frames), what was skipped."""
     ll = ('n/a' if result.log_likelihood is None
           else f'{result.log_likelihood:.4f} per datapoint')
     msg = (f'trained {result.model_type}: K={result.n_components}, log-likelihood {ll}, '
            f'{result.n_demonstrations} demonstrations, {result.n_datapoints} datapoints; '
            f'model written to {result.display_path}')
-    if result.selection_text:
-        msg += f'; {result.selection_text}'
+    if result.selection_text:    # its own line: with the first it would pass ANSWER_LINE
+        msg += f'\n{result.selection_text}'
+    msg += '\n' + _one_line(_task_text(layout))
     if result.skipped:
         msg += f'\nskipped {_count(len(result.skipped), "bag")}:' + _bag_lines(result.skipped)
     incomplete = [d.name for d in demos if d.state != 'complete']
