@@ -106,3 +106,37 @@ def test_interrupted_bags_are_found(tmp_path):
     found = find_interrupted_bags(tmp_path / 'bags')
     assert [b.path for b in found] == [live] and found[0].message_count == 5
     assert find_interrupted_bags(tmp_path / 'missing') == []
+
+
+def test_a_new_task_is_recorded_by_configuration_only(tmp_path):
+    """Three pose topics of another task, set in the recorder's YAML as a user would."""
+    from ruamel.yaml import YAML
+
+    from tp_gmm_nodes.demonstrations import DemoOptions, load_demonstration
+    from tp_gmm_nodes.recording import RecorderConfig
+    yaml_text = ('demo_recorder:\n  ros__parameters:\n    bag_dir: place_bags\n'
+                 '    topics: [/arm/tool_pose, /fixture/pose, /target/pose]\n')
+    params = YAML(typ='safe').load(yaml_text)['demo_recorder']['ros__parameters']
+    config = RecorderConfig.from_mapping({**params, 'data_root': str(tmp_path)})
+    rec = Recorder(config.bag_dir, data_root=config.data_root, topics=config.topics)
+    assert rec.waiting() == ['/arm/tool_pose', '/fixture/pose', '/target/pose']
+    for topic in config.topics:                 # what the node does once a publisher appears
+        rec.add_topic(topic, POSE)
+    assert rec.start(10**9)[0]
+    for i in range(20):
+        rec.on_message('/arm/tool_pose', _pose(i), 10**9 + i * 10**7)
+        if i % 5 == 0:
+            rec.on_message('/fixture/pose', _pose(100 + i), 10**9 + i * 10**7)
+            rec.on_message('/target/pose', _pose(200 + i), 10**9 + i * 10**7)
+    path = rec.current
+    ok, msg = rec.stop()
+    assert ok and '/arm/tool_pose: 20 at 100.0 Hz, /fixture/pose: 4' in msg, msg
+    summary = inspect_bag(path)
+    assert {t: (s.msgtype, s.count) for t, s in summary.topics.items()} == {
+        '/arm/tool_pose': (POSE, 20), '/fixture/pose': (POSE, 4), '/target/pose': (POSE, 4)}
+    demo = load_demonstration(path, DemoOptions(
+        tool_pose_topic='/arm/tool_pose', frame_names=['robot', 'fixture', 'target'],
+        frame_topics=['', '/fixture/pose', '/target/pose'], frame_modes=['start', 'latest',
+                                                                          'latest'],
+        resample_rate=0, time_source='bag'))          # _pose stamps are not times
+    assert demo.n == 20 and demo.frame_pose('target', 19)[0][0] == 215.0
