@@ -137,3 +137,49 @@ def test_long_training_keeps_the_node_responsive_and_is_cancelled_on_sigint(proc
         assert not (tmp_path / 'models' / 'tp_gmm_model.npz').exists()
     finally:
         client.close()
+
+
+def test_a_three_frame_task_with_orientation_trains_over_dds(processes, ros_context, tmp_path):
+    """Bags of the approach-and-place task with its own topics; frames set as -p lists."""
+    import numpy as np
+
+    from tp_gmm_core import PoseTPGMM, read_header
+    from tp_gmm_core.tasks import approach_place_demo, demonstration_place_situations
+
+    from place_bags import PLACE_TOPICS, record_place_bag
+    rng = np.random.default_rng(4)
+    for s in demonstration_place_situations(rng, 4):
+        record_place_bag(tmp_path, approach_place_demo(s, rng=rng, duration=6.0, rate=20.0))
+    # A former parameter name stops the node at start-up with the new one named.
+    old = processes.start('trainer_old', node_command('tp_gmm_nodes.trainer', params={
+        'data_root': str(tmp_path), 'dough_pose_topic': '/fixture/pose'}))
+    assert wait_for(lambda: not old.running, 60), old.output()
+    assert old.popen.returncode == 2
+    assert ('invalid parameters: dough_pose_topic was renamed: dough_pose_topic -> '
+            'frame_topics') in old.output()
+    proc = processes.start('trainer', node_command('tp_gmm_nodes.trainer', params={
+        'data_root': str(tmp_path), 'n_components': 5, 'resample_rate': 5.0,
+        'learn_orientation': True, 'tool_pose_topic': PLACE_TOPICS['tool'],
+        'frame_names': ['robot', 'object', 'target'],
+        'frame_topics': ['', PLACE_TOPICS['object'], PLACE_TOPICS['target']],
+        'frame_modes': ['start', 'start', 'start']}))
+    client = RosClient(ros_context)
+    models = client.collect('/tp_gmm/model', UInt8MultiArray, LATCHED)
+    try:
+        res = _train(client)
+        assert res.success, res.message
+        assert res.message.startswith('trained PoseTPGMM: K=5, log-likelihood ')
+        assert ('\nframes robot (fixed base), object (/fixture/pose, start), target '
+                '(/target/pose, start); orientation learned') in res.message
+        assert wait_for(lambda: len(models) == 1, 60)
+        model = model_from_bytes(bytes(models.last.data))
+        assert isinstance(model, PoseTPGMM) and model.dims == (5, 3, 8)
+        task = read_header(bytes(models.last.data))['training']['task']
+        assert [f['topic'] for f in task['frames']] == ['', '/fixture/pose', '/target/pose']
+        assert task['dims'] == ['t', 'x', 'y', 'z', 'qx', 'qy', 'qz', 'qw']
+        # Frames changed at run time apply to the next training: a bad list is refused.
+        result = _set(client, {'frame_modes': ['start']})[0]
+        assert not result.successful and 'must have one entry per frame' in result.reason
+    finally:
+        client.close()
+    assert processes.stop('trainer') == 0
