@@ -123,7 +123,8 @@ def test_each_bad_bag_is_rejected_with_its_reason(tmp_path, demos):
     demo = demos[0]
     cases = {
         'no_dough_topic': (write_demo_bag(tmp_path / 'a', demo, dough_pose_topic=None),
-                           r'no topic /dough/pose in the bag \(frame dough; topics: /wam/tool_pose\)'),
+                           r'no topic /dough/pose in the bag \(frame dough; topics: '
+                           r'/wam/tool_pose\)'),
         'empty_dough': (_bag_with_empty_dough_topic(tmp_path / 'b', demo),
                         'no messages on /dough/pose'),
         'nan_tool': (write_demo_bag(tmp_path / 'c', demo, nan_tool_indices=[100, 101]),

@@ -539,7 +539,7 @@ def _training_metadata(config: TrainingConfig, demos: Sequence[RecordedDemo],
         'time_source': config.time_source,
         'resample_rate': float(config.resample_rate),
     }
-    if config.model_type == 'TPGMM':
+    if config.model_class is TPGMM:      # a PoseTPGMM retrieves one way (products, then GMR)
         meta['retrieval_order'] = config.retrieval_order
     return meta
 
