@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from place_bags import PLACE_TOPICS, record_place_bag
 
 from tp_gmm_core import TPGMM, PoseTPGMM, load_model, read_header
 from tp_gmm_core import quaternion as quat
@@ -20,6 +19,8 @@ from tp_gmm_nodes.config import ParameterError
 from tp_gmm_nodes.demonstrations import DemoOptions, build_dataset, load_demonstration
 from tp_gmm_nodes.task_layout import POSE_DIMS, POSITION_DIMS, TaskLayout
 from tp_gmm_nodes.training import TrainingConfig, TrainingError, train
+
+from place_bags import PLACE_TOPICS, record_place_bag
 
 FRAMES = {'frame_names': ['robot', 'object', 'target'],
           'frame_topics': ['', PLACE_TOPICS['object'], PLACE_TOPICS['target']],

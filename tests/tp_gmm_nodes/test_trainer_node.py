@@ -142,10 +142,11 @@ def test_long_training_keeps_the_node_responsive_and_is_cancelled_on_sigint(proc
 def test_a_three_frame_task_with_orientation_trains_over_dds(processes, ros_context, tmp_path):
     """Bags of the approach-and-place task with its own topics; frames set as -p lists."""
     import numpy as np
-    from place_bags import PLACE_TOPICS, record_place_bag
 
     from tp_gmm_core import PoseTPGMM, read_header
     from tp_gmm_core.tasks import approach_place_demo, demonstration_place_situations
+
+    from place_bags import PLACE_TOPICS, record_place_bag
     rng = np.random.default_rng(4)
     for s in demonstration_place_situations(rng, 4):
         record_place_bag(tmp_path, approach_place_demo(s, rng=rng, duration=6.0, rate=20.0))
