@@ -6,6 +6,10 @@ demo_recorder:
   ros__parameters:
     bag_dir: bags                 # relative to data_root, or absolute (inside data_root)
     data_root: "."                # relative to the working directory
+    # The dough task's topics. A task of your own needs only its topics here, e.g. the
+    # three-frame task: ["/arm/tool_pose", "/fixture/pose", "/target/pose"] (any type of the
+    # ROS2_JAZZY typestore; the trainer reads PoseStamped, PoseWithCovarianceStamped and
+    # TransformStamped poses), and the same topics in the trainer's tool_pose_topic/frame_topics.
     topics: ["/wam/tool_pose", "/wam/joint_states", "/dough/pose"]
     bag_prefix: demo              # bags are <bag_prefix>_YYYYmmdd_HHMMSS_NNN
     qos_depth: 2000               # KEEP_LAST depth of every subscription (4 s at 500 Hz)

@@ -1,7 +1,9 @@
 """trainer: offline EM as a service; trains a model from demonstration bags and publishes it.
 
-Service ``~/train`` (std_srvs/Trigger): reads the bags of ``bag_dir`` (mcap or sqlite3),
-fits ``model_type`` with ``n_components`` (0, the default: K chosen by
+Service ``~/train`` (std_srvs/Trigger): reads the bags of ``bag_dir`` (mcap or sqlite3) into
+datapoints and the task frames of ``frame_names`` / ``frame_topics`` / ``frame_modes``
+(with ``learn_orientation``, the tool orientation too: a PoseTPGMM), fits ``model_type`` with
+``n_components`` (0, the default: K chosen by
 ``selection_criterion`` among ``k_candidates``), writes ``output_path`` atomically and
 publishes the file's bytes on ``/tp_gmm/model`` (std_msgs/UInt8MultiArray, reliable,
 transient local, depth 1). The answer gives K (and how it was chosen), the
@@ -130,8 +132,10 @@ class Trainer(ConfiguredNode):
                 logger.info(f'EM K={k} iteration {iteration}: mean log-likelihood {ll:.6f}')
 
         how = (f'n_components={cfg.n_components}' if cfg.n_components else
-               f'K by {cfg.selection_criterion}')
-        logger.info(f'training {cfg.model_type} from {cfg.bag_dir} ({how})')
+               f'K by {cfg.criterion}')
+        frames = ', '.join(f.describe() for f in cfg.frames)
+        logger.info(f'training {cfg.model_class.model_type} from {cfg.bag_dir} ({how}; frames '
+                    f'{frames})')
         try:
             result = train(cfg, progress=progress, should_stop=self._stop.is_set, log=logger.info)
         except TrainingError as exc:
