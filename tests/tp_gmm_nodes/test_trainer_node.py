@@ -180,6 +180,16 @@ def test_a_three_frame_task_with_orientation_trains_over_dds(processes, ros_cont
         # Frames changed at run time apply to the next training: a bad list is refused.
         result = _set(client, {'frame_modes': ['start']})[0]
         assert not result.successful and 'must have one entry per frame' in result.reason
+        # ... and the three lists changed in one atomic request are taken together.
+        pc = AsyncParameterClient(client.node, 'trainer')
+        future = pc.set_parameters_atomically([
+            Parameter('frame_names', value=['robot', 'object']),
+            Parameter('frame_topics', value=['', PLACE_TOPICS['object']]),
+            Parameter('frame_modes', value=['start', 'latest'])])
+        assert wait_for(future.done, 60) and future.result().result.successful
+        res = _train(client)
+        assert res.success and ('\nframes robot (fixed base), object (/fixture/pose, latest); '
+                                'orientation learned') in res.message, res.message
         assert proc.running
     finally:
         client.close()

@@ -364,7 +364,7 @@ def _read_poses(bag: Path, label: str, opts: DemoOptions,
     ignored = {f'{topic} ({summary.topics[topic].msgtype})': why
                for topic, why in summary.ignored.items()}
     notes += [f'ignored {topic}: {why}' for topic, why in ignored.items()]
-    wanted = [(opts.tool_pose_topic, 'the tool pose', opts.pose_type, 'pose_type')]
+    wanted = [(opts.tool_pose_topic, '', opts.pose_type, 'pose_type')]
     wanted += [(f.topic, f'frame {f.name}', opts.frame_pose_type, 'frame_pose_type')
                for f in objects]
     series = {}
@@ -372,13 +372,14 @@ def _read_poses(bag: Path, label: str, opts: DemoOptions,
         info = summary.topics.get(topic)
         if info is None:
             listed = ', '.join(sorted(summary.topics)) or 'none'
-            raise BagError(label, f'no topic {topic} in the bag ({what}; topics: {listed})')
+            which_frame = f'{what}; ' if what else ''
+            raise BagError(label, f'no topic {topic} in the bag ({which_frame}topics: {listed})')
         if info.msgtype != expected:
             raise BagError(label, f'{topic} has type {info.msgtype}, expected {expected} '
                                   f'(set {which})')
         msgs = read.topic(topic)
         if not msgs:
-            raise BagError(label, f'no messages on {topic} ({what})')
+            raise BagError(label, f'no messages on {topic}' + (f' ({what})' if what else ''))
         series[topic] = poses_from_messages(msgs)
     tool = series.pop(opts.tool_pose_topic)
     return summary, tool, series, notes, ignored
