@@ -227,12 +227,13 @@ def fit_model(X: np.ndarray, A: np.ndarray, b: np.ndarray, lengths: np.ndarray,
     ------
     TrainingError
         K larger than the number of datapoints, no candidate K left, BIC asked for a
-        baseline, or a failed fit.
+        baseline, learn_orientation for a baseline, or a failed fit.
     TrainingCancelled
         If ``should_stop()`` turned true (polled at every EM iteration of TP-GMM fits and
         after every candidate K).
     """
     _check_cancel(should_stop)
+    check_orientation(config)
     if config.n_components > 0:
         return _fit_fixed(X, A, b, lengths, config, progress, should_stop), None
     return _select(X, A, b, lengths, config, should_stop, log or (lambda text: None))
