@@ -155,9 +155,11 @@ def test_the_products_follow_the_document(rng, k, d):
 
 def test_products_readers_follow_the_documents_rules_for_extensions(rng):
     weights, means, covs = _products(rng, 3, 4)
-    msg = messages.encode_products(weights, means, covs, frames_stamp=2.0, frames_seq=5)
+    msg = messages.encode_products(weights, means, covs, frames_stamp=2.0, frames_seq=5,
+                                   n_frames=2)
     # A header field appended later: the body is found at data_offset, the fields known kept.
-    longer = messages.encode_products(weights, means, covs, frames_stamp=2.0, frames_seq=5)
+    longer = messages.encode_products(weights, means, covs, frames_stamp=2.0, frames_seq=5,
+                                   n_frames=2)
     longer.layout.data_offset = 3
     longer.data = list(msg.data[:2]) + [99.0] + list(msg.data[2:])
     a, b = messages.decode_products(msg), messages.decode_products(longer)
@@ -165,7 +167,8 @@ def test_products_readers_follow_the_documents_rules_for_extensions(rng):
         np.testing.assert_array_equal(x, y)
     # Another body (new labels) is refused, not guessed at.
     for index, label in ((0, 'component_frame'), (1, 'weight_mean_tangent_cov')):
-        other = messages.encode_products(weights, means, covs, frames_stamp=2.0, frames_seq=5)
+        other = messages.encode_products(weights, means, covs, frames_stamp=2.0, frames_seq=5,
+                                   n_frames=2)
         dim = other.layout.dim[index]
         other.layout.dim[index] = MultiArrayDimension(label=label, size=dim.size,
                                                       stride=dim.stride)

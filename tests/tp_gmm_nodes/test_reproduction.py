@@ -120,13 +120,14 @@ def test_products_and_impedance_layouts_round_trip(rng):
     w = rng.dirichlet(np.ones(k))
     mu = rng.standard_normal((k, d))
     cov = np.stack([np.eye(d) * (i + 1) for i in range(k)])
-    msg = encode_products(w, mu, cov, frames_stamp=12.5, frames_seq=7)
-    assert msg.layout.data_offset == 2 and [dm.size for dm in msg.layout.dim] == [3, 21]
+    msg = encode_products(w, mu, cov, frames_stamp=12.5, frames_seq=7, n_frames=2)
+    assert msg.layout.data_offset == 6 and [dm.size for dm in msg.layout.dim] == [3, 21]
     back = decode_products(msg)
     np.testing.assert_allclose(back.weights, w)
     np.testing.assert_allclose(back.means, mu)
     np.testing.assert_allclose(back.covariances, cov)
     assert back.frames_stamp == 12.5 and back.frames_seq == 7
+    assert (back.n_frames, back.kind) == (2, 'position')
 
     K = np.diag([500.0, 600.0, 700.0])
     cmd = encode_impedance([0.5, 0, 0.1], [0, 0, 0, 1], K, [0.1, 0, 0])
@@ -248,9 +249,10 @@ def _frames(x=0.6, y=0.0, yaw=0.0):
 
 
 def _tick(ctl, now, frames, last_tool_pose=None, last_dough_pose=None):
+    dough = now if last_dough_pose is None else last_dough_pose
     return ctl.tick(now, frames=frames,
                     last_tool_pose=now if last_tool_pose is None else last_tool_pose,
-                    last_dough_pose=now if last_dough_pose is None else last_dough_pose)
+                    last_frame_poses={'dough': dough})
 
 
 def test_tick_pauses_while_the_driver_is_silent_and_resumes_where_it_stopped():
@@ -322,7 +324,7 @@ def test_tick_ends_the_movement_done_or_on_an_error():
 
 
 def test_a_silent_dough_is_reported_once_and_again_when_it_is_back():
-    ctl, frames = _controller(dough_timeout=1.0), _frames()
+    ctl, frames = _controller(frame_timeout=1.0), _frames()
     tick = _tick(ctl, 12.0, frames, last_dough_pose=10.5)
     assert [e.level for e in tick.events] == ['warning']
     assert 'no dough pose for 1.0 s' in tick.events[0].text
@@ -356,7 +358,8 @@ def test_retrieval_serves_the_order_and_its_fast_path_equals_reproduce(dough_mod
         > 1e-4                                 # the two orders differ: the parameter matters
     h = 0.005
     for t0 in (0.3, 0.305, 2.0):               # frames fixed, then moved (new products)
-        mean, ahead, cov = retrieval.step(t0, h, frames.current)
+        mean, ahead, cov, quaternion, _ = retrieval.step(t0, h, frames.current)
+        assert quaternion is None                # a position-only model
         ref, ref_cov = dough_model.reproduce(np.array([t0, t0 + h]), frames.A, frames.b,
                                              order=order)
         np.testing.assert_allclose(mean, ref[0], atol=1e-12)
@@ -377,7 +380,7 @@ def test_baselines_keep_their_own_retrieval(rng):
     t = np.linspace(0.0, 4.0, 9)
     np.testing.assert_allclose(retrieval.path(t, frames.current)[0],
                                model.reproduce(t, frames.A, frames.b)[0], atol=1e-12)
-    mean, ahead, _ = retrieval.step(1.0, 0.01, frames.current)
+    mean, ahead = retrieval.step(1.0, 0.01, frames.current)[:2]
     np.testing.assert_allclose([mean, ahead], model.reproduce([1.0, 1.01], frames.A, frames.b)[0],
                                atol=1e-12)
 

@@ -1,30 +1,39 @@
 # reproducer parameters (defaults). Use with:
 #   python -m tp_gmm_nodes.reproducer --ros-args --params-file config/reproducer.yaml
 # `python -m tp_gmm_nodes.reproducer --help` describes each one.
+# The dough task: frames robot (fixed base) and dough (/dough/pose); position-only models
+# get the tool orientation from the dough axis; pose models (PoseTPGMM) command the
+# retrieved one (orientation: auto). The node README shows a three-frame configuration.
 reproducer:
   ros__parameters:
+    frame_names: ["robot", "dough"]         # Names of the task frames, in the model's frame order (one entry per frame; frame_topics and frame_modes are parallel lists).
+    frame_topics: ["", "/dough/pose"]       # Pose topic of each task frame; '' = the fixed robot base frame (A = I, b = 0).
+    frame_modes: ["start", "start"]         # Per frame: 'start' (one pose per demonstration: the latest at or before its start, else the first) or 'latest' (per datapoint, the latest pose at or before it); the reproducer always uses the latest pose.
     model_path: ""                          # model file to load at start-up (empty: wait for the model topic)
     model_topic: "/tp_gmm/model"            # topic carrying model files (std_msgs/UInt8MultiArray, transient local)
-    dough_pose_topic: "/dough/pose"         # dough frame (geometry_msgs/PoseStamped in base_frame)
-    dough_status_topic: "/dough/status"     # detector status ('tracking' / 'lost: ...')
+    frame_status_topic: "/dough/status"     # status of the detector giving the frames (std_msgs/String, 'tracking' / 'lost: ...'): a lost report is logged; '' = none
     tool_pose_topic: "/wam/tool_pose"       # measured tool pose from the robot driver (where a movement starts; liveness of the driver)
     command_topic: "/wam/impedance_command" # impedance command to the driver (19-value layout)
     mode_topic: "/wam/mode"                 # driver mode switch ('impedance' / 'hold')
     base_frame: "wam_base"                  # frame of every published pose, path and marker
     control_rate: 200.0                     # rate of GMR steps and impedance commands while moving (Hz)
     duration: 0.0                           # movement duration (s); 0 = from the model (longest demonstration)
-    retrieval_order: "gmr-product"          # how TP-GMM models retrieve the movement: 'gmr-product' (GMR in each frame, then the product) or 'product-gmr' (the paper's Eq. 5 products, then GMR); the baselines have one way
-    start_blend_duration: 1.5               # a movement starts at the measured tool position; the offset to the retrieved start is blended out over this many seconds (lengthened so that the blend adds at most half of max_attractor_speed); 0 = no blend, start at the retrieved start
+    retrieval_order: "gmr-product"          # how TP-GMM models retrieve the movement: 'gmr-product' (GMR in each frame, then the product) or 'product-gmr' (the paper's Eq. 5 products, then GMR); the baselines and pose models have one way
+    orientation: "auto"                     # commanded tool orientation: 'model' (the retrieved one: pose models only), 'frame_axis' (orientation_frame turned by pi about its x axis: tool z down, tool y along the frame's y, the rolling pin along the dough's major axis) or 'auto' ('model' for pose models, 'frame_axis' for position-only ones)
+    orientation_frame: "dough"              # task frame the 'frame_axis' orientation follows ('' = none: then only pose models are served)
+    floor_frame: "dough"                    # task frame whose origin height sets a floor: the attractor stays pin_radius - max_penetration above it (the dough's top); '' = no floor but z_min
+    z_min: 0.0                              # the attractor never goes below this height in base_frame (m): the worktop
+    start_blend_duration: 1.5               # a movement starts at the measured tool pose; the offset to the retrieved start is blended out over this many seconds (lengthened so that the blend adds at most half of max_attractor_speed); 0 = no blend, start at the retrieved start
     stiffness_scale: 0.01                   # stiffness per unit of retrieved precision (N/m per 1/m^2)
     stiffness_min: 300.0                    # lower bound of the stiffness eigenvalues (N/m): keeps the pin tracking along directions the demonstrations varied in (friction on the dough)
     stiffness_max: 2000.0                   # upper bound of the stiffness eigenvalues (N/m)
     max_attractor_speed: 0.5                # the commanded attractor moves at most this fast (m/s)
-    pin_radius: 0.03                        # rolling-pin radius (m): the tool point rolls this high above the dough surface
-    max_penetration: 0.005                  # the attractor never goes more than this (m) below the rolling height
+    pin_radius: 0.03                        # rolling-pin radius (m): with a floor_frame, the tool point rolls this high above its origin (the dough surface)
+    max_penetration: 0.005                  # the attractor never goes more than this (m) below the floor_frame height
     driver_timeout: 0.3                     # no tool pose for this long (s): stop commanding, pause the movement
-    dough_timeout: 1.0                      # no dough pose for this long (s) while moving: warn, keep the last frames
-    position_threshold: 0.001               # dough moves below this (m) keep the current products
-    angle_threshold_deg: 0.5                # dough rotations below this (deg) keep the current products
+    frame_timeout: 1.0                      # no pose of a task frame for this long (s) while moving: warn naming the frame, keep its last valid pose
+    position_threshold: 0.001               # a frame moving less than this (m) keeps the current products
+    angle_threshold_deg: 0.5                # a frame rotating less than this (deg) keeps the current products
     path_steps: 100                         # points of the published planned path
     visualisation_rate: 10.0                # highest rate of marker and path updates (Hz); they run on their own thread and never delay the products
     use_clock: "ros"                        # time base of the movement: 'ros' (node clock, follows use_sim_time) or 'wall'

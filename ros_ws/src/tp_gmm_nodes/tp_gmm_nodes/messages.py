@@ -1,7 +1,8 @@
 """Conversions between numpy arrays and the standard ROS messages the suite uses.
 
-The layouts (``/tp_gmm/products``: a header of ``data_offset`` values, then a row per
-component; ``/wam/impedance_command``: 19 values) are defined in ``docs/interfaces.md``
+The layouts (``/tp_gmm/products``: a header of ``data_offset`` values, K, P, D and the model
+kind among them, then a row per component, for position-only and pose models;
+``/wam/impedance_command``: 19 values) are defined in ``docs/interfaces.md``
 ("Message layouts"), the one definition; ``tests/integration/test_interfaces.py`` checks these
 encoders and decoders against its tables.
 
@@ -23,6 +24,7 @@ from tp_gmm_core.frames import rotation_to_quaternion
 __all__ = [
     'IMPEDANCE_LABEL',
     'IMPEDANCE_SIZE',
+    'PRODUCT_KINDS',
     'ImpedanceCommand',
     'Products',
     'arrays_to_pose',
@@ -38,8 +40,15 @@ __all__ = [
 
 IMPEDANCE_LABEL = 'impedance_v1'
 IMPEDANCE_SIZE = 19
-_PRODUCTS_HEADER = 2
-_PRODUCTS_LABELS = ('component', 'weight_mean_cov')
+PRODUCT_KINDS = ('position', 'pose')
+"""Model kinds of ``/tp_gmm/products`` by their code (header field ``model_kind``): 0 =
+position-only (means ``[t, x, y, z]``, D x D covariances), 1 = pose (means
+``[t, x, y, z, qx, qy, qz, qw]``, (D-1) x (D-1) tangent covariances over
+``[t, x, y, z, rx, ry, rz]``)."""
+_PRODUCTS_HEADER = 6          # frames_stamp, frames_seq, n_components, n_frames, n_dims, kind
+_PRODUCTS_FIRST_HEADER = 2    # messages before the dims were appended: frames_stamp, frames_seq
+_PRODUCTS_LABELS = {'position': ('component', 'weight_mean_cov'),
+                    'pose': ('component', 'weight_pose_tangent_cov')}
 
 
 def stamp_to_seconds(stamp: Time) -> float:
@@ -71,29 +80,51 @@ def arrays_to_pose(position, quaternion, frame_id: str, stamp: Time | None = Non
 
 
 class Products(NamedTuple):
-    """Decoded ``/tp_gmm/products``: weights (K,), means (K, D), covariances (K, D, D)."""
+    """Decoded ``/tp_gmm/products``: weights (K,), means (K, D), covariances (K, D, D) (a pose
+    model: (K, D-1, D-1) in the tangent space at each mean), the frames' stamp and counter,
+    P (0 when a message of the first layout does not say) and the model kind."""
 
     weights: np.ndarray
     means: np.ndarray
     covariances: np.ndarray
     frames_stamp: float
     frames_seq: int
+    n_frames: int = 0
+    kind: str = 'position'
 
 
-def encode_products(weights, means, covariances, *, frames_stamp: float,
-                    frames_seq: int) -> Float64MultiArray:
-    """The Eq. 5 products as a Float64MultiArray (layout: docs/interfaces.md)."""
+def _row_size(kind: str, d: int) -> int:
+    tangent = d - 1 if kind == 'pose' else d
+    return 1 + d + tangent * tangent
+
+
+def encode_products(weights, means, covariances, *, frames_stamp: float, frames_seq: int,
+                    n_frames: int, kind: str = 'position') -> Float64MultiArray:
+    """The Eq. 5 products as a Float64MultiArray (layout: docs/interfaces.md).
+
+    ``kind`` is ``'position'`` (means (K, D), covariances (K, D, D)) or ``'pose'`` (means
+    (K, 8) with a unit quaternion last, tangent covariances (K, 7, 7)); ``n_frames`` is P.
+    """
+    if kind not in PRODUCT_KINDS:
+        raise ValueError(f'kind must be one of {PRODUCT_KINDS}, got {kind!r}')
     weights = np.asarray(weights, dtype=float)
     means = np.asarray(means, dtype=float)
     covs = np.asarray(covariances, dtype=float)
     k, d = means.shape
-    row = 1 + d + d * d
+    tangent = d - 1 if kind == 'pose' else d
+    if covs.shape != (k, tangent, tangent) or weights.shape != (k,):
+        raise ValueError(f'{kind} products of K={k}, D={d} need weights ({k},) and covariances '
+                         f'({k}, {tangent}, {tangent}), got {weights.shape}, {covs.shape}')
+    row = _row_size(kind, d)
+    labels = _PRODUCTS_LABELS[kind]
     msg = Float64MultiArray()
     msg.layout.data_offset = _PRODUCTS_HEADER
-    msg.layout.dim = [MultiArrayDimension(label=_PRODUCTS_LABELS[0], size=k, stride=k * row),
-                      MultiArrayDimension(label=_PRODUCTS_LABELS[1], size=row, stride=row)]
-    body = np.concatenate([weights[:, None], means, covs.reshape(k, d * d)], axis=1)
-    msg.data = np.concatenate([[float(frames_stamp), float(frames_seq)], body.ravel()]).tolist()
+    msg.layout.dim = [MultiArrayDimension(label=labels[0], size=k, stride=k * row),
+                      MultiArrayDimension(label=labels[1], size=row, stride=row)]
+    body = np.concatenate([weights[:, None], means, covs.reshape(k, tangent * tangent)], axis=1)
+    head = [float(frames_stamp), float(frames_seq), float(k), float(n_frames), float(d),
+            float(PRODUCT_KINDS.index(kind))]
+    msg.data = np.concatenate([head, body.ravel()]).tolist()
     return msg
 
 
@@ -101,23 +132,35 @@ def decode_products(msg: Float64MultiArray) -> Products:
     """Inverse of :func:`encode_products`; ValueError on a malformed message.
 
     Follows the document's rules for extensions: the body is read at ``data_offset`` (header
-    fields may be appended), and a body of other ``layout.dim`` labels is refused.
+    fields may be appended), and a body of other ``layout.dim`` labels is refused. A message
+    of the first layout (``data_offset = 2``, position-only) is read too.
     """
+    labels = tuple(d.label for d in msg.layout.dim)
+    kinds = [kind for kind, known in _PRODUCTS_LABELS.items() if known == labels]
+    if not kinds:
+        raise ValueError('not a products message (layout.dim must be one of '
+                         f'{[list(v) for v in _PRODUCTS_LABELS.values()]}, got {list(labels)})')
+    kind = kinds[0]
     dims = msg.layout.dim
-    if tuple(d.label for d in dims) != _PRODUCTS_LABELS:
-        raise ValueError(
-            'not a products message (layout.dim must be [component, weight_mean_cov], got '
-            f'{[d.label for d in dims]})'
-        )
     k, row = int(dims[0].size), int(dims[1].size)
-    d = int(round((-1 + np.sqrt(1 + 4 * (row - 1))) / 2))
     data = np.asarray(msg.data, dtype=float)
     off = int(msg.layout.data_offset)
-    if 1 + d + d * d != row or data.size != off + k * row or off < _PRODUCTS_HEADER:
-        raise ValueError(f'products message of {data.size} values does not match K={k}, row={row}')
+    if off >= _PRODUCTS_HEADER and data.size >= _PRODUCTS_HEADER:
+        d, n_frames, code = int(data[4]), int(data[3]), int(data[5])
+        if int(data[2]) != k or code != PRODUCT_KINDS.index(kind):
+            raise ValueError(f'products header says K={int(data[2])}, model_kind {code}; its '
+                             f'layout.dim says K={k}, {kind} ({PRODUCT_KINDS.index(kind)})')
+    elif off >= _PRODUCTS_FIRST_HEADER and kind == 'position':
+        d, n_frames = int(round((-1 + np.sqrt(1 + 4 * (row - 1))) / 2)), 0
+    else:
+        raise ValueError(f'products message with data_offset {off}: the header is missing')
+    if _row_size(kind, d) != row or data.size != off + k * row:
+        raise ValueError(f'products message of {data.size} values does not match K={k}, '
+                         f'D={d}, row={row} ({kind})')
+    tangent = d - 1 if kind == 'pose' else d
     body = data[off:].reshape(k, row)
-    return Products(body[:, 0], body[:, 1:1 + d], body[:, 1 + d:].reshape(k, d, d), float(data[0]),
-                    int(data[1]))
+    return Products(body[:, 0], body[:, 1:1 + d], body[:, 1 + d:].reshape(k, tangent, tangent),
+                    float(data[0]), int(data[1]), n_frames, kind)
 
 
 class ImpedanceCommand(NamedTuple):
@@ -191,12 +234,14 @@ def mixture_markers(weights, means, covariances, *, frame_id: str, stamp: Time |
     return out
 
 
-def path_message(positions, quaternion, *, frame_id: str, stamp: Time | None = None) -> Path:
-    """A nav_msgs/Path through ``positions`` (T, 3), every pose with ``quaternion``."""
+def path_message(positions, quaternions, *, frame_id: str, stamp: Time | None = None) -> Path:
+    """A nav_msgs/Path through ``positions`` (T, 3) with ``quaternions`` (T, 4), or one
+    quaternion (4,) for every pose."""
     path = Path()
     path.header.frame_id = frame_id
     if stamp is not None:
         path.header.stamp = stamp
-    path.poses = [arrays_to_pose(p, quaternion, frame_id, stamp) for p in np.asarray(positions,
-                                                                                     float)]
+    points = np.asarray(positions, float)
+    q = np.broadcast_to(np.asarray(quaternions, float), (points.shape[0], 4))
+    path.poses = [arrays_to_pose(p, r, frame_id, stamp) for p, r in zip(points, q)]
     return path

@@ -1,12 +1,14 @@
 """``reproducer``: real-time reproduction of a task-parameterized skill.
 
-Loads a model (``model_path`` and/or the trainer's ``/tp_gmm/model`` topic), follows the
-dough frame, republishes the Eq. 5 products whenever the frame moves, and on
-``/reproducer/start`` runs the movement from where the robot is: at ``control_rate`` it
-advances time, runs GMR in the configured retrieval order and commands the robot's
-impedance controller (attractor = retrieved mean plus the start blend, stiffness = scaled,
-clipped precision). The logic lives in :mod:`tp_gmm_nodes.reproduction` and
-:mod:`tp_gmm_nodes.messages`; this file wires it to ROS.
+Loads a model (``model_path`` and/or the trainer's ``/tp_gmm/model`` topic) whose task frames
+are the configured ones (``frame_names``/``frame_topics``; position-only models and pose
+models), follows every frame read from a topic, republishes the Eq. 5 products whenever a
+frame moves, and on ``/reproducer/start`` runs the movement from where the robot is: at
+``control_rate`` it advances time, runs GMR in the configured retrieval order and commands
+the robot's impedance controller (attractor = retrieved mean plus the start blend, stiffness
+= scaled, clipped precision, orientation retrieved or from a frame's axes). The logic lives
+in :mod:`tp_gmm_nodes.reproduction` and :mod:`tp_gmm_nodes.messages`; this file wires it to
+ROS.
 
 The visualisation (markers, planned path: milliseconds of Python) runs in a thread of its
 own, so it never delays the products or the control loop, which share the executor thread
@@ -20,6 +22,7 @@ import re
 import sys
 import threading
 import time
+from functools import partial
 from pathlib import Path
 from typing import Any
 
@@ -47,12 +50,13 @@ from .reproduction import (
     MovementController,
     ReproducerConfig,
     Retrieval,
+    ServedModel,
     TaskFrames,
+    ToolOrientation,
     check_model,
     model_duration,
     order_mismatch,
     plan_start,
-    tool_orientation,
 )
 from .scheduling import set_realtime_priority
 
@@ -73,8 +77,11 @@ class Reproducer(ConfiguredNode):
         super().__init__(**kwargs)
         c: ReproducerConfig = self.config
         self.frames = TaskFrames(position_threshold=c.position_threshold,
-                                 angle_threshold=math.radians(c.angle_threshold_deg))
+                                 angle_threshold=math.radians(c.angle_threshold_deg),
+                                 frames=c.frames)
         self.model: Any = None
+        self.served: ServedModel | None = None
+        self.model_problem = ''                # why the last model offered was refused
         self.pending_model: Any = None
         self.products: Any = None              # GaussianMixture for the current frames (TP-GMM)
         self.frames_stamp = 0.0
@@ -82,7 +89,7 @@ class Reproducer(ConfiguredNode):
         self.tool_position: np.ndarray | None = None
         self.tool_orientation: np.ndarray | None = None
         self.last_tool_pose = -math.inf
-        self.last_dough_pose = -math.inf
+        self.last_frame_poses: dict[str, float] = {}
         self.status_text = ''
         self._rejected_logged: dict[str, float] = {}
         self._products_lock = threading.Lock()    # one products computation at a time, in order
@@ -94,7 +101,8 @@ class Reproducer(ConfiguredNode):
             self._load_file(Path(c.model_path))
         if c.realtime_priority:
             self._realtime(c.realtime_priority)
-        self._status('idle: ' + ('model loaded' if self.model else 'waiting for a model'))
+        if self.model is not None or not self.model_problem:
+            self._status('idle: ' + ('model loaded' if self.model else 'waiting for a model'))
         self.get_logger().info(f'ready: {self.status_text}; call ~/start to move')
 
     def _create_outputs(self, c: ReproducerConfig) -> None:
@@ -108,8 +116,12 @@ class Reproducer(ConfiguredNode):
 
     def _create_inputs(self, c: ReproducerConfig) -> None:
         self.create_subscription(UInt8MultiArray, c.model_topic, self._on_model, qos.LATCHED)
-        self.create_subscription(PoseStamped, c.dough_pose_topic, self._on_dough, qos.LATEST)
-        self.create_subscription(String, c.dough_status_topic, self._on_dough_status, qos.LATCHED)
+        for spec in self.frames.pose_frames:
+            self.create_subscription(PoseStamped, spec.topic, partial(self._on_frame, spec.name),
+                                     qos.LATEST)
+        if c.frame_status_topic:
+            self.create_subscription(String, c.frame_status_topic, self._on_frame_status,
+                                     qos.LATCHED)
         self.create_subscription(PoseStamped, c.tool_pose_topic, self._on_tool_pose, qos.LATEST)
         self.create_service(Trigger, '~/start', self._on_start)
         self.create_service(Trigger, '~/stop', self._on_stop)
@@ -164,24 +176,32 @@ class Reproducer(ConfiguredNode):
     def _load_file(self, path: Path) -> None:
         try:
             model = load_model(path)
-            check_model(model)
+            served = check_model(model, self.config)
         except ValueError as exc:
-            self.get_logger().error(f'rejected model_path: {exc}; waiting for '
-                                    f'{self.config.model_topic}')
+            self._refuse(f'model_path {path}', exc, f'; waiting for {self.config.model_topic}')
             return
-        self._accept_model(model, f'file {path}')
+        self._accept_model(model, served, f'file {path}')
+
+    def _refuse(self, origin: str, exc: Exception, then: str = '') -> None:
+        """A model that cannot be served: one line in the log, the status and start answers."""
+        self.model_problem = f'the model from {origin} was refused: {exc}'
+        self.get_logger().error(f'rejected the model from {origin}: {exc}{then}')
+        if self.model is None:
+            self._status(f'idle: model refused: {exc}')
 
     # ----------------------------------------------------------------- model
-    def _accept_model(self, model: Any, origin: str) -> None:
+    def _accept_model(self, model: Any, served: ServedModel, origin: str) -> None:
         if self.controller is not None:
-            self.pending_model = (model, origin)
+            self.pending_model = (model, served, origin)
             self.get_logger().info(f'new model from {origin}: applied when the current '
                                    'movement ends')
             return
-        self.model = model
+        self.model, self.served, self.model_problem = model, served, ''
         retrieval = Retrieval(model, self.config.retrieval_order)
         self.get_logger().info(f'model from {origin}: {model.model_type}, K={model.dims[0]}, '
-                               f'duration {self._duration():.2f} s, {retrieval.description}')
+                               f'P={model.dims[1]} ({", ".join(self.frames.names)}), '
+                               f'duration {self._duration():.2f} s, {retrieval.description}, '
+                               f'orientation {served.orientation}')
         mismatch = order_mismatch(model, self.config.retrieval_order)
         if mismatch:
             self.get_logger().warning(f'model from {origin}: {mismatch}')
@@ -191,47 +211,47 @@ class Reproducer(ConfiguredNode):
     def _on_model(self, msg: UInt8MultiArray) -> None:
         try:
             model = load_model(bytes(msg.data))
-            check_model(model)
+            served = check_model(model, self.config)
         except ValueError as exc:
-            self.get_logger().error(f'rejected the model from {self.config.model_topic}: {exc}')
+            self._refuse(self.config.model_topic, exc)
             return
-        self._accept_model(model, self.config.model_topic)
+        self._accept_model(model, served, self.config.model_topic)
 
     def _duration(self) -> float:
         return self.config.duration if self.config.duration > 0 else model_duration(self.model)
 
     # ---------------------------------------------------------------- frames
-    def _on_dough(self, msg: PoseStamped) -> None:
+    def _on_frame(self, name: str, msg: PoseStamped) -> None:
         position, quaternion = pose_to_arrays(msg)
         base = self.config.base_frame
         if msg.header.frame_id and msg.header.frame_id != base:
-            self.get_logger().warning(f'dough pose in frame {msg.header.frame_id!r}, '
+            self.get_logger().warning(f'{name} pose in frame {msg.header.frame_id!r}, '
                                       f'expected {base!r}: ignored', throttle_duration_sec=2.0)
             return
         try:
-            moved = self.frames.update(position, quaternion)
+            moved = self.frames.update(position, quaternion, name)
         except ValueError as exc:
-            self._log_rejected_pose(str(exc))
+            self._log_rejected_pose(name, str(exc))
             return
-        self.last_dough_pose = self._now()
+        self.last_frame_poses[name] = self._now()
         if moved:
             self.frames_stamp = stamp_to_seconds(msg.header.stamp)
             self._publish_products()
 
-    def _log_rejected_pose(self, reason: str) -> None:
-        """Log a rejected dough pose at most once a second per kind of problem.
+    def _log_rejected_pose(self, name: str, reason: str) -> None:
+        """Log a rejected pose of frame ``name`` at most once a second per kind of problem.
 
         rclpy's throttle is per call site: a burst of different bad poses (NaN, then a non-unit
         quaternion) would log only the first reason. The kind is the reason without its numbers.
         """
-        kind = re.sub(r'\[[^\]]*\]|[-+]?\d[\d.e+-]*|\b(nan|inf)\b', '#', reason)
+        kind = name + re.sub(r'\[[^\]]*\]|[-+]?\d[\d.e+-]*|\b(nan|inf)\b', '#', reason)
         now = time.monotonic()
         if now - self._rejected_logged.get(kind, -math.inf) >= 1.0:
             self._rejected_logged[kind] = now
-            self.get_logger().warning(f'rejected dough pose: {reason}; keeping the '
+            self.get_logger().warning(f'rejected {name} pose: {reason}; keeping the '
                                       'last valid frames')
 
-    def _on_dough_status(self, msg: String) -> None:
+    def _on_frame_status(self, msg: String) -> None:
         if msg.data.startswith('lost'):
             held = 'holding the last valid frames' if self.frames.ready else 'no frames yet'
             self.get_logger().warning(f'detector reports {msg.data!r}: {held}')
@@ -248,10 +268,12 @@ class Reproducer(ConfiguredNode):
                 return
             if hasattr(model, 'product'):
                 mix = model.product(frames.A, frames.b, validate=False)
+                kind = self.served.kind if self.served is not None else 'position'
                 self.pub_products.publish(encode_products(mix.weights, mix.means,
                                                           mix.covariances,
                                                           frames_stamp=self.frames_stamp,
-                                                          frames_seq=frames.seq))
+                                                          frames_seq=frames.seq,
+                                                          n_frames=len(frames.A), kind=kind))
                 self.products = mix
             else:
                 self.products = None
@@ -287,12 +309,15 @@ class Reproducer(ConfiguredNode):
                                                      stamp=stamp))
         t = np.linspace(0.0, self._duration(), self.config.path_steps)
         controller = self.controller
+        path, quaternions, _ = Retrieval(model, self.config.retrieval_order).poses(t, frames)
         if controller is not None:           # the path the attractor follows, blend included
             path = controller.planned_path(t, frames)
+        tool = ToolOrientation.of(self.config, self.served)
+        if tool.source == 'model':
+            orientation = quaternions
         else:
-            path, _ = Retrieval(model, self.config.retrieval_order).path(t, frames)
-        self.pub_path.publish(path_message(path, tool_orientation(frames.rotation),
-                                           frame_id=base, stamp=stamp))
+            orientation = tool.quaternion(frames, None)
+        self.pub_path.publish(path_message(path, orientation, frame_id=base, stamp=stamp))
 
     # ---------------------------------------------------------------- driver
     def _on_tool_pose(self, msg: PoseStamped) -> None:
@@ -303,9 +328,13 @@ class Reproducer(ConfiguredNode):
     def _start_problem(self, now: float) -> str | None:
         c = self.config
         if self.model is None:
+            if self.model_problem:
+                return f'no model loaded ({self.model_problem})'
             return 'no model loaded (set model_path or call /trainer/train)'
         if not self.frames.ready:
-            return f'no valid dough frame received on {c.dough_pose_topic}'
+            missing = self.frames.missing()
+            return 'no valid ' + ', '.join(f'{f.name} frame received on {f.topic}'
+                                            for f in missing)
         if now - self.last_tool_pose >= c.driver_timeout:
             return f'the robot driver is silent (no {c.tool_pose_topic} for {c.driver_timeout} s)'
         return None
@@ -318,14 +347,15 @@ class Reproducer(ConfiguredNode):
         if problem is None and frames is not None:
             retrieval = Retrieval(self.model, c.retrieval_order)
             duration = self._duration()
+            tool = ToolOrientation.of(c, self.served)
             try:
                 plan = plan_start(retrieval, frames, self.tool_position, c, duration,
-                                  orientation=self.tool_orientation)
+                                  orientation=self.tool_orientation, tool=tool)
             except ValueError as exc:
                 problem = str(exc)
             else:
                 return self._started(response, MovementController(c, duration, now, retrieval,
-                                                                  plan), frames)
+                                                                  plan, tool), frames)
         response.success, response.message = False, f'cannot start: {problem}'
         self.get_logger().warning(response.message)
         return response
@@ -337,15 +367,16 @@ class Reproducer(ConfiguredNode):
         for event in plan.events:
             self._log(event)
         self.controller = controller
-        self.last_dough_pose = controller.start
+        # Staleness counts from the start: a frame that was still when the movement started
+        # is reported only if it stays silent for frame_timeout from then on.
+        self.last_frame_poses = {f.name: controller.start for f in self.frames.pose_frames}
         self._visual_due.set()                   # the planned path with the start blend
         self.pub_mode.publish(String(data='impedance'))
-        p = frames.position
         response.success = True
         response.message = (f'started: {controller.duration:.2f} s movement, '
                             f'{self.model.model_type} K={self.model.dims[0]}, '
-                            f'{controller.retrieval.description}, dough at '
-                            f'({p[0]:.3f}, {p[1]:.3f}, {p[2]:.3f}); {plan.summary()}')
+                            f'{controller.retrieval.description}, {frames.describe()}; '
+                            f'{plan.summary()}')
         self.get_logger().info(response.message)
         self._status('moving')
         return response
@@ -363,9 +394,9 @@ class Reproducer(ConfiguredNode):
         self.pub_mode.publish(String(data='hold'))
         self._status(status)
         if self.pending_model is not None:
-            model, origin = self.pending_model
+            model, served, origin = self.pending_model
             self.pending_model = None
-            self._accept_model(model, origin)
+            self._accept_model(model, served, origin)
 
     # ----------------------------------------------------------- control tick
     def _on_tick(self) -> None:
@@ -373,7 +404,7 @@ class Reproducer(ConfiguredNode):
             return
         tick = self.controller.tick(self._now(), frames=self.frames,
                                     last_tool_pose=self.last_tool_pose,
-                                    last_dough_pose=self.last_dough_pose)
+                                    last_frame_poses=self.last_frame_poses)
         if tick.command is not None:
             cmd = tick.command
             self.pub_command.publish(encode_impedance(cmd.position, cmd.quaternion, cmd.stiffness,

@@ -1,18 +1,24 @@
 """Real-time reproduction logic of the ``reproducer`` node, without ROS.
 
 * :class:`ReproducerConfig`: the node's parameters (declared once, see :mod:`tp_gmm_nodes.config`).
-* :class:`TaskFrames` turns validated object poses into the paper's task parameters (the
-  robot frame, then one frame per pose source: the dough here) and tells when they moved
-  enough to recompute products.
+* :func:`check_model` says whether a model can be served with the configured task frames
+  (:class:`~tp_gmm_nodes.task_layout.TaskLayout` of its header) and how
+  (:class:`ServedModel`: position-only or pose model, where the orientation comes from).
+* :class:`TaskFrames` turns validated poses of the configured frames (any P >= 1, the fixed
+  base frame anywhere) into the paper's task parameters and tells when they moved enough
+  to recompute products.
 * :class:`Retrieval` is GMR for the current frames in the configured retrieval order, with
-  the control loop's fast path (the TP-GMM stepper for product-then-GMR).
+  the control loop's fast path (the TP-GMM stepper for product-then-GMR; cached products on
+  R^4 x S^3 for a :class:`~tp_gmm_core.PoseTPGMM`).
+* :class:`ToolOrientation`: the commanded orientation, retrieved (pose models) or from a
+  frame's axes (the dough's).
 * :class:`ImpedancePolicy` turns a GMR output (mean, covariance) into a stiffness:
   the scaled precision with its eigenvalues clipped.
 * :class:`Movement` advances the movement's time and pauses it while the driver is silent.
 * :class:`MovementController` is one movement: it starts where the robot is (the offset to
   the retrieved start blended out, :class:`~tp_gmm_core.start.StartBlend`), and each
   control tick gives movement time, GMR, the impedance command with its safety bounds
-  (speed, z floor), driver silence and a stale dough, all returned as a :class:`Tick` (the
+  (speed, z floor), driver silence and stale frames, all returned as a :class:`Tick` (the
   command to send and the events to log); the node only publishes and logs.
 
 Everything raises :class:`ValueError` with a reason on bad input; the node logs the reason
@@ -21,13 +27,14 @@ and tells the robot to hold.
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any, NamedTuple
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from tp_gmm_core import TPGMM
+from tp_gmm_core import TPGMM, PoseTPGMM
 from tp_gmm_core import quaternion as quat
 from tp_gmm_core.frames import (
     quaternion_to_rotation,
@@ -37,7 +44,15 @@ from tp_gmm_core.frames import (
 from tp_gmm_core.retrieval import RECOMMENDED_ORDER, RETRIEVAL_ORDERS
 from tp_gmm_core.start import DEFAULT_START_DURATION, StartBlend, blend_weight
 
-from .config import NodeConfig, parameter
+from .config import parameter
+from .task_layout import (
+    DOUGH_FRAMES,
+    POSE_DIMS,
+    POSITION_DIMS,
+    FrameSpec,
+    TaskLayout,
+    task_frame_config,
+)
 
 __all__ = [
     'Command',
@@ -46,11 +61,15 @@ __all__ = [
     'ImpedancePolicy',
     'Movement',
     'MovementController',
+    'ORIENTATIONS',
     'ReproducerConfig',
     'Retrieval',
+    'ServedModel',
     'StartPlan',
+    'Step',
     'TaskFrames',
     'Tick',
+    'ToolOrientation',
     'check_model',
     'model_duration',
     'order_mismatch',
@@ -60,18 +79,21 @@ __all__ = [
 ]
 
 
+ORIENTATIONS = ('auto', 'model', 'frame_axis')
+"""Where the commanded tool orientation comes from (the ``orientation`` parameter)."""
+
+
 @dataclass(frozen=True)
-class ReproducerConfig(NodeConfig):
+class ReproducerConfig(task_frame_config(runtime=False)):          # type: ignore[misc]
     """The ``reproducer`` node's parameters (all read at start-up)."""
 
     model_path: str = parameter(
         '', 'model file to load at start-up (empty: wait for the model topic)')
     model_topic: str = parameter(
         '/tp_gmm/model', 'topic carrying model files (std_msgs/UInt8MultiArray, transient local)')
-    dough_pose_topic: str = parameter(
-        '/dough/pose', 'dough frame (geometry_msgs/PoseStamped in base_frame)')
-    dough_status_topic: str = parameter(
-        '/dough/status', "detector status ('tracking' / 'lost: ...')")
+    frame_status_topic: str = parameter(
+        '/dough/status', "status of the detector giving the frames (std_msgs/String, "
+        "'tracking' / 'lost: ...'): a lost report is logged; '' = none")
     tool_pose_topic: str = parameter(
         '/wam/tool_pose', 'measured tool pose from the robot driver (where a movement starts; '
         'liveness of the driver)')
@@ -86,9 +108,22 @@ class ReproducerConfig(NodeConfig):
     retrieval_order: str = parameter(
         RECOMMENDED_ORDER, "how TP-GMM models retrieve the movement: 'gmr-product' (GMR in "
         "each frame, then the product) or 'product-gmr' (the paper's Eq. 5 products, then "
-        'GMR); the baselines have one way', choices=RETRIEVAL_ORDERS)
+        'GMR); the baselines and pose models have one way', choices=RETRIEVAL_ORDERS)
+    orientation: str = parameter(
+        'auto', "commanded tool orientation: 'model' (the retrieved one: pose models only), "
+        "'frame_axis' (orientation_frame turned by pi about its x axis: tool z down, tool y "
+        "along the frame's y, the rolling pin along the dough's major axis) or 'auto' "
+        "('model' for pose models, 'frame_axis' for position-only ones)", choices=ORIENTATIONS)
+    orientation_frame: str = parameter(
+        'dough', "task frame the 'frame_axis' orientation follows ('' = none: then only pose "
+        'models are served)')
+    floor_frame: str = parameter(
+        'dough', "task frame whose origin height sets a floor: the attractor stays "
+        "pin_radius - max_penetration above it (the dough's top); '' = no floor but z_min")
+    z_min: float = parameter(
+        0.0, 'the attractor never goes below this height in base_frame (m): the worktop')
     start_blend_duration: float = parameter(
-        DEFAULT_START_DURATION, 'a movement starts at the measured tool position; the offset '
+        DEFAULT_START_DURATION, 'a movement starts at the measured tool pose; the offset '
         'to the retrieved start is blended out over this many seconds (lengthened so that '
         'the blend adds at most half of max_attractor_speed); 0 = no blend, start at the '
         'retrieved start', ge=0)
@@ -102,18 +137,20 @@ class ReproducerConfig(NodeConfig):
     max_attractor_speed: float = parameter(
         0.5, 'the commanded attractor moves at most this fast (m/s)', gt=0)
     pin_radius: float = parameter(
-        0.03, 'rolling-pin radius (m): the tool point rolls this high above the dough surface',
-        gt=0)
+        0.03, 'rolling-pin radius (m): with a floor_frame, the tool point rolls this high '
+        'above its origin (the dough surface)', gt=0)
     max_penetration: float = parameter(
-        0.005, 'the attractor never goes more than this (m) below the rolling height', ge=0)
+        0.005, 'the attractor never goes more than this (m) below the floor_frame height',
+        ge=0)
     driver_timeout: float = parameter(
         0.3, 'no tool pose for this long (s): stop commanding, pause the movement', gt=0)
-    dough_timeout: float = parameter(
-        1.0, 'no dough pose for this long (s) while moving: warn, keep the last frames', gt=0)
+    frame_timeout: float = parameter(
+        1.0, 'no pose of a task frame for this long (s) while moving: warn naming the frame, '
+        'keep its last valid pose', gt=0)
     position_threshold: float = parameter(
-        0.001, 'dough moves below this (m) keep the current products', ge=0)
+        0.001, 'a frame moving less than this (m) keeps the current products', ge=0)
     angle_threshold_deg: float = parameter(
-        0.5, 'dough rotations below this (deg) keep the current products', ge=0)
+        0.5, 'a frame rotating less than this (deg) keeps the current products', ge=0)
     path_steps: int = parameter(100, 'points of the published planned path', ge=2)
     visualisation_rate: float = parameter(
         10.0, 'highest rate of marker and path updates (Hz); they run on their own thread and '
@@ -130,28 +167,82 @@ class ReproducerConfig(NodeConfig):
         super()._check()
         if self.stiffness_min > self.stiffness_max:
             self._fail('stiffness_min', f'not exceed stiffness_max ({self.stiffness_max})')
+        names = list(self.frame_names)
+        for name in ('orientation_frame', 'floor_frame'):
+            value = getattr(self, name)
+            if value and value not in names:
+                self._fail(name, f"be one of frame_names {names} or '', got {value!r}")
+        if self.orientation == 'frame_axis' and not self.orientation_frame:
+            self._fail('orientation_frame', "name a task frame when orientation is 'frame_axis'")
 
     @property
     def period(self) -> float:
         """Control period (s)."""
         return 1.0 / self.control_rate
 
+    def frame_index(self, name: str) -> int | None:
+        """Index of the task frame ``name`` in the configured order ('' -> None)."""
+        return list(self.frame_names).index(name) if name else None
 
-def check_model(model: Any) -> None:
-    """The reproducer serves models of the paper's task: D = 4 ([t, x, y, z]) and P = 2 frames.
+
+@dataclass(frozen=True)
+class ServedModel:
+    """How the reproducer serves an accepted model (:func:`check_model`).
+
+    ``layout`` is the model's task (frames, dims); ``pose`` whether it learned the tool
+    orientation (:class:`~tp_gmm_core.PoseTPGMM`, D = 8); ``orientation`` the resolved
+    source of the commanded orientation, ``'model'`` or ``'frame_axis'``.
+    """
+
+    layout: TaskLayout
+    pose: bool
+    orientation: str
+
+    @property
+    def kind(self) -> str:
+        return 'pose' if self.pose else 'position'
+
+
+def check_model(model: Any, config: ReproducerConfig | None = None) -> ServedModel:
+    """Whether the reproducer configured by ``config`` (default: the dough task) serves ``model``.
+
+    Served: position-only models (D = 4, ``[t, x, y, z]``: TP-GMM and the baselines) and pose
+    models (:class:`~tp_gmm_core.PoseTPGMM`, D = 8) whose frames (the header's
+    ``training['task']``, else the dough task) match the configured frames in number, order,
+    names and fixed base frame.
 
     Raises
     ------
     ValueError
-        If the model is not fitted or its dimensions differ.
+        One line saying why not: not fitted, a D it cannot serve, other frames, or an
+        orientation setting the model cannot give.
     """
+    config = config if config is not None else ReproducerConfig()
     try:
         k, p, d = model.dims
     except (AttributeError, ValueError) as exc:
         raise ValueError(f'not a fitted task-parameterized model ({exc})') from None
-    if d != 4 or p != 2:
-        raise ValueError(f'the model has D = {d}, P = {p}; the reproducer needs D = 4 '
-                         '([t, x, y, z]) and P = 2 frames (robot, dough)')
+    pose = isinstance(model, PoseTPGMM)
+    if d != (len(POSE_DIMS) if pose else len(POSITION_DIMS)):
+        raise ValueError(f'the model has D = {d}; the reproducer serves D = 4 ([t, x, y, z]) '
+                         'and PoseTPGMM models of D = 8 ([t, x, y, z, qx, qy, qz, qw])')
+    layout = TaskLayout.from_header(getattr(model, 'training_metadata_', None), d)
+    if layout.n_frames != p:
+        raise ValueError(f'the model has P = {p} frames but its header lists '
+                         f'{layout.n_frames} ({[f.name for f in layout.frames]})')
+    mismatch = layout.mismatch(TaskLayout(config.frames, layout.dims))
+    if mismatch:
+        raise ValueError(mismatch)
+    orientation = config.orientation
+    if orientation == 'auto':
+        orientation = 'model' if pose else 'frame_axis'
+    if orientation == 'model' and not pose:
+        raise ValueError("orientation is 'model' but the model does not learn the tool "
+                         'orientation (D = 4); serve a PoseTPGMM or set orientation:=frame_axis')
+    if orientation == 'frame_axis' and not config.orientation_frame:
+        raise ValueError('the model does not learn the tool orientation and no '
+                         'orientation_frame is configured to take it from')
+    return ServedModel(layout, pose, orientation)
 
 
 def model_duration(model: Any) -> float:
@@ -184,93 +275,176 @@ def tool_orientation(dough_rotation: NDArray[np.float64]) -> NDArray[np.float64]
     return rotation_to_quaternion(dough_rotation @ flip)
 
 
+@dataclass(frozen=True)
+class ToolOrientation:
+    """The commanded tool orientation: the retrieved one, or from a task frame's axes.
+
+    ``source`` is ``'model'`` (the retrieved quaternion) or ``'frame_axis'``
+    (:func:`tool_orientation` of frame ``frame``'s rotation).
+    """
+
+    source: str = 'frame_axis'
+    frame: int | None = 1
+
+    @classmethod
+    def of(cls, config: ReproducerConfig, served: ServedModel | None = None) -> ToolOrientation:
+        """For ``config`` and an accepted model (None: a position-only model)."""
+        source = served.orientation if served is not None else (
+            'frame_axis' if config.orientation == 'auto' else config.orientation)
+        return cls(source, config.frame_index(config.orientation_frame))
+
+    def quaternion(self, frames: FrameSet,
+                   retrieved: NDArray[np.float64] | None) -> NDArray[np.float64]:
+        """The quaternion (4,) for ``frames`` and the retrieved one (None: position model)."""
+        if self.source == 'model':
+            if retrieved is None:
+                raise ValueError("orientation 'model' needs a model that retrieves one")
+            return retrieved
+        if self.frame is None:
+            raise ValueError('no orientation_frame to take the tool orientation from')
+        return tool_orientation(frames.rotations[self.frame])
+
+
 class FrameSet(NamedTuple):
     """One consistent set of task parameters (what a control tick or a product uses).
 
-    ``A`` (P, 4, 4) and ``b`` (P, 4) are the frames; ``position`` (3,) and ``rotation``
-    (3, 3) the first object's pose (the dough: the rolling height and the tool orientation
-    refer to it); ``seq`` counts the frame updates (1 for the first set).
+    ``A`` (P, 4, 4) and ``b`` (P, 4) are the frames in the configured order; ``positions``
+    (P, 3) and ``rotations`` (P, 3, 3) their poses (a fixed frame: zero and identity);
+    ``seq`` counts the frame updates (1 for the first set); ``names`` the frames' names and
+    ``fixed`` which of them are the fixed base frame.
     """
 
     A: NDArray[np.float64]
     b: NDArray[np.float64]
-    position: NDArray[np.float64]
-    rotation: NDArray[np.float64]
+    positions: NDArray[np.float64]
+    rotations: NDArray[np.float64]
     seq: int
+    names: tuple[str, ...] = ()
+    fixed: tuple[bool, ...] = ()
+
+    def describe(self) -> str:
+        """The origins of the frames read from topics, for the start answer."""
+        parts = [f'{n} at ({p[0]:.3f}, {p[1]:.3f}, {p[2]:.3f})'
+                 for n, p, fixed in zip(self.names, self.positions, self.fixed) if not fixed]
+        return ', '.join(parts) if parts else 'fixed frames only'
 
 
 class TaskFrames:
-    """The current task parameters: the robot frame, then one object frame per pose source.
+    """The current task parameters: one frame per configured :class:`FrameSpec`, in order.
 
-    Written by one thread (the pose callback), read by others: :attr:`current` is replaced
-    by one assignment, so a reader always gets a consistent :class:`FrameSet`.
+    A fixed frame (no topic) is the identity (``A = I``, ``b = 0``) wherever it stands; every
+    other frame takes the poses of its topic through :meth:`update`. Written by one thread
+    (the pose callbacks), read by others: :attr:`current` is replaced by one assignment, so a
+    reader always gets a consistent :class:`FrameSet`.
 
     Parameters
     ----------
     position_threshold : float
-        An object moving less than this (m) keeps the current products.
+        A frame moving less than this (m) keeps the current products.
     angle_threshold : float
         Same for rotation (rad).
     workspace_min, workspace_max : array_like, shape (3,)
-        An object pose outside this box is rejected.
-    n_objects : int
-        Number of pose sources (object frames); the dough task has one.
+        A frame pose outside this box is rejected.
+    frames : sequence of FrameSpec
+        The task frames (default: the dough task, robot then dough).
 
     Attributes
     ----------
     current : FrameSet or None
-        The frames (``P = 1 + n_objects``), once every source has given a valid pose.
+        The frames, once every frame read from a topic has given a valid pose.
     """
 
     def __init__(self, position_threshold: float = 0.001,
                  angle_threshold: float = math.radians(0.5), *,
                  workspace_min: ArrayLike = (-1.5, -1.5, -0.5),
-                 workspace_max: ArrayLike = (1.5, 1.5, 1.5), n_objects: int = 1) -> None:
+                 workspace_max: ArrayLike = (1.5, 1.5, 1.5),
+                 frames: Sequence[FrameSpec] = DOUGH_FRAMES) -> None:
+        if not frames:
+            raise ValueError('at least one task frame is needed')
         self.position_threshold = float(position_threshold)
         self.angle_threshold = float(angle_threshold)
         self.workspace_min = np.asarray(workspace_min, dtype=np.float64)
         self.workspace_max = np.asarray(workspace_max, dtype=np.float64)
-        self.positions: list[NDArray[np.float64] | None] = [None] * int(n_objects)
-        self.rotations: list[NDArray[np.float64] | None] = [None] * int(n_objects)
+        self.specs = tuple(frames)
+        self.names = tuple(f.name for f in self.specs)
+        n = len(self.specs)
+        self._positions = np.zeros((n, 3))
+        self._rotations = np.broadcast_to(np.eye(3), (n, 3, 3)).copy()
+        self._known = np.array([f.fixed for f in self.specs])
         self.current: FrameSet | None = None
+        if self._known.all():                 # fixed frames only: ready from the start
+            self._publish()
 
-    @staticmethod
-    def validate_pose(position: ArrayLike,
-                      quaternion: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    @property
+    def pose_frames(self) -> tuple[FrameSpec, ...]:
+        """The frames read from topics, in order."""
+        return tuple(f for f in self.specs if not f.fixed)
+
+    def index(self, frame: int | str | None) -> int:
+        """Index of a frame by name, by index, or None (the first frame read from a topic)."""
+        if frame is None:
+            moving = [i for i, f in enumerate(self.specs) if not f.fixed]
+            if not moving:
+                raise ValueError('every task frame is fixed: there is no pose to update')
+            return moving[0]
+        if isinstance(frame, str):
+            if frame not in self.names:
+                raise ValueError(f'no task frame {frame!r} (frames: {list(self.names)})')
+            return self.names.index(frame)
+        return int(frame)
+
+    def validate_pose(self, position: ArrayLike, quaternion: ArrayLike, name: str = 'dough',
+                      ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """Position (3,) and rotation (3, 3) of a pose, or ValueError saying what is wrong."""
         p = np.asarray(position, dtype=np.float64)
         if p.shape != (3,) or not np.all(np.isfinite(p)):
-            raise ValueError(f'dough position {p.tolist()} is not 3 finite numbers')
+            raise ValueError(f'{name} position {p.tolist()} is not 3 finite numbers')
         R = quaternion_to_rotation(quaternion)   # rejects NaN and non-unit quaternions
+        lo, hi = self.workspace_min, self.workspace_max
+        if np.any(p < lo) or np.any(p > hi):
+            raise ValueError(f'{name} position {np.round(p, 3).tolist()} is outside the '
+                             f'workspace {lo.tolist()} .. {hi.tolist()}')
         return p, R
 
-    def update(self, position: ArrayLike, quaternion: ArrayLike, index: int = 0) -> bool:
-        """Take a new pose of object ``index``; True when the frames moved beyond the thresholds.
+    def update(self, position: ArrayLike, quaternion: ArrayLike,
+               frame: int | str | None = None) -> bool:
+        """Take a new pose of ``frame`` (name or index; default the first frame read from a
+        topic); True when the frames moved beyond the thresholds.
 
         Raises
         ------
         ValueError
-            On NaN, a non-unit quaternion, or a pose outside the workspace (the frames keep
-            their last valid value).
+            On NaN, a non-unit quaternion, a pose outside the workspace, or a fixed frame
+            (the frames keep their last valid value).
         """
-        p, R = self.validate_pose(position, quaternion)
-        lo, hi = self.workspace_min, self.workspace_max
-        if np.any(p < lo) or np.any(p > hi):
-            raise ValueError(f'dough position {np.round(p, 3).tolist()} is outside the workspace '
-                             f'{lo.tolist()} .. {hi.tolist()}')
-        old_p, old_R = self.positions[index], self.rotations[index]
-        if old_p is not None and old_R is not None:
+        i = self.index(frame)
+        spec = self.specs[i]
+        if spec.fixed:
+            raise ValueError(f'task frame {spec.name!r} is the fixed base frame; it takes no pose')
+        p, R = self.validate_pose(position, quaternion, spec.name)
+        if self._known[i]:
+            old_R = self._rotations[i]
             cos_angle = np.clip((np.trace(old_R.T @ R) - 1.0) / 2.0, -1.0, 1.0)
-            if (np.linalg.norm(p - old_p) < self.position_threshold
+            if (np.linalg.norm(p - self._positions[i]) < self.position_threshold
                     and math.acos(cos_angle) < self.angle_threshold):
                 return False
-        self.positions[index], self.rotations[index] = p, R
-        if any(v is None for v in self.positions):
+        positions, rotations = self._positions.copy(), self._rotations.copy()
+        positions[i], rotations[i] = p, R
+        self._positions, self._rotations = positions, rotations
+        self._known[i] = True
+        if not self._known.all():
             return False
-        positions, rotations = np.stack(self.positions), np.stack(self.rotations)
-        A, b = task_frames_from_poses(positions, rotations)
-        self.current = FrameSet(A, b, positions[0], rotations[0], self.updates + 1)
+        self._publish()
         return True
+
+    def _publish(self) -> None:
+        A, b = task_frames_from_poses(self._positions, self._rotations, robot=False)
+        self.current = FrameSet(A, b, self._positions, self._rotations, self.updates + 1,
+                                self.names, tuple(f.fixed for f in self.specs))
+
+    def missing(self) -> list[FrameSpec]:
+        """Frames read from topics that have not given a valid pose yet."""
+        return [f for f, known in zip(self.specs, self._known) if not known]
 
     @property
     def ready(self) -> bool:
@@ -291,13 +465,25 @@ class TaskFrames:
 
     @property
     def position(self) -> NDArray[np.float64] | None:
-        """Origin of the first object frame (the dough)."""
-        return None if self.current is None else self.current.position
+        """Origin of the first frame read from a topic (the dough)."""
+        return None if self.current is None else self.current.positions[self.index(None)]
 
     @property
     def rotation(self) -> NDArray[np.float64] | None:
-        """Rotation of the first object frame (the dough): the tool orientation follows it."""
-        return None if self.current is None else self.current.rotation
+        """Rotation of the first frame read from a topic (the dough)."""
+        return None if self.current is None else self.current.rotations[self.index(None)]
+
+
+class Step(NamedTuple):
+    """One control tick's retrieval: mean at ``t`` (3,), mean at ``t + h`` (3,), position
+    covariance at ``t`` (3, 3); for pose models also the retrieved quaternion (4,) and the
+    rotation covariance (3, 3, body-frame rotation vectors, rad^2), else None."""
+
+    mean: NDArray[np.float64]
+    ahead: NDArray[np.float64]
+    covariance: NDArray[np.float64]
+    quaternion: NDArray[np.float64] | None = None
+    rotation_covariance: NDArray[np.float64] | None = None
 
 
 class Retrieval:
@@ -306,45 +492,66 @@ class Retrieval:
     Parameters
     ----------
     model : fitted task-parameterized model
-        TP-GMM or a baseline (see :func:`check_model`).
+        TP-GMM, a baseline or a :class:`~tp_gmm_core.PoseTPGMM` (see :func:`check_model`).
     order : {'gmr-product', 'product-gmr'}
-        The retrieval order of a TP-GMM; the baselines retrieve their own way (``order`` is
-        then None).
+        The retrieval order of a TP-GMM; the baselines and pose models retrieve their own
+        way (``order`` is then None; a pose model: the products on R^4 x S^3, then GMR).
 
-    :meth:`path` retrieves any times (the planned path, the start offset); :meth:`step` is
-    the control loop's fast path, one tick: for product-then-GMR the TP-GMM stepper
-    (products only when the frames changed, then GMR at ``t`` and ``t + h``), for
-    GMR-then-product ``reproduce`` at those two times (the per-frame mixtures are cached by
-    the model). Use one instance per thread (the stepper's buffers are its own).
+    :meth:`path` retrieves any times (the planned path, the start offset), :meth:`poses`
+    the orientations too; :meth:`step` is the control loop's fast path, one tick: for
+    product-then-GMR the TP-GMM stepper (products only when the frames changed, then GMR at
+    ``t`` and ``t + h``), for GMR-then-product ``reproduce`` at those two times (the
+    per-frame mixtures are cached by the model), for a pose model the products when the
+    frames changed (started from the previous ones) and GMR on the cached products. Use one
+    instance per thread (the stepper's buffers and the cached products are its own).
     """
 
     def __init__(self, model: Any, order: str = RECOMMENDED_ORDER) -> None:
         if order not in RETRIEVAL_ORDERS:
             raise ValueError(f'retrieval order must be one of {RETRIEVAL_ORDERS}, got {order!r}')
         self.model = model
+        self.pose = isinstance(model, PoseTPGMM)
         self.order: str | None = order if isinstance(model, TPGMM) else None
         self._stepper: Any = None                  # made at the first step (product-gmr)
         self._stepper_seq: int | None = None
+        self._products: Any = None                 # pose model: products of _stepper_seq
 
     @property
     def description(self) -> str:
         """How the movement is retrieved, for the log and the start answer."""
+        if self.pose:
+            return 'retrieval product-gmr on R^3 x S^3 (orientation learned)'
         return f'retrieval {self.order}' if self.order else 'the model\'s own retrieval'
+
+    def poses(self, t: ArrayLike, frames: FrameSet) -> tuple[NDArray[np.float64],
+                                                             NDArray[np.float64] | None,
+                                                             NDArray[np.float64]]:
+        """Positions (T, 3), quaternions (T, 4) (None: a position model) and position
+        covariances (T, 3, 3) at times ``t`` (T,) for ``frames``."""
+        t_arr = np.atleast_1d(np.asarray(t, dtype=np.float64))
+        if self.pose:
+            mix = self.model.product(frames.A, frames.b, validate=False)
+            means, covs = mix.condition([0], t_arr)
+            return means[:, :3], means[:, 3:], covs[:, :3, :3]
+        if self.order is None:
+            means, covs = self.model.reproduce(t_arr, frames.A, frames.b)
+        else:
+            means, covs = self.model.reproduce(t_arr, frames.A, frames.b, order=self.order)
+        return means, None, covs
 
     def path(self, t: ArrayLike, frames: FrameSet) -> tuple[NDArray[np.float64],
                                                             NDArray[np.float64]]:
         """Means (T, 3) and covariances (T, 3, 3) at times ``t`` (T,) for ``frames``."""
-        t_arr = np.atleast_1d(np.asarray(t, dtype=np.float64))
-        if self.order is None:
-            return self.model.reproduce(t_arr, frames.A, frames.b)
-        return self.model.reproduce(t_arr, frames.A, frames.b, order=self.order)
+        positions, _, covs = self.poses(t, frames)
+        return positions, covs
 
-    def step(self, t: float, h: float, frames: FrameSet,
-             ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
-        """Mean at ``t`` (3,), mean at ``t + h`` (3,) and covariance at ``t`` (3, 3)."""
+    def step(self, t: float, h: float, frames: FrameSet) -> Step:
+        """One tick at movement time ``t`` with control period ``h`` (see :class:`Step`)."""
+        if self.pose:
+            return self._pose_step(t, h, frames)
         if self.order != 'product-gmr':
             means, covs = self.path(np.array([t, t + h]), frames)
-            return means[0], means[1], covs[0]
+            return Step(means[0], means[1], covs[0])
         if self._stepper is None:
             self._stepper = self.model.stepper(validate=False)   # frames validated on arrival
         st = self._stepper
@@ -355,7 +562,16 @@ class Retrieval:
             mean, cov = st(t)
         mean, cov = mean.copy(), cov.copy()        # the stepper's buffers: the next call reuses
         ahead, _ = st(t + h)
-        return mean, ahead.copy(), cov
+        return Step(mean, ahead.copy(), cov)
+
+    def _pose_step(self, t: float, h: float, frames: FrameSet) -> Step:
+        if frames.seq != self._stepper_seq or self._products is None:
+            # A frame moved a little: Gauss-Newton from the previous products (2-3 steps).
+            self._products = self.model.product(frames.A, frames.b, validate=False,
+                                                init=self._products)
+            self._stepper_seq = frames.seq
+        means, covs = self._products.condition([0], np.array([t, t + h]))
+        return Step(means[0, :3], means[1, :3], covs[0, :3, :3], means[0, 3:], covs[0, 3:, 3:])
 
 
 def order_mismatch(model: Any, order: str) -> str | None:
@@ -583,7 +799,8 @@ class StartPlan:
 
 def plan_start(retrieval: Retrieval, frames: FrameSet, position: ArrayLike | None,
                config: ReproducerConfig, duration: float, *,
-               orientation: ArrayLike | None = None) -> StartPlan:
+               orientation: ArrayLike | None = None,
+               tool: ToolOrientation | None = None) -> StartPlan:
     """The start of a movement from the measured tool pose for ``frames``.
 
     The offset from the retrieved first point to ``position`` (3,) is blended out over
@@ -592,14 +809,16 @@ def plan_start(retrieval: Retrieval, frames: FrameSet, position: ArrayLike | Non
     The offset from the commanded tool orientation to the measured ``orientation``
     (quaternion x, y, z, w), when given, is blended out with the same weight: a dough turned
     far from the demonstrated ones would otherwise make the wrist turn at once and swing
-    the tool point.
+    the tool point. The commanded orientation is ``tool``'s (default from ``config``: the
+    ``orientation_frame``'s axes): for a pose model the retrieved one at ``t = 0``.
 
     Raises
     ------
     ValueError
         If ``position`` is not 3 finite numbers or ``orientation`` not a unit quaternion.
     """
-    retrieved = np.array(retrieval.path([0.0], frames)[0][0], dtype=np.float64)
+    positions, quaternions, _ = retrieval.poses([0.0], frames)
+    retrieved = np.array(positions[0], dtype=np.float64)
     if position is None:
         return StartPlan(None, retrieved)
     p = np.asarray(position, dtype=np.float64)
@@ -608,7 +827,9 @@ def plan_start(retrieval: Retrieval, frames: FrameSet, position: ArrayLike | Non
     rotation = None
     if orientation is not None:
         q = quat.check_quaternions(orientation, 'the measured tool orientation')
-        rotation = quat.log_map(tool_orientation(frames.rotation), q)
+        tool = tool if tool is not None else ToolOrientation.of(config)
+        commanded = tool.quaternion(frames, None if quaternions is None else quaternions[0])
+        rotation = quat.log_map(commanded, q)
     offset = p - retrieved
     seconds = config.start_blend_duration
     if seconds == 0 or not (np.any(offset) or (rotation is not None and np.any(rotation))):
@@ -638,7 +859,8 @@ class MovementController:
     ----------
     config : ReproducerConfig
         Bounds and timeouts (``control_rate``, ``max_attractor_speed``, ``pin_radius``,
-        ``max_penetration``, ``driver_timeout``, ``dough_timeout``, stiffness bounds).
+        ``max_penetration``, ``floor_frame``, ``z_min``, ``driver_timeout``,
+        ``frame_timeout``, stiffness bounds).
     duration : float
         Length of the movement (s).
     start : float
@@ -648,18 +870,22 @@ class MovementController:
     plan : StartPlan, optional
         Where the robot is and the start blend (:func:`plan_start`); without it the
         movement starts at the retrieved start, as the paper's reproduction does.
+    tool : ToolOrientation, optional
+        Where the commanded orientation comes from (default: from ``config`` for a
+        position-only model, the ``orientation_frame``'s axes).
 
-    Each :meth:`tick` gets the clock time, the frames and when the driver and the dough
+    Each :meth:`tick` gets the clock time, the frames and when the driver and each frame
     were last heard of, and returns a :class:`Tick`. The command is the retrieved mean plus
     the start blend's correction, ``mu(t) + w(t) (start - mu_0(0))``, with feed-forward
     velocity ``mu'(t)`` plus the blend's: frames that move during the movement change
     ``mu`` but not the offset. The tool orientation starts at the measured one the same way
     (:meth:`StartPlan.orientation`). The driver silent for ``driver_timeout`` pauses the movement
-    (no command, the time stands still) until it is back; a dough silent for
-    ``dough_timeout`` is reported once (the last frames are kept), and again when its poses
-    come back. The attractor moves at most ``max_attractor_speed`` (from the measured start
-    position, then over the real time since the last command, at most 10 periods) and
-    stays at least ``pin_radius - max_penetration`` above the dough's top.
+    (no command, the time stands still) until it is back; a frame silent for
+    ``frame_timeout`` is reported once, by name (its last valid pose is kept), and again when
+    its poses come back. The attractor moves at most ``max_attractor_speed`` (from the
+    measured start position, then over the real time since the last command, at most 10
+    periods), never below ``z_min`` and, with a ``floor_frame``, at least
+    ``pin_radius - max_penetration`` above that frame's origin (the dough's top).
     """
 
     config: ReproducerConfig
@@ -667,6 +893,7 @@ class MovementController:
     start: float
     retrieval: Retrieval
     plan: StartPlan | None = None
+    tool: ToolOrientation | None = None
     movement: Movement = field(init=False)
     policy: ImpedancePolicy = field(init=False)
     last_attractor: NDArray[np.float64] | None = field(default=None, init=False)
@@ -674,7 +901,7 @@ class MovementController:
     first_command: NDArray[np.float64] | None = field(default=None, init=False)
     peak_speed: float = field(default=0.0, init=False)
     driver_silent: bool = field(default=False, init=False)
-    dough_warned: bool = field(default=False, init=False)
+    stale_frames: set[str] = field(default_factory=set, init=False)
     clamp_warned: bool = field(default=False, init=False)
 
     def __post_init__(self) -> None:
@@ -683,6 +910,9 @@ class MovementController:
         self.movement = Movement(self.duration, max_step=10 * c.period)
         self.policy = ImpedancePolicy(c.stiffness_scale, c.stiffness_min, c.stiffness_max)
         self.last_command_time = self.start
+        if self.tool is None:
+            self.tool = ToolOrientation.of(c)
+        self._floor = c.frame_index(c.floor_frame)
         if self.plan is not None and self.plan.position is not None:
             self.last_attractor = self.plan.position     # the speed bound starts at the robot
 
@@ -699,8 +929,10 @@ class MovementController:
         return self.blend.apply(t, means)
 
     def tick(self, now: float, *, frames: TaskFrames, last_tool_pose: float,
-             last_dough_pose: float) -> Tick:
-        """One control step at clock time ``now`` (s); see the class docstring."""
+             last_frame_poses: Mapping[str, float]) -> Tick:
+        """One control step at clock time ``now`` (s); ``last_frame_poses`` maps the name of
+        each frame read from a topic to the clock time of its last valid pose (see the class
+        docstring)."""
         c = self.config
         if now - last_tool_pose >= c.driver_timeout:
             self.movement.advance(now, driver_alive=False)
@@ -710,7 +942,7 @@ class MovementController:
             return Tick(events=(Event('error', f'robot driver silent (no {c.tool_pose_topic} for '
                                                f'{c.driver_timeout} s): commands stopped, '
                                                'movement paused', 'paused: robot driver silent'),))
-        events = self._liveness_events(now, last_dough_pose)
+        events = self._liveness_events(now, frames, last_frame_poses)
         t = self.movement.advance(now, driver_alive=True)
         snapshot = frames.current
         assert snapshot is not None, 'a movement starts only with frames'
@@ -722,31 +954,31 @@ class MovementController:
             return Tick(events=tuple(events), finished=f'error: {exc}')
         if clamped and not self.clamp_warned:
             self.clamp_warned = True
-            events.append(Event('warning', 'retrieved path below the rolling height '
-                                           f'at t={t:.2f} s: attractor held at z >= '
-                                           f'{self._z_floor(snapshot):.3f} m (pin_radius - '
-                                           'max_penetration above the dough)'))
+            events.append(Event('warning', self._clamp_text(t, snapshot)))
         self._record(command.position, now)
         if not self.movement.done:
             return Tick(command, tuple(events))
         events.append(Event('info', self._done_text()))
         return Tick(command, tuple(events), finished='done')
 
-    def _liveness_events(self, now: float, last_dough_pose: float) -> list[Event]:
-        """The driver back after a silence, the dough silent or back."""
+    def _liveness_events(self, now: float, frames: TaskFrames,
+                         last_frame_poses: Mapping[str, float]) -> list[Event]:
+        """The driver back after a silence, a frame silent or back (each by name)."""
         c = self.config
         events: list[Event] = []
         if self.driver_silent:
             self.driver_silent = False
             events.append(Event('info', 'robot driver is back: resuming the movement', 'moving'))
-        stale = now - last_dough_pose > c.dough_timeout
-        if stale and not self.dough_warned:
-            self.dough_warned = True
-            events.append(Event('warning', f'no dough pose for {c.dough_timeout} s: holding the '
-                                           'last valid frames'))
-        elif not stale and self.dough_warned:
-            self.dough_warned = False
-            events.append(Event('info', 'dough frames are updated again'))
+        for spec in frames.pose_frames:
+            name = spec.name
+            stale = now - last_frame_poses.get(name, -math.inf) > c.frame_timeout
+            if stale and name not in self.stale_frames:
+                self.stale_frames.add(name)
+                events.append(Event('warning', f'no {name} pose for {c.frame_timeout} s (on '
+                                               f'{spec.topic}): holding the last valid frames'))
+            elif not stale and name in self.stale_frames:
+                self.stale_frames.discard(name)
+                events.append(Event('info', f'{name} frames are updated again'))
         return events
 
     def _record(self, position: NDArray[np.float64], now: float) -> None:
@@ -768,11 +1000,25 @@ class MovementController:
         return text + f'; fastest attractor step {self.peak_speed:.3f} m/s)'
 
     def _z_floor(self, frames: FrameSet) -> float:
-        return float(frames.position[2]) + self.config.pin_radius - self.config.max_penetration
+        c = self.config
+        if self._floor is None:
+            return c.z_min
+        return max(c.z_min, float(frames.positions[self._floor][2]) + c.pin_radius
+                   - c.max_penetration)
+
+    def _clamp_text(self, t: float, frames: FrameSet) -> str:
+        floor = self._z_floor(frames)
+        if self._floor is None or floor == self.config.z_min:
+            return (f'retrieved path below z_min at t={t:.2f} s: attractor held at z >= '
+                    f'{floor:.3f} m')
+        return (f'retrieved path below the rolling height at t={t:.2f} s: attractor held at '
+                f'z >= {floor:.3f} m (pin_radius - max_penetration above the '
+                f'{frames.names[self._floor]})')
 
     def _command(self, t: float, now: float, frames: FrameSet) -> tuple[Command, bool]:
         c, h = self.config, self.config.period
-        mean, ahead, cov = self.retrieval.step(t, h, frames)
+        step = self.retrieval.step(t, h, frames)
+        mean, ahead, cov = step[0], step[1], step[2]
         velocity = (ahead - mean) / h
         if self.blend is not None:
             correction, correction_velocity = self.blend.at(t)
@@ -784,7 +1030,8 @@ class MovementController:
         target, velocity, clamped = safe_attractor(mean, velocity, self.last_attractor, dt=dt,
                                                    max_speed=c.max_attractor_speed,
                                                    z_floor=self._z_floor(frames))
-        quaternion = tool_orientation(frames.rotation)
+        assert self.tool is not None
+        quaternion = self.tool.quaternion(frames, getattr(step, 'quaternion', None))
         if self.plan is not None:
             quaternion = self.plan.orientation(t, quaternion)
         values = np.concatenate([target, quaternion, stiffness.ravel(), velocity])
