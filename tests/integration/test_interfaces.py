@@ -53,8 +53,8 @@ def _table(name):
 
 def _value(expr, **sizes):
     """An integer size or offset of the document, e.g. ``1+D+D*D``."""
-    assert re.fullmatch(r'[0-9KDN+*() ]+', expr), expr
-    return int(eval(expr, {'__builtins__': {}}, sizes))   # only digits, K, D, N, + and *
+    assert re.fullmatch(r'[0-9KDN+*() -]+', expr), expr
+    return int(eval(expr, {'__builtins__': {}}, sizes))   # only digits, K, D, N, +, - and *
 
 
 def _dims(name, **sizes):
@@ -121,28 +121,39 @@ def test_the_impedance_command_follows_the_document_on_both_sides(rng):
     command.parse_impedance_command(msg.data, dims=[])
 
 
-def _products(rng, k, d):
+def _products(rng, k, d, kind='position'):
     weights = rng.dirichlet(np.ones(k))
     means = rng.standard_normal((k, d))
-    L = rng.standard_normal((k, d, d))
-    return weights, means, L @ np.swapaxes(L, 1, 2) + np.eye(d)
+    tangent = d
+    if kind == 'pose':
+        means[:, 4:] /= np.linalg.norm(means[:, 4:], axis=1, keepdims=True)
+        tangent = d - 1
+    L = rng.standard_normal((k, tangent, tangent))
+    return weights, means, L @ np.swapaxes(L, 1, 2) + np.eye(tangent)
 
 
-@pytest.mark.parametrize('k, d', [(1, 2), (3, 4), (6, 4)])
-def test_the_products_follow_the_document(rng, k, d):
+@pytest.mark.parametrize('k, p, d, kind, tables', [
+    (1, 1, 2, 'position', 'products'), (3, 2, 4, 'position', 'products'),
+    (6, 3, 4, 'position', 'products'), (1, 1, 8, 'pose', 'products pose'),
+    (12, 3, 8, 'pose', 'products pose')])
+def test_the_products_follow_the_document(rng, k, p, d, kind, tables):
     header = _table('layout: products header')
-    fields, row = _fields('layout: products row', D=d)
-    dims = _dims('layout: products dims', K=k, D=d)
-    weights, means, covs = _products(rng, k, d)
+    fields, row = _fields(f'layout: {tables} row', D=d)
+    dims = _dims(f'layout: {tables} dims', K=k, D=d)
+    weights, means, covs = _products(rng, k, d, kind)
     values = {'weights': weights, 'means': means, 'covariances': covs}
-    msg = messages.encode_products(weights, means, covs, frames_stamp=1234.5, frames_seq=17)
+    msg = messages.encode_products(weights, means, covs, frames_stamp=1234.5, frames_seq=17,
+                                   n_frames=p, kind=kind)
     assert _dims_of(msg) == dims and dims[1][1] == row
     offset = _data_offset('/tp_gmm/products')
     assert msg.layout.data_offset == offset == len(header)
     data = np.asarray(msg.data)
     assert data.size == offset + k * row
     head = {r['field']: data[int(r['index'])] for r in header}
-    assert head == {'frames_stamp': 1234.5, 'frames_seq': 17.0}
+    assert head == {'frames_stamp': 1234.5, 'frames_seq': 17.0, 'n_components': k,
+                    'n_frames': p, 'n_dims': d,
+                    'model_kind': messages.PRODUCT_KINDS.index(kind)}
+    assert f'{head["model_kind"]:.0f}: {kind}' in _table('layout: products header')[5]['content']
     body = data[offset:].reshape(k, row)
     decoded = messages.decode_products(msg)
     for field, start, size, shape in fields:
@@ -151,6 +162,7 @@ def test_the_products_follow_the_document(rng, k, d):
         np.testing.assert_array_equal(getattr(decoded, field), values[field].reshape(k, *shape)
                                       if shape != (1,) else values[field])
     assert (decoded.frames_stamp, decoded.frames_seq) == (1234.5, 17)
+    assert (decoded.n_frames, decoded.kind) == (p, kind)
 
 
 def test_products_readers_follow_the_documents_rules_for_extensions(rng):
@@ -159,16 +171,25 @@ def test_products_readers_follow_the_documents_rules_for_extensions(rng):
                                    n_frames=2)
     # A header field appended later: the body is found at data_offset, the fields known kept.
     longer = messages.encode_products(weights, means, covs, frames_stamp=2.0, frames_seq=5,
-                                   n_frames=2)
-    longer.layout.data_offset = 3
-    longer.data = list(msg.data[:2]) + [99.0] + list(msg.data[2:])
+                                      n_frames=2)
+    longer.layout.data_offset = msg.layout.data_offset + 1
+    cut = msg.layout.data_offset
+    longer.data = list(msg.data[:cut]) + [99.0] + list(msg.data[cut:])
     a, b = messages.decode_products(msg), messages.decode_products(longer)
     for x, y in zip(a, b):
         np.testing.assert_array_equal(x, y)
+    # The first version (fields 0-1 only, data_offset 2) is read too.
+    first = messages.encode_products(weights, means, covs, frames_stamp=2.0, frames_seq=5,
+                                     n_frames=2)
+    first.layout.data_offset = 2
+    first.data = list(msg.data[:2]) + list(msg.data[cut:])
+    old = messages.decode_products(first)
+    np.testing.assert_array_equal(old.covariances, covs)
+    assert (old.frames_seq, old.n_frames) == (5, 0)
     # Another body (new labels) is refused, not guessed at.
-    for index, label in ((0, 'component_frame'), (1, 'weight_mean_tangent_cov')):
+    for index, label in ((0, 'component_frame'), (1, 'weight_mean_cov_v9')):
         other = messages.encode_products(weights, means, covs, frames_stamp=2.0, frames_seq=5,
-                                   n_frames=2)
+                                         n_frames=2)
         dim = other.layout.dim[index]
         other.layout.dim[index] = MultiArrayDimension(label=label, size=dim.size,
                                                       stride=dim.stride)

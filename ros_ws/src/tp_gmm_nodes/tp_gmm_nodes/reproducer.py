@@ -178,14 +178,18 @@ class Reproducer(ConfiguredNode):
             model = load_model(path)
             served = check_model(model, self.config)
         except ValueError as exc:
-            self._refuse(f'model_path {path}', exc, f'; waiting for {self.config.model_topic}')
+            self._refuse('model_path', exc, f'; waiting for {self.config.model_topic}')
             return
         self._accept_model(model, served, f'file {path}')
 
     def _refuse(self, origin: str, exc: Exception, then: str = '') -> None:
-        """A model that cannot be served: one line in the log, the status and start answers."""
-        self.model_problem = f'the model from {origin} was refused: {exc}'
-        self.get_logger().error(f'rejected the model from {origin}: {exc}{then}')
+        """A model that cannot be served: one line in the log, the status and start answers.
+
+        ``origin`` is ``'model_path'`` or the model topic.
+        """
+        source = origin if origin == 'model_path' else f'the model from {origin}'
+        self.model_problem = f'{source} was refused: {exc}'
+        self.get_logger().error(f'rejected {source}: {exc}{then}')
         if self.model is None:
             self._status(f'idle: model refused: {exc}')
 

@@ -224,8 +224,8 @@ def check_model(model: Any, config: ReproducerConfig | None = None) -> ServedMod
         raise ValueError(f'not a fitted task-parameterized model ({exc})') from None
     pose = isinstance(model, PoseTPGMM)
     if d != (len(POSE_DIMS) if pose else len(POSITION_DIMS)):
-        raise ValueError(f'the model has D = {d}; the reproducer serves D = 4 ([t, x, y, z]) '
-                         'and PoseTPGMM models of D = 8 ([t, x, y, z, qx, qy, qz, qw])')
+        raise ValueError(f'the model has D = {d}; the reproducer needs D = 4 ([t, x, y, z]) '
+                         'or, for a PoseTPGMM, D = 8 ([t, x, y, z, qx, qy, qz, qw])')
     layout = TaskLayout.from_header(getattr(model, 'training_metadata_', None), d)
     if layout.n_frames != p:
         raise ValueError(f'the model has P = {p} frames but its header lists '

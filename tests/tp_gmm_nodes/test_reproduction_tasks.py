@@ -1,0 +1,243 @@
+"""The reproducer's logic for any task (issue 14): configured frames, pose models, refusals.
+
+Plain modules, no DDS: :class:`TaskFrames` for P = 1 and 3 with the fixed frame anywhere,
+:func:`check_model` against the model header's task layout, :class:`Retrieval` and the
+controller serving a :class:`~tp_gmm_core.PoseTPGMM` (the commanded orientation is the
+retrieved one), and the generic products layout.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from tp_gmm_core import TPGMM, PoseTPGMM
+from tp_gmm_core import quaternion as quat
+from tp_gmm_core.frames import quaternion_to_rotation, rotation_to_quaternion, yaw_rotation
+from tp_gmm_core.tasks import (
+    PlaceSituation,
+    TablePose,
+    approach_place_demo,
+    dataset_from_demos,
+    demonstration_place_situations,
+    Dough,
+    dough_rolling_demo,
+    place_dataset_from_demos,
+)
+from tp_gmm_nodes.messages import decode_products, encode_products
+from tp_gmm_nodes.reproduction import (
+    MovementController,
+    ReproducerConfig,
+    Retrieval,
+    TaskFrames,
+    ToolOrientation,
+    check_model,
+    plan_start,
+)
+from tp_gmm_nodes.task_layout import POSE_DIMS, POSITION_DIMS, FrameSpec, TaskLayout
+
+PLACE = dict(frame_names=['robot', 'object', 'target'],
+             frame_topics=['', '/object/pose', '/target/pose'],
+             frame_modes=['start', 'start', 'start'], orientation_frame='', floor_frame='')
+"""The three-frame approach-and-place task as the reproducer's parameters."""
+
+
+def _q(yaw):
+    return rotation_to_quaternion(yaw_rotation(yaw))
+
+
+@pytest.fixture(scope='module')
+def place_model():
+    rng = np.random.default_rng(3)
+    demos = [approach_place_demo(s, rng=rng, rate=10)
+             for s in demonstration_place_situations(rng, 5)]
+    X, A, b, lengths = place_dataset_from_demos(demos)
+    model = PoseTPGMM(8, covariance_type='time_coupled').fit(X, A, b, lengths=lengths)
+    layout = TaskLayout(ReproducerConfig(**PLACE).frames, POSE_DIMS)
+    model.training_metadata_ = {'task': layout.to_header(), 't_max': 10.0}
+    return model
+
+
+def _place_frames(situation):
+    frames = TaskFrames(frames=ReproducerConfig(**PLACE).frames)
+    for name, pose in (('object', situation.obj), ('target', situation.target)):
+        frames.update(pose.position, pose.quaternion, name)
+    return frames
+
+
+SITUATION = PlaceSituation(TablePose(0.5, 0.25, 0.3), TablePose(0.55, -0.25, -0.4))
+
+
+# ---------------------------------------------------------------------------- TaskFrames
+def test_three_frames_with_the_fixed_frame_not_first_give_the_frames_in_the_configured_order():
+    specs = (FrameSpec('cup', '/cup/pose'), FrameSpec('robot', ''), FrameSpec('saucer', '/s'))
+    frames = TaskFrames(frames=specs)
+    assert not frames.update([0.5, 0.1, 0.05], _q(0.4), 'cup')       # the saucer is missing
+    assert not frames.ready and [f.name for f in frames.missing()] == ['saucer']
+    assert frames.update([0.6, -0.2, 0.03], _q(-1.0), 'saucer')
+    cur = frames.current
+    assert cur.A.shape == (3, 4, 4) and cur.names == ('cup', 'robot', 'saucer')
+    np.testing.assert_array_equal(cur.A[1], np.eye(4))                   # the fixed frame
+    np.testing.assert_array_equal(cur.b[1], np.zeros(4))
+    np.testing.assert_allclose(cur.A[0][1:, 1:], yaw_rotation(0.4), atol=1e-12)
+    np.testing.assert_allclose(cur.b[2], [0.0, 0.6, -0.2, 0.03])
+    assert cur.describe() == 'cup at (0.500, 0.100, 0.050), saucer at (0.600, -0.200, 0.030)'
+    # Thresholds per frame: jitter of one frame keeps the products, a move of another not.
+    assert not frames.update([0.5004, 0.1, 0.05], _q(0.4), 'cup')
+    assert frames.update([0.6, -0.19, 0.03], _q(-1.0), 'saucer') and frames.updates == 2
+    with pytest.raises(ValueError, match="'robot' is the fixed base frame"):
+        frames.update([0.0, 0.0, 0.0], _q(0.0), 'robot')
+    with pytest.raises(ValueError, match='saucer position .* outside the workspace'):
+        frames.update([5.0, 0.0, 0.0], _q(0.0), 'saucer')
+    np.testing.assert_allclose(frames.current.b[2], [0.0, 0.6, -0.19, 0.03])   # kept
+
+
+def test_one_frame_fixed_is_ready_at_once_and_one_frame_from_a_topic_after_its_pose():
+    fixed = TaskFrames(frames=(FrameSpec('robot', ''),))
+    assert fixed.ready and fixed.current.A.shape == (1, 4, 4) and fixed.updates == 1
+    with pytest.raises(ValueError, match='every task frame is fixed'):
+        fixed.update([0.5, 0, 0], _q(0.0))
+    single = TaskFrames(frames=(FrameSpec('fixture', '/fixture/pose'),))
+    assert not single.ready
+    assert single.update([0.5, 0.0, 0.1], _q(0.2))
+    np.testing.assert_allclose(single.current.b, [[0.0, 0.5, 0.0, 0.1]])
+
+
+# ------------------------------------------------------------------------------ refusals
+def _dough_model(frames_header=None, n_frames=2):
+    rng = np.random.default_rng(0)
+    demos = [dough_rolling_demo(Dough(0.6, y, yaw), rng=rng, duration=3.0, rate=10)
+             for y, yaw in [(-0.1, 0.2), (0.1, -0.4), (0.0, 0.9)]]
+    X, A, b, lengths = dataset_from_demos(demos)
+    model = TPGMM(3).fit(X, A[:, :n_frames], b[:, :n_frames], lengths=lengths)
+    if frames_header is not None:
+        model.training_metadata_ = {'task': TaskLayout(frames_header, POSITION_DIMS).to_header()}
+    return model
+
+
+def test_a_model_of_other_frames_is_refused_with_the_reason(place_model):
+    served = check_model(_dough_model())                       # no task header: the dough task
+    assert (served.kind, served.orientation) == ('position', 'frame_axis')
+    other = _dough_model((FrameSpec('robot', ''), FrameSpec('bowl', '/bowl/pose')))
+    with pytest.raises(ValueError, match=r"trained with frames \['robot', 'bowl'\] but the node "
+                                         r"is configured for \['robot', 'dough'\]"):
+        check_model(other)
+    with pytest.raises(ValueError, match=r"frames \['robot', 'object', 'target'\]"):
+        check_model(place_model)                               # the dough configuration
+    served = check_model(place_model, ReproducerConfig(**PLACE))
+    assert (served.kind, served.orientation, served.layout.n_frames) == ('pose', 'model', 3)
+    # A position-only model cannot give the orientation 'model' asks for, nor one from no frame.
+    with pytest.raises(ValueError, match="orientation is 'model' but the model does not learn"):
+        check_model(_dough_model(), ReproducerConfig(orientation='model'))
+    with pytest.raises(ValueError, match='no orientation_frame'):
+        check_model(_dough_model(), ReproducerConfig(orientation_frame=''))
+
+
+@pytest.mark.parametrize('change, match', [
+    ({'orientation_frame': 'bowl'}, "orientation_frame must be one of frame_names"),
+    ({'floor_frame': 'bowl'}, "floor_frame must be one of frame_names"),
+    ({'orientation': 'frame_axis', 'orientation_frame': ''}, 'orientation_frame must name'),
+    ({'frame_names': ['robot'], 'frame_topics': ['', '/x'], 'frame_modes': ['start']},
+     'one entry per frame'),
+])
+def test_reproducer_refuses_frame_settings_it_cannot_run_with(change, match):
+    with pytest.raises(ValueError, match=match):
+        ReproducerConfig(**change)
+
+
+# ------------------------------------------------------------------------- pose models
+def test_a_pose_model_is_retrieved_per_tick_as_its_reproduce(place_model):
+    retrieval, frames = Retrieval(place_model), _place_frames(SITUATION)
+    assert retrieval.pose and retrieval.order is None and 'R^3 x S^3' in retrieval.description
+    h = 0.005
+    # After a move the products start from the previous ones: the same within the
+    # Gauss-Newton tolerance.
+    for t0 in (0.5, 0.505, 6.0):              # frames fixed, then moved (products again)
+        step = retrieval.step(t0, h, frames.current)
+        ref, ref_cov = place_model.reproduce([t0, t0 + h], frames.A, frames.b)
+        np.testing.assert_allclose(step.mean, ref[0, :3], atol=1e-9)
+        np.testing.assert_allclose(step.ahead, ref[1, :3], atol=1e-9)
+        np.testing.assert_allclose(step.covariance, ref_cov[0, :3, :3], atol=1e-9)
+        assert quat.angle_between(step.quaternion, ref[0, 3:]) < 1e-6
+        np.testing.assert_allclose(step.rotation_covariance, ref_cov[0, 3:, 3:], rtol=1e-5,
+                                   atol=1e-9)
+        frames.update([0.52, 0.27, 0.03], _q(0.1 + t0), 'object')
+    positions, quaternions, _ = retrieval.poses([0.0, 5.0], frames.current)
+    assert positions.shape == (2, 3) and quaternions.shape == (2, 4)
+
+
+def test_the_commanded_orientation_is_the_retrieved_one_after_the_start_blend(place_model):
+    config = ReproducerConfig(**PLACE, control_rate=100.0, start_blend_duration=1.0)
+    served = check_model(place_model, config)
+    tool = ToolOrientation.of(config, served)
+    retrieval, frames = Retrieval(place_model), _place_frames(SITUATION)
+    start_q = quat.multiply(_q(0.5), np.array([1.0, 0.0, 0.0, 0.0]))   # 30 deg off, tool down
+    start_p = retrieval.path([0.0], frames.current)[0][0] + [0.02, 0.0, 0.0]
+    plan = plan_start(retrieval, frames.current, start_p, config, 10.0, orientation=start_q,
+                      tool=tool)
+    retrieved0 = retrieval.poses([0.0], frames.current)[1][0]
+    assert plan.angle == pytest.approx(quat.angle_between(retrieved0, start_q), abs=1e-9)
+    ctl = MovementController(config, 10.0, 0.0, retrieval, plan, tool)
+    ticks = [ctl.tick(0.01 * i, frames=frames, last_tool_pose=0.01 * i,
+                      last_frame_poses={'object': 0.01 * i, 'target': 0.01 * i})
+             for i in range(201)]
+    assert quat.angle_between(ticks[0].command.quaternion, start_q) < 1e-9    # where it is
+    expected = retrieval.poses([ctl.movement.elapsed], frames.current)[1][0]   # after the blend
+    assert quat.angle_between(ticks[-1].command.quaternion, expected) < 1e-6
+    # Two seconds in, the tool approaches the object: the target's axes are far from it.
+    axis = ToolOrientation('frame_axis', 2).quaternion(frames.current, None)
+    assert quat.angle_between(axis, expected) > math.radians(5)
+    assert not any(e.level == 'warning' for tick in ticks for e in tick.events)
+
+
+def test_each_stale_frame_is_named_and_its_return_reported(place_model):
+    config = ReproducerConfig(**PLACE, frame_timeout=1.0)
+    retrieval, frames = Retrieval(place_model), _place_frames(SITUATION)
+    ctl = MovementController(config, 10.0, 0.0, retrieval, None,
+                             ToolOrientation.of(config, check_model(place_model, config)))
+    tick = ctl.tick(2.0, frames=frames, last_tool_pose=2.0,
+                    last_frame_poses={'object': 1.9, 'target': 0.5})
+    assert [e.text for e in tick.events] == ['no target pose for 1.0 s (on /target/pose): '
+                                             'holding the last valid frames']
+    back = ctl.tick(2.01, frames=frames, last_tool_pose=2.01,
+                    last_frame_poses={'object': 1.9, 'target': 2.0})
+    assert [e.text for e in back.events] == ['target frames are updated again']
+
+
+def test_no_floor_frame_keeps_the_attractor_above_z_min_only(place_model):
+    config = ReproducerConfig(**PLACE, z_min=0.2)
+    retrieval, frames = Retrieval(place_model), _place_frames(SITUATION)
+    ctl = MovementController(config, 10.0, 0.0, retrieval, None,
+                             ToolOrientation.of(config, check_model(place_model, config)))
+    ticks = [ctl.tick(0.005 * i, frames=frames, last_tool_pose=0.005 * i,
+                      last_frame_poses={'object': 0.005 * i, 'target': 0.005 * i})
+             for i in range(800)]
+    assert min(t.command.position[2] for t in ticks) == pytest.approx(0.2)   # grasp is lower
+    texts = [e.text for t in ticks for e in t.events]
+    assert sum('below z_min' in text for text in texts) == 1
+
+
+# ------------------------------------------------------------------------------ products
+def test_pose_products_round_trip_with_their_dims_in_the_header(place_model):
+    frames = _place_frames(SITUATION)
+    mix = place_model.product(frames.A, frames.b)
+    msg = encode_products(mix.weights, mix.means, mix.covariances, frames_stamp=3.5,
+                          frames_seq=4, n_frames=3, kind='pose')
+    assert [d.label for d in msg.layout.dim] == ['component', 'weight_pose_tangent_cov']
+    assert list(msg.data[2:6]) == [8.0, 3.0, 8.0, 1.0]            # K, P, D, kind
+    back = decode_products(msg)
+    assert (back.n_frames, back.kind, back.frames_seq) == (3, 'pose', 4)
+    np.testing.assert_array_equal(back.means, mix.means)
+    np.testing.assert_array_equal(back.covariances, mix.covariances)
+    np.testing.assert_array_equal(back.weights, mix.weights)
+    R = quaternion_to_rotation(back.means[0, 4:])                  # a unit quaternion
+    np.testing.assert_allclose(R.T @ R, np.eye(3), atol=1e-9)
+    wrong = encode_products(mix.weights, mix.means, mix.covariances, frames_stamp=3.5,
+                            frames_seq=4, n_frames=3, kind='pose')
+    wrong.data = list(wrong.data[:5]) + [0.0] + list(wrong.data[6:])   # kind says position
+    with pytest.raises(ValueError, match='model_kind 0'):
+        decode_products(wrong)
+    with pytest.raises(ValueError, match=r'covariances \(8, 8, 8\), got'):
+        encode_products(mix.weights, mix.means, mix.covariances, frames_stamp=0.0,
+                        frames_seq=1, n_frames=3)                  # pose data as position
