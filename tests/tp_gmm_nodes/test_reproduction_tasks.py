@@ -16,12 +16,12 @@ from tp_gmm_core import TPGMM, PoseTPGMM
 from tp_gmm_core import quaternion as quat
 from tp_gmm_core.frames import quaternion_to_rotation, rotation_to_quaternion, yaw_rotation
 from tp_gmm_core.tasks import (
+    Dough,
     PlaceSituation,
     TablePose,
     approach_place_demo,
     dataset_from_demos,
     demonstration_place_situations,
-    Dough,
     dough_rolling_demo,
     place_dataset_from_demos,
 )
