@@ -1,7 +1,7 @@
 """Frame-to-products latency of the reproducer (a benchmark: prints figures, asserts nothing).
 
-Starts a ``reproducer`` process on its own DDS domain with a TP-GMM trained on synthetic
-demonstrations, publishes dough poses that move a little every time (so every pose must
+Starts a ``reproducer`` process on its own DDS domain with a model trained on synthetic
+demonstrations, publishes frame poses that move a little every time (so every pose must
 produce new Eq. 5 products), and measures, on the receiving side, the time from a pose's
 stamp to the arrival of the products computed for it (``/tp_gmm/products`` carries that
 stamp in ``data[0]``). Also reports how many poses were served (with a depth-1 subscription
@@ -11,6 +11,13 @@ the last products are those of the last pose.
 
     python -m tp_gmm_nodes.bench_reproducer --rate 1000 --seconds 30
     python -m tp_gmm_nodes.bench_reproducer --rate 100 --seconds 20 --load 2
+    python -m tp_gmm_nodes.bench_reproducer --task place --rate 1000 --seconds 30
+
+``--task dough`` (default): a TP-GMM (K = 6, P = 2, D = 4) of the dough task, the dough pose
+moving. ``--task place``: a :class:`~tp_gmm_core.PoseTPGMM` (K = 12, P = 3, D = 8, orientation
+learned) of :mod:`tp_gmm_core.tasks.approach_place`, the reproducer configured for its frames
+(robot fixed, object and target on their own topics); the poses alternate between the object
+and the target, each moving every time it is published.
 
 ``--load N`` runs N busy processes (a Python loop each, default scheduling) from before the
 first pose to the end of the run: a machine whose cores are all taken by other work.
@@ -35,7 +42,9 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ['BenchResult', 'busy_processes', 'main', 'pose_of', 'run']
+from .task_layout import POSE_DIMS, FrameSpec, TaskLayout
+
+__all__ = ['TASKS', 'BenchResult', 'BenchTask', 'busy_processes', 'main', 'pose_of', 'run']
 
 
 def _train_model(path: Path) -> None:
@@ -59,12 +68,96 @@ def pose_of(i: int) -> tuple[float, float]:
     return 0.5 + 0.002 * (i % 100), -0.3 + 0.01 * (i % 60)
 
 
+def _train_place_model(path: Path) -> None:
+    from tp_gmm_core import PoseTPGMM
+    from tp_gmm_core.tasks import (
+        approach_place_demo,
+        demonstration_place_situations,
+        place_dataset_from_demos,
+    )
+    rng = np.random.default_rng(0)
+    demos = [approach_place_demo(s, rng=rng, rate=20)
+             for s in demonstration_place_situations(rng, 6)]
+    X, A, b, lengths = place_dataset_from_demos(demos)
+    model = PoseTPGMM(12, covariance_type='time_coupled').fit(X, A, b, lengths=lengths)
+    model.save(path, training={'task': TaskLayout(_PLACE_FRAMES, POSE_DIMS).to_header(),
+                               't_max': 10.0})
+
+
+def _yaw_quaternion(yaw: float) -> np.ndarray:
+    return np.array([0.0, 0.0, np.sin(yaw / 2), np.cos(yaw / 2)])
+
+
+def _dough_pose(i: int) -> tuple[str, np.ndarray, np.ndarray]:
+    x, yaw = pose_of(i)
+    return '/dough/pose', np.array([x, 0.0, 0.02]), _yaw_quaternion(yaw)
+
+
+def _place_pose(i: int) -> tuple[str, np.ndarray, np.ndarray]:
+    """Even poses move the object, odd ones the target (each 2 mm and 0.6 deg per step)."""
+    x, yaw = pose_of(i // 2)
+    if i % 2 == 0:
+        return '/place/object', np.array([x, 0.25, 0.03]), _yaw_quaternion(yaw)
+    return '/place/target', np.array([x, -0.25, 0.03]), _yaw_quaternion(-yaw)
+
+
+def _dough_frames(n: int) -> tuple[np.ndarray, np.ndarray]:
+    from tp_gmm_core.tasks import Dough, task_frames
+    x, yaw = pose_of(n - 1)
+    A, b = task_frames(Dough(x, 0.0, yaw), 1)
+    return A[0], b[0]
+
+
+def _place_frames(n: int) -> tuple[np.ndarray, np.ndarray]:
+    """The frames after the first ``n`` poses: the last object and the last target pose."""
+    from tp_gmm_core.frames import pose_frame, robot_frame
+    last = {topic: (p, q) for topic, p, q in (_place_pose(i) for i in range(max(0, n - 2), n))}
+    frames = [robot_frame(4)] + [pose_frame(*last[f.topic]) for f in _PLACE_FRAMES[1:]]
+    return np.stack([a for a, _ in frames]), np.stack([v for _, v in frames])
+
+
+@dataclass(frozen=True)
+class BenchTask:
+    """A task the benchmark serves: how to train its model, the reproducer's parameters for
+    it, the i-th pose to publish (topic, position, quaternion) and the frames after n poses."""
+
+    name: str
+    train: Any
+    params: dict[str, Any]
+    pose: Any
+    frames: Any
+    description: str
+
+
+_PLACE_FRAMES = (FrameSpec('robot', ''), FrameSpec('object', '/place/object'),
+                 FrameSpec('target', '/place/target'))
+"""The approach-and-place task's frames as the benchmark configures the reproducer."""
+
+
+def _tasks() -> dict[str, BenchTask]:
+    place_params = {'frame_names': [f.name for f in _PLACE_FRAMES],
+                    'frame_topics': [f.topic for f in _PLACE_FRAMES],
+                    'frame_modes': [f.mode for f in _PLACE_FRAMES],
+                    'orientation_frame': '', 'floor_frame': '', 'frame_status_topic': ''}
+    return {
+        'dough': BenchTask('dough', _train_model, {}, _dough_pose, _dough_frames,
+                           'TP-GMM K=6, P=2, D=4, the dough moving'),
+        'place': BenchTask('place', _train_place_model, place_params, _place_pose,
+                           _place_frames, 'PoseTPGMM K=12, P=3, D=8, object and target moving'),
+    }
+
+
+TASKS = _tasks()
+"""The benchmark's tasks by name (``--task``)."""
+
+
 @dataclass
 class BenchResult:
     """What one run measured. Times in seconds unless the name says ms."""
 
     rate: float
     seconds: float
+    task: str
     load: int
     moving: bool
     n_poses: int
@@ -89,7 +182,8 @@ class BenchResult:
         )
 
     def lines(self) -> list[str]:
-        out = [f'reproducer frame-to-products latency ({self.rate:.0f} poses/s for '
+        out = [f'reproducer frame-to-products latency, task {self.task} '
+               f'({TASKS[self.task].description}; {self.rate:.0f} poses/s for '
                f'{self.seconds:.0f} s, {self.n_poses} poses sent in {self.sent_for:.1f} s, '
                f'{self.load} busy {"process" if self.load == 1 else "processes"} beside it'
                + (', a movement running' if self.moving else '') + ')']
@@ -116,7 +210,7 @@ class BenchResult:
 class _Probe:
     """The measuring side: a node that receives the products and the reproducer's status."""
 
-    def __init__(self, context: Any) -> None:
+    def __init__(self, context: Any, topics: Any) -> None:
         import rclpy
         from geometry_msgs.msg import PoseStamped
         from rclpy.executors import SingleThreadedExecutor
@@ -132,7 +226,8 @@ class _Probe:
                                       qos.COLLECT_LATCHED)
         self.node.create_subscription(String, '/reproducer/status',
                                       lambda m: self.status.append(m.data), qos.LATCHED)
-        self.pub = self.node.create_publisher(PoseStamped, '/dough/pose', 10)
+        self.pubs = {topic: self.node.create_publisher(PoseStamped, topic, 10)
+                     for topic in topics}
         self.executor = SingleThreadedExecutor(context=context)
         self.executor.add_node(self.node)
         threading.Thread(target=self.executor.spin, daemon=True).start()
@@ -143,11 +238,11 @@ class _Probe:
             self.records.append((time.monotonic(), now - msg.data[0], msg.data[1]))
             self.last = msg
 
-    def publish(self, x: float, quaternion: Any) -> Any:
-        """A dough pose at ``x`` stamped now; returns the stamp."""
+    def publish(self, topic: str, position: Any, quaternion: Any) -> Any:
+        """A pose on ``topic`` stamped now; returns the stamp."""
         from .messages import arrays_to_pose
         stamp = self.node.get_clock().now().to_msg()
-        self.pub.publish(arrays_to_pose([x, 0.0, 0.02], quaternion, 'wam_base', stamp))
+        self.pubs[topic].publish(arrays_to_pose(position, quaternion, 'wam_base', stamp))
         return stamp
 
     def close(self) -> None:
@@ -155,14 +250,16 @@ class _Probe:
         self.node.destroy_node()
 
 
-def run(rate: float = 100.0, seconds: float = 10.0, *, load: int = 0, nice: int = 0,
-        realtime: int = 0, moving: bool = False, params: dict[str, Any] | None = None,
-        domain: int | None = None, work: Path | None = None,
-        model_path: Path | None = None) -> BenchResult:
+def run(rate: float = 100.0, seconds: float = 10.0, *, task: str = 'dough', load: int = 0,
+        nice: int = 0, realtime: int = 0, moving: bool = False,
+        params: dict[str, Any] | None = None, domain: int | None = None,
+        work: Path | None = None, model_path: Path | None = None) -> BenchResult:
     """Start a reproducer, stream ``rate`` poses/s for ``seconds``, measure (see the module doc).
 
     Parameters
     ----------
+    task : {'dough', 'place'}
+        The task and its model (:data:`TASKS`).
     load : int
         Busy processes to run beside it while the poses are sent (see :func:`busy_processes`).
     nice : int
@@ -182,12 +279,12 @@ def run(rate: float = 100.0, seconds: float = 10.0, *, load: int = 0, nice: int 
     work : path, optional
         Folder for the model, logs and ROS logs (default: a new temporary folder).
     model_path : path, optional
-        TP-GMM to serve (default: one trained here on synthetic demonstrations).
+        Model to serve, of ``task`` (default: one trained here on synthetic demonstrations).
     """
     os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')   # as the node (launching)
     import rclpy
 
-    from tp_gmm_core import TPGMM
+    from tp_gmm_core import load_model
 
     from .launching import ProcessGroup, acquire_domain, ros_environment
 
@@ -195,10 +292,11 @@ def run(rate: float = 100.0, seconds: float = 10.0, *, load: int = 0, nice: int 
     if domain is None:
         domain, handle = acquire_domain()
     work = Path(work) if work is not None else Path(tempfile.mkdtemp(prefix='bench_reproducer_'))
+    bench = TASKS[task]
     if model_path is None:
         model_path = work / 'model.npz'
-        _train_model(model_path)
-    params = {'model_path': str(model_path), 'realtime_priority': int(realtime),
+        bench.train(model_path)
+    params = {'model_path': str(model_path), 'realtime_priority': int(realtime), **bench.params,
               **({'duration': seconds + 30.0} if moving else {}), **(params or {})}
     context = rclpy.Context()
     try:
@@ -208,7 +306,8 @@ def run(rate: float = 100.0, seconds: float = 10.0, *, load: int = 0, nice: int 
             if moving:
                 group.start('driver', [sys.executable, '-c', _DRIVER])
             rclpy.init(context=context, domain_id=domain)
-            measured = _measure(_Probe(context), proc, rate, seconds, load=load,
+            topics = {f.topic for f in _frames_of(bench)}
+            measured = _measure(_Probe(context, topics), proc, bench, rate, seconds, load=load,
                                 realtime=realtime, moving=moving)
             alive, output = proc.running, proc.output()
     finally:
@@ -216,8 +315,10 @@ def run(rate: float = 100.0, seconds: float = 10.0, *, load: int = 0, nice: int 
         if handle is not None:
             handle.close()
     n, sent_for, last_stamp, rec, final = measured
-    final_error, final_is_last = _final_check(final, n, last_stamp, TPGMM.load(model_path))
-    return BenchResult(rate=rate, seconds=seconds, load=load, moving=moving, n_poses=n,
+    final_error, final_is_last = _final_check(final, n, last_stamp, load_model(model_path),
+                                              bench)
+    return BenchResult(rate=rate, seconds=seconds, task=task, load=load, moving=moving,
+                       n_poses=n,
                        sent_for=sent_for,
                        latency_ms=rec[:, 1] * 1e3, arrival=rec[:, 0], frames_seq=rec[:, 2],
                        final_error=final_error, final_is_last_pose=final_is_last, alive=alive,
@@ -243,6 +344,12 @@ except (KeyboardInterrupt, ExternalShutdownException):
 """A driver's tool poses at 500 Hz (``--moving``): the reproducer's liveness and start."""
 
 
+def _frames_of(bench: BenchTask) -> tuple[Any, ...]:
+    """The frames read from topics of ``bench``'s reproducer configuration."""
+    from .reproduction import ReproducerConfig
+    return tuple(f for f in ReproducerConfig(**bench.params).frames if not f.fixed)
+
+
 def _reproducer_command(params: dict[str, Any], nice: int) -> list[str]:
     from .launching import node_command
     command = node_command('tp_gmm_nodes.reproducer', params=params)
@@ -252,19 +359,20 @@ def _reproducer_command(params: dict[str, Any], nice: int) -> list[str]:
     return command
 
 
-def _measure(probe: _Probe, proc: Any, rate: float, seconds: float, *, load: int,
-             realtime: int, moving: bool) -> tuple[int, float, Any, np.ndarray, Any]:
+def _measure(probe: _Probe, proc: Any, bench: BenchTask, rate: float, seconds: float, *,
+             load: int, realtime: int, moving: bool,
+             ) -> tuple[int, float, Any, np.ndarray, Any]:
     """Warm up, start a movement if asked, stream the poses beside ``load`` busy processes."""
     from .messages import decode_products
     from .scheduling import set_realtime_priority
     try:
         if realtime:      # the measuring side too: its delays would count as the reproducer's
             set_realtime_priority(realtime)
-        _wait_ready(probe, proc)
+        _wait_ready(probe, proc, bench)
         if moving:
             _start_movement(probe, proc)
         with busy_processes(load):
-            n, sent_for, last_stamp = _stream(probe, rate, seconds)
+            n, sent_for, last_stamp = _stream(probe, bench, rate, seconds)
         if moving and not any(s == 'moving' for s in probe.status[-1:]):
             raise RuntimeError(f'the movement did not run through the measurement '
                                f'(status {probe.status[-1:]})')
@@ -316,33 +424,34 @@ def busy_processes(n: int) -> Iterator[list[subprocess.Popen[bytes]]]:
             p.wait()
 
 
-def _wait_ready(probe: _Probe, proc: Any) -> None:
-    """Wait for the model, warm up the products path once."""
-    from tp_gmm_core.frames import rotation_to_quaternion, yaw_rotation
+def _wait_ready(probe: _Probe, proc: Any, bench: BenchTask) -> None:
+    """Wait for the model, warm up the products path once (every frame given a pose)."""
     deadline = time.monotonic() + 30
     while not any('model loaded' in s for s in probe.status) and time.monotonic() < deadline:
         time.sleep(0.05)
     if not probe.status:
         raise RuntimeError('reproducer did not start:\n' + proc.output())
-    probe.publish(0.6, rotation_to_quaternion(yaw_rotation(0.0)))     # warm-up
+    for i in range(len(probe.pubs)):                                   # warm-up
+        topic, position, quaternion = bench.pose(i + 50)
+        probe.publish(topic, position, quaternion)
     time.sleep(1.0)
 
 
-def _stream(probe: _Probe, rate: float, seconds: float) -> tuple[int, float, Any]:
+def _stream(probe: _Probe, bench: BenchTask, rate: float,
+            seconds: float) -> tuple[int, float, Any]:
     """Send ``rate * seconds`` poses on time (the measurement starts here).
 
     Returns the number of poses, the seconds it took and the last pose's stamp.
     """
-    from tp_gmm_core.frames import rotation_to_quaternion, yaw_rotation
     with probe.lock:
         probe.records.clear()
-    quats = [rotation_to_quaternion(yaw_rotation(pose_of(i)[1])) for i in range(60)]
+    poses = [bench.pose(i) for i in range(600)]
     n = int(rate * seconds)
     period = 1.0 / rate
     start = time.monotonic()
     last_stamp = None
     for i in range(n):
-        last_stamp = probe.publish(pose_of(i)[0], quats[i % 60])
+        last_stamp = probe.publish(*poses[i % 600])
         delay = start + (i + 1) * period - time.monotonic()
         if delay > 0:
             time.sleep(delay)
@@ -351,21 +460,24 @@ def _stream(probe: _Probe, rate: float, seconds: float) -> tuple[int, float, Any
     return n, sent_for, last_stamp
 
 
-def _final_check(final: Any, n: int, last_stamp: Any, model: Any) -> tuple[float | None, bool]:
-    """Max distance of the last products' means to the model's for the last pose; are they its."""
+def _final_check(final: Any, n: int, last_stamp: Any, model: Any,
+                 bench: BenchTask) -> tuple[float | None, bool]:
+    """Max distance of the last products' means to the model's for the last poses; are they
+    those of the last pose."""
     if final is None or n == 0:
         return None, False
-    from tp_gmm_core.tasks import Dough, task_frames
-    x, yaw = pose_of(n - 1)
-    A, b = task_frames(Dough(x, 0.0, yaw), 1)
-    error = float(np.abs(final.means - model.product(A[0], b[0]).means).max())
+    A, b = bench.frames(n)
+    error = float(np.abs(final.means - model.product(A, b).means).max())
     return error, abs(final.frames_stamp - (last_stamp.sec + 1e-9 * last_stamp.nanosec)) < 1e-6
 
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
+    parser.add_argument('--task', choices=sorted(TASKS), default='dough',
+                        help='dough: TP-GMM of the dough task (default); place: PoseTPGMM of '
+                             'the three-frame approach-and-place task')
     parser.add_argument('--rate', type=float, default=100.0,
-                        help='dough poses per second (default 100)')
+                        help='frame poses per second (default 100)')
     parser.add_argument('--seconds', type=float, default=10.0,
                         help='length of the run (default 10)')
     parser.add_argument('--load', type=int, default=0, metavar='N',
@@ -385,7 +497,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         params = dict(item.split('=', 1) for item in args.param)
-        result = run(args.rate, args.seconds, load=args.load, nice=args.nice,
+        result = run(args.rate, args.seconds, task=args.task, load=args.load, nice=args.nice,
                      realtime=args.realtime, moving=args.moving, params=params,
                      domain=args.domain)
     except (RuntimeError, OSError) as exc:
