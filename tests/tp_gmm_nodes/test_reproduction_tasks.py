@@ -198,8 +198,8 @@ def test_each_stale_frame_is_named_and_its_return_reported(place_model):
                              ToolOrientation.of(config, check_model(place_model, config)))
     tick = ctl.tick(2.0, frames=frames, last_tool_pose=2.0,
                     last_frame_poses={'object': 1.9, 'target': 0.5})
-    assert [e.text for e in tick.events] == ['no target pose for 1.0 s (on /target/pose): '
-                                             'holding the last valid frames']
+    assert [e.text for e in tick.events] == ['no target pose for 1.0 s: holding the last '
+                                             'valid frames (nothing on /target/pose)']
     back = ctl.tick(2.01, frames=frames, last_tool_pose=2.01,
                     last_frame_poses={'object': 1.9, 'target': 2.0})
     assert [e.text for e in back.events] == ['target frames are updated again']

@@ -974,8 +974,9 @@ class MovementController:
             stale = now - last_frame_poses.get(name, -math.inf) > c.frame_timeout
             if stale and name not in self.stale_frames:
                 self.stale_frames.add(name)
-                events.append(Event('warning', f'no {name} pose for {c.frame_timeout} s (on '
-                                               f'{spec.topic}): holding the last valid frames'))
+                events.append(Event('warning', f'no {name} pose for {c.frame_timeout} s: '
+                                               'holding the last valid frames (nothing on '
+                                               f'{spec.topic})'))
             elif not stale and name in self.stale_frames:
                 self.stale_frames.discard(name)
                 events.append(Event('info', f'{name} frames are updated again'))
