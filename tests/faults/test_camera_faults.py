@@ -52,7 +52,10 @@ def test_dough_lost_gives_no_stale_pose_and_the_reproducer_holds_the_last_frames
                                                   params={'real_time': True}))
     detector = processes.start('dough_detector', node_command('tp_gmm_nodes.dough_detector'))
     rep = processes.start('reproducer', node_command('tp_gmm_nodes.reproducer', params={
-        'model_path': str(tmp_path / 'model.npz'), 'control_rate': 100.0, 'duration': 3.0}))
+        'model_path': str(tmp_path / 'model.npz'), 'control_rate': 100.0, 'duration': 3.0,
+        # Without a start blend every command has the orientation of the last dough frames
+        # (with one, the first seconds turn from the measured tool orientation to it).
+        'start_blend_duration': 0.0}))
     client = RosClient(ros_context, 'camera_fault_test')
     try:
         poses = client.collect('/dough/pose', PoseStamped)
