@@ -169,6 +169,8 @@ class BenchResult:
     final_is_last_pose: bool  # the last products carry the last pose's stamp
     alive: bool                                         # the reproducer still runs at the end
     output: str = field(repr=False)
+    product_ms: float | None = None                     # in-process: one model.product
+    step_ms: float | None = None                        # in-process: one Retrieval.step
 
     def window(self, first: bool, fraction: float = 0.1) -> np.ndarray:
         """Latencies (ms) of the products that arrived in the first (or last) ``fraction`` of the
@@ -204,6 +206,10 @@ class BenchResult:
                        f'{self.final_error:.2e} m '
                        f'({"the last pose" if self.final_is_last_pose else "NOT the last pose"})')
         out.append(f'  reproducer still running: {self.alive}')
+        if self.product_ms is not None and self.step_ms is not None:
+            out.append(f'  in this process, medians of 200 calls: model.product '
+                       f'{self.product_ms:.3f} ms, Retrieval.step (one control tick) '
+                       f'{self.step_ms:.3f} ms')
         return out
 
 
@@ -315,14 +321,45 @@ def run(rate: float = 100.0, seconds: float = 10.0, *, task: str = 'dough', load
         if handle is not None:
             handle.close()
     n, sent_for, last_stamp, rec, final = measured
-    final_error, final_is_last = _final_check(final, n, last_stamp, load_model(model_path),
-                                              bench)
+    model = load_model(model_path)
+    final_error, final_is_last = _final_check(final, n, last_stamp, model, bench)
+    product_ms, step_ms = _in_process_costs(model, bench, params)
     return BenchResult(rate=rate, seconds=seconds, task=task, load=load, moving=moving,
                        n_poses=n,
                        sent_for=sent_for,
                        latency_ms=rec[:, 1] * 1e3, arrival=rec[:, 0], frames_seq=rec[:, 2],
                        final_error=final_error, final_is_last_pose=final_is_last, alive=alive,
-                       output=output)
+                       output=output, product_ms=product_ms, step_ms=step_ms)
+
+
+def _in_process_costs(model: Any, bench: BenchTask,
+                      params: dict[str, Any]) -> tuple[float, float]:
+    """Median ms of one ``model.product`` (frames moving) and one ``Retrieval.step`` (a control
+    tick, frames fixed, the node's retrieval order), each over 200 calls."""
+    from .reproduction import ReproducerConfig, Retrieval, TaskFrames
+    config = ReproducerConfig(**{k: v for k, v in params.items()
+                                 if k in ('frame_names', 'frame_topics', 'frame_modes',
+                                          'orientation_frame', 'floor_frame',
+                                          'retrieval_order')})
+    frames = TaskFrames(frames=config.frames)
+    for i in range(2):
+        topic, position, quaternion = bench.pose(i)
+        frames.update(position, quaternion, next(f.name for f in config.frames
+                                                 if f.topic == topic))
+    retrieval = Retrieval(model, config.retrieval_order)
+    snapshot = frames.current
+    assert snapshot is not None
+    product, step = [], []
+    for i in range(200):
+        A, b = bench.frames(i + 2)
+        t0 = time.perf_counter()
+        model.product(A, b, validate=False)
+        t1 = time.perf_counter()
+        retrieval.step(0.01 * i, 0.005, snapshot)
+        t2 = time.perf_counter()
+        product.append(t1 - t0)
+        step.append(t2 - t1)
+    return 1e3 * float(np.median(product)), 1e3 * float(np.median(step))
 
 
 _DRIVER = """
