@@ -83,7 +83,7 @@ class Reproducer(ConfiguredNode):
         self.served: ServedModel | None = None
         self.model_problem = ''                # why the last model offered was refused
         self.pending_model: Any = None
-        self.products: Any = None              # GaussianMixture for the current frames (TP-GMM)
+        self.products: Any = None              # the current frames' products (TP-GMM, PoseTPGMM)
         self.frames_stamp = 0.0
         self.controller: MovementController | None = None
         self.tool_position: np.ndarray | None = None
