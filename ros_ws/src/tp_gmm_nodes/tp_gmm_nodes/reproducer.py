@@ -203,8 +203,8 @@ class Reproducer(ConfiguredNode):
         self.model, self.served, self.model_problem = model, served, ''
         retrieval = Retrieval(model, self.config.retrieval_order)
         self.get_logger().info(f'model from {origin}: {model.model_type}, K={model.dims[0]}, '
-                               f'P={model.dims[1]} ({", ".join(self.frames.names)}), '
                                f'duration {self._duration():.2f} s, {retrieval.description}, '
+                               f'P={model.dims[1]} ({", ".join(self.frames.names)}), '
                                f'orientation {served.orientation}')
         mismatch = order_mismatch(model, self.config.retrieval_order)
         if mismatch:
