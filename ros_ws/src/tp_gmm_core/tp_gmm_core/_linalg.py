@@ -9,7 +9,13 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ['fast_inv', 'inv_unguarded', 'solve_into']
+__all__ = ['fast_inv', 'inv_unguarded', 'solve_into', 'symmetrized']
+
+
+def symmetrized(a: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Symmetric part ``(a + a^T) / 2`` of a batch of square matrices ``(..., n, n)``: removes
+    the round-off asymmetry of a computed (or stored) covariance or precision."""
+    return 0.5 * (a + np.swapaxes(a, -1, -2))
 
 try:  # The gufuncs behind np.linalg.inv and solve, without their Python-side checks.
     from numpy.linalg import _umath_linalg as _ul

@@ -11,6 +11,7 @@ from typing import Literal
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from ._linalg import symmetrized
 from ._validation import as_float_array, check_choice, check_spd
 
 __all__ = ['GMR_COVARIANCES', 'GaussianMixture', 'gaussian_product', 'logsumexp']
@@ -299,7 +300,7 @@ class _Regression:
             self.log_norm = log_w - 0.5 * (n_in * _LOG_2PI) \
                 - np.log(np.diagonal(chol, axis1=-2, axis2=-1)).sum(-1)
             cond = s_oo - self.gain @ np.swapaxes(s_oi, -1, -2)
-            self.cond_covs = 0.5 * (cond + np.swapaxes(cond, -1, -2))     # (..., K, Do, Do)
+            self.cond_covs = symmetrized(cond)     # (..., K, Do, Do)
 
     def responsibilities(self, x: NDArray[np.float64]
                          ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
@@ -388,9 +389,9 @@ def gaussian_product(means: ArrayLike,
     means = np.asarray(means, dtype=np.float64)
     covariances = np.asarray(covariances, dtype=np.float64)
     precisions = np.linalg.inv(covariances)
-    precisions = 0.5 * (precisions + np.swapaxes(precisions, -1, -2))
+    precisions = symmetrized(precisions)
     lam = precisions.sum(axis=-3)
     eta = np.einsum('...pde,...pe->...d', precisions, means)
     cov = np.linalg.inv(lam)
-    cov = 0.5 * (cov + np.swapaxes(cov, -1, -2))
+    cov = symmetrized(cov)
     return np.einsum('...de,...e->...d', cov, eta), cov

@@ -41,7 +41,7 @@ from ._em import (
     run_em,
     time_bin_labels,
 )
-from ._linalg import fast_inv
+from ._linalg import fast_inv, symmetrized
 from ._validation import (
     as_float_array,
     check_choice,
@@ -568,4 +568,4 @@ def covariance_in_base_axes(means: ArrayLike, covariances: ArrayLike) -> NDArray
     J[:, :3, :3] = np.eye(3)
     J[:, 3:, 3:] = quat.to_rotation_matrix(quat.check_quaternions(mu[:, 3:], 'mean quaternions'))
     out = J @ cov @ np.swapaxes(J, -1, -2)
-    return 0.5 * (out + np.swapaxes(out, -1, -2))
+    return symmetrized(out)

@@ -35,7 +35,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from . import quaternion as quat
-from ._linalg import fast_inv
+from ._linalg import fast_inv, symmetrized
 from ._validation import as_float_array, check_choice, check_spd
 from .gmm import GMR_COVARIANCES, _regression_inputs, _regression_key, logsumexp
 
@@ -190,7 +190,7 @@ def weighted_covariance(points: ArrayLike, weights: ArrayLike, mean: ArrayLike,
     w = w / w.sum(axis=1, keepdims=True)
     diff = log_map(mu[:, None, :], x[None], n_euclidean)              # (B, N, d)
     cov = np.swapaxes(diff * w[..., None], -1, -2) @ diff
-    return 0.5 * (cov + np.swapaxes(cov, -1, -2))
+    return symmetrized(cov)
 
 
 def log_gaussian(x: ArrayLike, mean: ArrayLike, chol_inv: ArrayLike,
@@ -297,7 +297,7 @@ def product_from_factors(means: NDArray[np.float64], factors: NDArray[np.float64
         if np.max(np.sum(step * grad, axis=-1)) < tol * tol:      # step^T H step
             break
     assert cov is not None
-    cov = 0.5 * (cov + np.swapaxes(cov, -1, -2))
+    cov = symmetrized(cov)
     return np.concatenate([x_e, quat.canonical(x_q)], axis=-1), cov
 
 
@@ -434,7 +434,7 @@ class _ManifoldRegression:
         self.chol_in = check_spd(s_ii, 'input block of the covariances')
         self.gain = np.swapaxes(np.linalg.solve(s_ii, np.swapaxes(s_oi, -1, -2)), -1, -2)
         cond = s_oo - self.gain @ np.swapaxes(s_oi, -1, -2)
-        self.cond_covs = 0.5 * (cond + np.swapaxes(cond, -1, -2))      # (..., K, do, do)
+        self.cond_covs = symmetrized(cond)      # (..., K, do, do)
         # One input (time): scalar variances, no triangular solves on the hot path.
         self.inv_var = 1.0 / s_ii[..., 0, 0] if len(in_key) == 1 else None
         self.log_norm = np.log(np.maximum(mix.weights, 1e-300)) - 0.5 * len(in_key) * _LOG_2PI \

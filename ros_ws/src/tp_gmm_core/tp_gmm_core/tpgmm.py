@@ -54,7 +54,7 @@ from ._em import (
     run_em,
     time_bin_labels,
 )
-from ._linalg import fast_inv, inv_unguarded, solve_into
+from ._linalg import fast_inv, inv_unguarded, solve_into, symmetrized
 from ._validation import (
     as_float_array,
     check_choice,
@@ -259,7 +259,7 @@ class TPGMM(TaskParameterizedModel):
             raise ValueError(f'priors_init must be positive and sum to 1, got sum '
                              f'{priors.sum():.9g} and minimum {priors.min():.3g}')
         check_spd(covs, 'covariances_init (in the frames\' local coordinates)')
-        return priors, means, 0.5 * (covs + np.swapaxes(covs, -1, -2))
+        return priors, means, symmetrized(covs)
 
     def _check_warm_start(self, n_frames: int, n_dims: int) -> Params:
         k, p, d = self._dims()

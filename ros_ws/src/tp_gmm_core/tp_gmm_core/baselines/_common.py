@@ -20,6 +20,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .._em import best_run, check_no_empty_component, initial_labels, run_em
+from .._linalg import symmetrized
 from .._validation import check_priors, check_spd, check_stored_array
 from ..gmm import logsumexp
 
@@ -114,7 +115,7 @@ def _gmm_m_step(X: NDArray[np.float64], resp: NDArray[np.float64], reg_covar: fl
     diff = X[None] - means[:, None]                                         # (K, N, D)
     # sum_n r_nk diff diff^T as one batched matmul (a 3-operand einsum is ~10x slower here).
     covs = np.matmul(np.swapaxes(diff * resp.T[:, :, None], 1, 2), diff) / nk[:, None, None]
-    covs = 0.5 * (covs + np.swapaxes(covs, -1, -2)) + reg_covar * np.eye(d)
+    covs = symmetrized(covs) + reg_covar * np.eye(d)
     return priors, means, covs
 
 

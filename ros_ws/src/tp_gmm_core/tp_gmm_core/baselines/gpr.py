@@ -52,6 +52,7 @@ from typing import Any, Literal
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from .._linalg import symmetrized
 from .._validation import check_random_state, check_spd, check_stored_array
 from ..base import TaskParameterizedModel
 from ..frames import validate_frames
@@ -303,7 +304,7 @@ class GPRTrajectoryModels(TaskParameterizedModel):
         L[:, :, iu[0], iu[1]] = theta[:, k + k * d:].reshape(s, k, -1)
         L = L + np.swapaxes(np.triu(L, 1), -1, -2)
         covs = _sym_expm(L)
-        covs = 0.5 * (covs + np.swapaxes(covs, -1, -2))
+        covs = symmetrized(covs)
         return log_pi, means, covs
 
     def mixture(self, A: ArrayLike, b: ArrayLike) -> GaussianMixture:
@@ -363,7 +364,7 @@ class GPRTrajectoryModels(TaskParameterizedModel):
         model = cls._from_header(header)
         model.demo_priors_ = priors
         model.demo_means_ = means
-        model.demo_covariances_ = 0.5 * (covs + np.swapaxes(covs, -1, -2))
+        model.demo_covariances_ = symmetrized(covs)
         model.queries_ = queries
         model._encoder = encoder
         model.n_demonstrations_ = m          # the stored per-demonstration models are the truth

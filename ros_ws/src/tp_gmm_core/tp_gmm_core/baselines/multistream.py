@@ -22,6 +22,7 @@ from typing import Any, Literal
 import numpy as np
 from numpy.typing import NDArray
 
+from .._linalg import symmetrized
 from .._validation import check_random_state, check_spd, check_stored_array
 from ..base import TaskParameterizedModel
 from ..gmm import GaussianMixture
@@ -139,7 +140,7 @@ class MultiStreamGMR(TaskParameterizedModel):
         model = cls._from_header(header)
         model.priors_ = priors
         model.means_ = means
-        model.covariances_ = 0.5 * (covs + np.swapaxes(covs, -1, -2))
+        model.covariances_ = symmetrized(covs)
         model.lower_bounds_ = lower
         model._mixtures = None
         return model

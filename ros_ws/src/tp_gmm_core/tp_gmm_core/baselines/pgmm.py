@@ -31,6 +31,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from .._em import EMRun, best_run, check_no_empty_component, initial_labels, run_em
+from .._linalg import symmetrized
 from .._validation import check_number, check_random_state, check_spd, check_stored_array
 from ..base import TaskParameterizedModel
 from ..gmm import GaussianMixture
@@ -129,7 +130,7 @@ class ParametricGMM(TaskParameterizedModel):
         centres = np.swapaxes(np.linalg.solve(W, B), -1, -2)               # (K, D, C+1)
         diff = X[:, None, :] - np.einsum('kdc,nc->nkd', centres, omega)
         covs = np.einsum('nk,nkd,nke->kde', resp, diff, diff) / nk[:, None, None]
-        covs = 0.5 * (covs + np.swapaxes(covs, -1, -2)) + self.reg_covar * np.eye(d)
+        covs = symmetrized(covs) + self.reg_covar * np.eye(d)
         return nk / n, centres, covs
 
     def _em(self, X: NDArray[np.float64], omega: NDArray[np.float64],
@@ -186,7 +187,7 @@ class ParametricGMM(TaskParameterizedModel):
         model = cls._from_header(header)
         model.priors_ = priors
         model.centres_ = centres
-        model.covariances_ = 0.5 * (covs + np.swapaxes(covs, -1, -2))
+        model.covariances_ = symmetrized(covs)
         model._encoder = encoder
         model._restore_em_result(header, arrays)
         return model
