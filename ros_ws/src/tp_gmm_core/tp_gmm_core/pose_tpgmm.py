@@ -45,13 +45,9 @@ from ._linalg import fast_inv, symmetrized
 from ._validation import (
     as_float_array,
     check_choice,
-    check_positive_int,
-    check_priors,
     check_random_state,
     check_spd,
-    check_stored_array,
 )
-from .base import TaskParameterizedModel
 from .frames import validate_frames
 from .gmm import logsumexp
 from .model_io import register_model_type
@@ -65,7 +61,7 @@ from .riemannian import (
     weighted_covariance,
     weighted_mean,
 )
-from .tpgmm import E_STEPS, _frame_runs
+from .tpgmm import _frame_runs, _FrameMixtureModel
 
 __all__ = ['DIM_NAMES', 'N_EUCLIDEAN', 'OUTPUT_NAMES', 'PoseTPGMM', 'covariance_in_base_axes',
            'validate_pose_frames']
@@ -145,7 +141,7 @@ class _PreparedData:
 
 
 @register_model_type
-class PoseTPGMM(TaskParameterizedModel):
+class PoseTPGMM(_FrameMixtureModel):
     """Task-parameterized GMM on R^4 x S^3 (time, position, orientation), fitted by EM.
 
     Parameters
@@ -224,14 +220,7 @@ class PoseTPGMM(TaskParameterizedModel):
     # ----------------------------------------------------------------- options
     def _check_options(self) -> None:
         super()._check_options()
-        check_positive_int(self.chunk_size, 'chunk_size')
-        check_choice(self.e_step, 'e_step', E_STEPS)
         check_choice(self.covariance_type, 'covariance_type', ('full', 'time_coupled'))
-
-    def _dims(self) -> tuple[int, int, int]:
-        self._check_fitted()
-        k, p, d = self.means_.shape
-        return k, p, d
 
     @staticmethod
     def _check_data(X: ArrayLike) -> NDArray[np.float64]:
@@ -491,10 +480,7 @@ class PoseTPGMM(TaskParameterizedModel):
     def _get_state(self):
         params = {**self._common_params(), 'e_step': self.e_step,
                   'covariance_type': self.covariance_type, 'chunk_size': int(self.chunk_size)}
-        fit_info, em_arrays = self._em_state()
-        arrays = {'priors': self.priors_, 'means': self.means_, 'covariances': self.covariances_,
-                  **em_arrays}
-        return params, fit_info, arrays
+        return (params, *self._mixture_state())
 
     @classmethod
     def _from_state(cls, header: Mapping[str, Any],
@@ -503,20 +489,10 @@ class PoseTPGMM(TaskParameterizedModel):
         if d != N_EUCLIDEAN + 4:
             raise ValueError('a PoseTPGMM has n_dims = 8 ([t, x, y, z, qx, qy, qz, qw]), the '
                              f'header says {d}')
-        where = f'K={k}, P={p}'
-        priors = check_stored_array(arrays, 'priors', (k,), where)
-        means = check_stored_array(arrays, 'means', (k, p, 8), where)
-        covs = check_stored_array(arrays, 'covariances', (k, p, 7, 7), where)
-        check_priors(priors)
-        check_points(means, N_EUCLIDEAN, 'means')
-        check_spd(covs, 'covariances')
-        model = cls._from_header(header)
-        model.priors_ = priors
-        model.means_ = means
-        model.covariances_ = covs
-        model._restore_em_result(header, arrays)
-        model._factors = None
-        return model
+        params = cls._stored_mixture(arrays, k, (k, p, 8), (k, p, 7, 7), f'K={k}, P={p}')
+        check_points(params[1], N_EUCLIDEAN, 'means')
+        check_spd(params[2], 'covariances')
+        return cls._from_mixture(header, arrays, params)
 
     def _fitted_sizes(self) -> str:
         return f'P={self.n_frames_}'

@@ -119,8 +119,60 @@ def _frame_runs(A: NDArray[np.float64], b: NDArray[np.float64],
     return run, np.ascontiguousarray(A[changed]), np.ascontiguousarray(b[changed])
 
 
+class _FrameMixtureModel(TaskParameterizedModel):
+    """What :class:`TPGMM` and :class:`~tp_gmm_core.pose_tpgmm.PoseTPGMM` share: K components
+    with a Gaussian in each of the P frames (``priors_`` (K,), ``means_`` (K, P, ...),
+    ``covariances_`` (K, P, ...)), fitted by EM with one of :data:`E_STEPS` over data
+    prepared in chunks of ``chunk_size`` datapoints, and stored as those three arrays."""
+
+    e_step: str
+    chunk_size: int
+    priors_: NDArray[np.float64]
+    means_: NDArray[np.float64]
+    covariances_: NDArray[np.float64]
+
+    def _check_options(self) -> None:
+        super()._check_options()
+        check_positive_int(self.chunk_size, 'chunk_size')
+        check_choice(self.e_step, 'e_step', E_STEPS)
+
+    def _dims(self) -> tuple[int, int, int]:
+        self._check_fitted()
+        k, p, d = self.means_.shape
+        return k, p, d
+
+    def _mixture_state(self) -> tuple[dict[str, Any], dict[str, NDArray[np.float64]]]:
+        """The header's ``fit`` entries and the arrays: the mixture's and the EM result's."""
+        fit_info, em_arrays = self._em_state()
+        arrays = {'priors': self.priors_, 'means': self.means_, 'covariances': self.covariances_,
+                  **em_arrays}
+        return fit_info, arrays
+
+    @staticmethod
+    def _stored_mixture(arrays: Mapping[str, NDArray[np.float64]], n_components: int,
+                        means_shape: tuple[int, ...], covariances_shape: tuple[int, ...],
+                        where: str) -> Params:
+        """Priors (checked), means and covariances of a model file, of the given shapes."""
+        priors = check_stored_array(arrays, 'priors', (n_components,), where)
+        means = check_stored_array(arrays, 'means', means_shape, where)
+        covs = check_stored_array(arrays, 'covariances', covariances_shape, where)
+        check_priors(priors)
+        return priors, means, covs
+
+    @classmethod
+    def _from_mixture(cls, header: Mapping[str, Any], arrays: Mapping[str, NDArray[np.float64]],
+                      params: Params) -> Any:
+        """A model of the header's options with the checked ``params`` and the EM result."""
+        model = cls._from_header(header)
+        # Kept bit-for-bit as stored: a loaded model reproduces exactly what the saved one did.
+        model.priors_, model.means_, model.covariances_ = params
+        model._restore_em_result(header, arrays)
+        model._factors = None
+        return model
+
+
 @register_model_type
-class TPGMM(TaskParameterizedModel):
+class TPGMM(_FrameMixtureModel):
     """Task-parameterized GMM trained by the EM algorithm of the paper's Eq. 6.
 
     Parameters
@@ -226,19 +278,12 @@ class TPGMM(TaskParameterizedModel):
     # ----------------------------------------------------------------- options
     def _check_options(self) -> None:
         super()._check_options()
-        check_positive_int(self.chunk_size, 'chunk_size')
-        check_choice(self.e_step, 'e_step', E_STEPS)
         if not isinstance(self.warm_start, (bool, np.bool_)):
             raise ValueError(f'warm_start must be True or False, got {self.warm_start!r}')
         given = [n for n in _INIT_ARRAYS if getattr(self, n) is not None]
         if given and self.init != 'given':
             raise ValueError(f"{', '.join(given)} are used only with init='given' (init is "
                              f'{self.init!r}); set init=\'given\' or drop them')
-
-    def _dims(self) -> tuple[int, int, int]:
-        self._check_fitted()
-        k, p, d = self.means_.shape
-        return k, p, d
 
     def _check_given_init(self, n_frames: int, n_dims: int) -> Params:
         """``priors_init``, ``means_init``, ``covariances_init`` checked against K, P, D."""
@@ -589,34 +634,23 @@ class TPGMM(TaskParameterizedModel):
     def _get_state(self):
         params = {**self._common_params(), 'e_step': self.e_step,
                   'chunk_size': int(self.chunk_size), 'warm_start': bool(self.warm_start)}
-        fit_info, em_arrays = self._em_state()
+        fit_info, arrays = self._mixture_state()
         fit_info['objective'] = OBJECTIVES[self.e_step]
         for name in _FIT_SCALARS:
             value = getattr(self, name + '_', None)
             if value is not None and np.isfinite(value):
                 fit_info[name] = int(value) if name == 'best_iteration' else float(value)
-        arrays = {'priors': self.priors_, 'means': self.means_, 'covariances': self.covariances_,
-                  **em_arrays}
         return params, fit_info, arrays
 
     @classmethod
     def _from_state(cls, header: Mapping[str, Any],
                     arrays: Mapping[str, NDArray[np.float64]]) -> TPGMM:
         k, p, d = header['n_components'], header['n_frames'], header['n_dims']
-        where = f'K={k}, P={p}, D={d}'
-        priors = check_stored_array(arrays, 'priors', (k,), where)
-        means = check_stored_array(arrays, 'means', (k, p, d), where)
-        covs = check_stored_array(arrays, 'covariances', (k, p, d, d), where)
-        check_priors(priors)
-        check_spd(covs, 'covariances')
+        params = cls._stored_mixture(arrays, k, (k, p, d), (k, p, d, d), f'K={k}, P={p}, D={d}')
+        check_spd(params[2], 'covariances')
         # A model fitted with init='given' loads with init='given' and no initial arrays (they
         # are not stored): refitting it needs them again, or warm_start=True.
-        model = cls._from_header(header)
-        # Kept bit-for-bit as stored: a loaded model reproduces exactly what the saved one did.
-        model.priors_ = priors
-        model.means_ = means
-        model.covariances_ = covs
-        model._restore_em_result(header, arrays)
+        model = cls._from_mixture(header, arrays, params)
         fit_info = header.get('fit', {})
         for name in _FIT_SCALARS:
             value = fit_info.get(name)
@@ -626,7 +660,6 @@ class TPGMM(TaskParameterizedModel):
                 model.best_iteration_ = int(value) if ok and value == int(value) else None
             else:
                 setattr(model, name + '_', float(value) if ok else np.nan)
-        model._factors = None
         return model
 
 
