@@ -19,6 +19,8 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
+from tp_gmm_nodes.launching import log_text
+
 __all__ = ['DOCKER_STOP_GRACE', 'Container', 'Stopped']
 
 DOCKER_STOP_GRACE = 10.0
@@ -75,10 +77,7 @@ class Container:
         return self.popen.poll() is None
 
     def output(self) -> str:
-        try:
-            return self.log_path.read_text(errors='replace')
-        except OSError:
-            return ''
+        return log_text(self.log_path)
 
     def pid1_command(self) -> str:
         """The command line of PID 1 now (after any ``exec``)."""

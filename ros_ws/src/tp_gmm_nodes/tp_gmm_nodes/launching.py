@@ -21,7 +21,8 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
-__all__ = ['NodeProcess', 'ProcessGroup', 'acquire_domain', 'node_command', 'ros_environment']
+__all__ = ['NodeProcess', 'ProcessGroup', 'acquire_domain', 'log_text', 'node_command',
+           'ros_environment']
 
 
 def acquire_domain(first: int = 1, last: int = 100) -> tuple[int, object]:
@@ -100,6 +101,14 @@ def node_command(module: str, *, params: Mapping[str, object] | None = None,
     return cmd
 
 
+def log_text(path: Path) -> str:
+    """What a process wrote to its log file so far ('' before the file exists)."""
+    try:
+        return path.read_text(errors='replace')
+    except OSError:
+        return ''
+
+
 @dataclass
 class NodeProcess:
     """One running node: its ``Popen`` and the file its output goes to."""
@@ -115,10 +124,7 @@ class NodeProcess:
 
     def output(self) -> str:
         """Everything the process printed so far (stdout and stderr)."""
-        try:
-            return self.log_path.read_text(errors='replace')
-        except OSError:
-            return ''
+        return log_text(self.log_path)
 
     def signal(self, sig: int) -> None:
         """Send ``sig`` to the process group (the node and anything it started)."""
