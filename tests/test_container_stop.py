@@ -19,7 +19,6 @@ import os
 import re
 import signal
 import sys
-import threading
 import time
 from pathlib import Path
 
@@ -31,7 +30,7 @@ from geometry_msgs.msg import PoseStamped
 from rclpy.duration import Duration
 from std_srvs.srv import Trigger
 
-from ros_helpers import RosClient, wait_for
+from ros_helpers import Repeater, RosClient, wait_for
 
 pytestmark = [pytest.mark.ros,
               pytest.mark.skipif(os.geteuid() != 0, reason='unshare --pid needs root')]
@@ -125,28 +124,19 @@ def _wait_spinning(client: RosClient, node: str, timeout: float = 60.0) -> bool:
     return False
 
 
-class _SimClock:
+class _SimClock(Repeater):
     """Publishes /clock as the wam_sim service does (the compose nodes run on sim time: without
     /clock their timers stand still, and the recorder would not subscribe to late topics)."""
 
     def __init__(self, client: RosClient, period: float = 0.01) -> None:
         from rosgraph_msgs.msg import Clock
-        self._pub, self._msg, self._period = client.publisher('/clock', Clock), Clock(), period
-        self._running = True
-        self._thread = threading.Thread(target=self._run, daemon=True)
-        self._thread.start()
+        self._msg, self._ns = Clock(), 0
+        super().__init__(client.publisher('/clock', Clock), self._next, period)
 
-    def _run(self) -> None:
-        ns = 0
-        while self._running:
-            ns += int(self._period * 1e9)
-            self._msg.clock.sec, self._msg.clock.nanosec = divmod(ns, 1_000_000_000)
-            self._pub.publish(self._msg)
-            time.sleep(self._period)
-
-    def stop(self) -> None:
-        self._running = False
-        self._thread.join(2.0)
+    def _next(self):
+        self._ns += int(self.period * 1e9)
+        self._msg.clock.sec, self._msg.clock.nanosec = divmod(self._ns, 1_000_000_000)
+        return self._msg
 
 
 def _pose(i: int) -> PoseStamped:

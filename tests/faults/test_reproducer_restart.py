@@ -11,7 +11,6 @@ to train again (its log holds exactly one training).
 from __future__ import annotations
 
 import signal
-import threading
 import time
 
 import numpy as np
@@ -25,31 +24,19 @@ from tp_gmm_nodes.launching import node_command
 from tp_gmm_nodes.messages import decode_impedance, decode_products
 
 from fault_helpers import FakeToolPoses, dough_pose
-from ros_helpers import LATCHED, RosClient, wait_for
+from ros_helpers import LATCHED, Repeater, RosClient, wait_for
 from synthetic_bags import make_demos, write_demo_bag
 
 pytestmark = [pytest.mark.faults, pytest.mark.ros]
 
 
-class DoughPoses:
+class DoughPoses(Repeater):
     """Publishes the current dough pose at 15 Hz (a detector that keeps tracking)."""
 
     def __init__(self, client, dough: Dough) -> None:
-        self.pub = client.publisher('/dough/pose', type(dough_pose(0, 0, 0)))
         self.dough = dough
-        self._running = True
-        self.thread = threading.Thread(target=self._run, daemon=True)
-        self.thread.start()
-
-    def _run(self) -> None:
-        while self._running:
-            d = self.dough
-            self.pub.publish(dough_pose(d.x, d.y, d.yaw))
-            time.sleep(1 / 15)
-
-    def stop(self) -> None:
-        self._running = False
-        self.thread.join(2.0)
+        super().__init__(client.publisher('/dough/pose', type(dough_pose(0, 0, 0))),
+                         lambda: dough_pose(self.dough.x, self.dough.y, self.dough.yaw), 1 / 15)
 
 
 def _products_for(products, model, dough):

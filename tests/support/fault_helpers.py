@@ -11,11 +11,12 @@ import hashlib
 import os
 import select
 import struct
-import threading
 import time
 from pathlib import Path
 
 import numpy as np
+
+from ros_helpers import Repeater
 
 __all__ = ['FakeToolPoses', 'InotifyWatch', 'dough_pose', 'file_digest', 'small_model',
            'tree_digest']
@@ -62,7 +63,7 @@ def tree_digest(folder: Path) -> dict[str, str]:
     }
 
 
-class FakeToolPoses:
+class FakeToolPoses(Repeater):
     """Publishes ``/wam/tool_pose`` at ``rate`` Hz from the test (a driver's liveness), until
     stopped."""
 
@@ -70,19 +71,9 @@ class FakeToolPoses:
         from geometry_msgs.msg import PoseStamped
 
         from tp_gmm_nodes.messages import arrays_to_pose
-        self._pose = lambda: arrays_to_pose([0.4, 0.0, 0.4], [1.0, 0.0, 0.0, 0.0], 'wam_base')
-        self.pub = client.publisher('/wam/tool_pose', PoseStamped)
-        self.period = 1.0 / rate
-        self.alive = True
-        self._running = True
-        self.thread = threading.Thread(target=self._run, daemon=True)
-        self.thread.start()
-
-    def _run(self) -> None:
-        while self._running:
-            if self.alive:
-                self.pub.publish(self._pose())
-            time.sleep(self.period)
+        super().__init__(client.publisher('/wam/tool_pose', PoseStamped),
+                         lambda: arrays_to_pose([0.4, 0.0, 0.4], [1.0, 0.0, 0.0, 0.0], 'wam_base'),
+                         1.0 / rate)
 
     def wait_matched(self, timeout: float = 60.0) -> bool:
         """Wait until a subscriber is matched and has had a few poses (a node's driver check)."""
@@ -93,10 +84,6 @@ class FakeToolPoses:
             time.sleep(0.02)
         time.sleep(5 * self.period)
         return True
-
-    def stop(self) -> None:
-        self._running = False
-        self.thread.join(2.0)
 
 
 class InotifyWatch:

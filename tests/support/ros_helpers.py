@@ -8,6 +8,7 @@ not as the test's wall clock runs on a loaded host.
 """
 from __future__ import annotations
 
+import threading
 import time
 from collections.abc import Callable
 
@@ -93,3 +94,26 @@ def start_reproducer(client, timeout: float = 60.0):
         if res.success or 'driver is silent' not in res.message or time.monotonic() > deadline:
             return res
         time.sleep(0.2)
+
+
+class Repeater:
+    """Publishes ``message()`` with ``pub`` every ``period`` s from a thread until :meth:`stop`:
+    a driver, detector or clock the test plays. ``alive = False`` pauses it (a silent driver).
+    """
+
+    def __init__(self, pub, message: Callable[[], object], period: float) -> None:
+        self.pub, self.message, self.period = pub, message, period
+        self.alive = True
+        self._running = True
+        self.thread = threading.Thread(target=self._run, daemon=True)
+        self.thread.start()
+
+    def _run(self) -> None:
+        while self._running:
+            if self.alive:
+                self.pub.publish(self.message())
+            time.sleep(self.period)
+
+    def stop(self) -> None:
+        self._running = False
+        self.thread.join(2.0)

@@ -3,7 +3,6 @@ spring-damper, bad commands, teaching, the dough, fast mode and clean shutdown."
 from __future__ import annotations
 
 import signal
-import threading
 import time
 
 import numpy as np
@@ -29,6 +28,7 @@ from ros_helpers import (
     BEST_EFFORT,
     LATCHED,
     RELIABLE,
+    Repeater,
     RosClient,
     sim_time,
     wait_for,
@@ -96,24 +96,13 @@ def impedance_msg(position, yaw=0.0, K=None, velocity=(0, 0, 0), data=None):
     return msg
 
 
-class Commander:
+class Commander(Repeater):
     """Publishes one impedance command at 50 Hz from a thread (replaceable while running)."""
 
     def __init__(self, client, msg):
-        self.pub = client.publisher('/wam/impedance_command', Float64MultiArray)
         self.msg = msg
-        self.running = True
-        self.thread = threading.Thread(target=self._run, daemon=True)
-        self.thread.start()
-
-    def _run(self):
-        while self.running:
-            self.pub.publish(self.msg)
-            time.sleep(0.02)
-
-    def stop(self):
-        self.running = False
-        self.thread.join(1.0)
+        super().__init__(client.publisher('/wam/impedance_command', Float64MultiArray),
+                         lambda: self.msg, 0.02)
 
 
 @pytest.fixture
