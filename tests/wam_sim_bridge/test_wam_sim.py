@@ -44,6 +44,15 @@ def start_bridge(processes, **params):
     return proc
 
 
+def bridge_with_tool_and_mode(processes, client, **params):
+    """The bridge started, its tool poses and mode collected, the first poses in."""
+    proc = start_bridge(processes, **params)
+    tool = client.collect('/wam/tool_pose', PoseStamped, RELIABLE)
+    mode = client.collect('/wam/mode_state', String, LATCHED)
+    assert wait_for(lambda: len(tool) > 10, 60.0)
+    return proc, tool, mode
+
+
 def stop_cleanly(proc, sig=signal.SIGINT):
     proc.signal(sig)
     try:
@@ -191,10 +200,7 @@ def test_driver_topics_rates_and_camera(processes, client):
 
 
 def test_gravity_compensation_holds_still_over_ros(processes, client):
-    proc = start_bridge(processes, camera_enabled=False)
-    tool = client.collect('/wam/tool_pose', PoseStamped, RELIABLE)
-    mode = client.collect('/wam/mode_state', String, LATCHED)
-    assert wait_for(lambda: len(tool) > 10, 60.0)
+    proc, tool, mode = bridge_with_tool_and_mode(processes, client, camera_enabled=False)
     set_mode(client, 'teach', mode)
     # 2 s of simulated time from 0.3 s after the switch (stamps: the client may lag behind).
     start = wait_sim_time(tool, 0.3) + 0.3
@@ -210,11 +216,8 @@ def test_gravity_compensation_holds_still_over_ros(processes, client):
 
 
 def test_spring_damper_reaches_the_attractor_then_reset(processes, client):
-    proc = start_bridge(processes, camera_enabled=False)
-    tool = client.collect('/wam/tool_pose', PoseStamped, RELIABLE)
+    proc, tool, mode = bridge_with_tool_and_mode(processes, client, camera_enabled=False)
     joints = client.collect('/wam/joint_states', JointState, RELIABLE)
-    mode = client.collect('/wam/mode_state', String, LATCHED)
-    assert wait_for(lambda: len(tool) > 10, 60.0)
     goal = np.array([0.55, 0.10, 0.20])
     cmd = Commander(client, impedance_msg(goal, yaw=0.3))
     try:
@@ -247,10 +250,7 @@ def test_spring_damper_reaches_the_attractor_then_reset(processes, client):
 
 
 def test_bad_commands_are_rejected_and_the_process_stays_up(processes, client):
-    proc = start_bridge(processes, camera_enabled=False)
-    tool = client.collect('/wam/tool_pose', PoseStamped, RELIABLE)
-    mode = client.collect('/wam/mode_state', String, LATCHED)
-    assert wait_for(lambda: len(tool) > 10, 60.0)
+    proc, tool, mode = bridge_with_tool_and_mode(processes, client, camera_enabled=False)
     good = np.array([0.50, 0.0, 0.30])
     cmd = Commander(client, impedance_msg(good))
     try:
@@ -289,12 +289,10 @@ def test_bad_commands_are_rejected_and_the_process_stays_up(processes, client):
 
 def test_teach_service_records_a_rolling_motion(processes, client):
     dough = Dough(0.62, 0.05, 0.4)
-    proc = start_bridge(processes, camera_enabled=False, teach_duration=5.0, teach_seed=7,
-                        dough_x=dough.x, dough_y=dough.y, dough_yaw=dough.yaw)
-    tool = client.collect('/wam/tool_pose', PoseStamped, RELIABLE)
+    proc, tool, mode = bridge_with_tool_and_mode(
+        processes, client, camera_enabled=False, teach_duration=5.0, teach_seed=7,
+        dough_x=dough.x, dough_y=dough.y, dough_yaw=dough.yaw)
     joints = client.collect('/wam/joint_states', JointState, RELIABLE)
-    mode = client.collect('/wam/mode_state', String, LATCHED)
-    assert wait_for(lambda: len(tool) > 10, 60.0)
     modes_seen = []
     client.node.create_subscription(String, '/wam/mode_state', lambda m: modes_seen.append(m.data),
                                     LATCHED)
