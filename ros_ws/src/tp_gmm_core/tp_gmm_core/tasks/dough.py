@@ -277,9 +277,10 @@ class DoughTask:
     start: tuple[float, float, float] = DEFAULT_START
     duration: float = 8.0
     rate: float = 50.0
-    minor: float = 0.20
-    major: float = 0.30
-    thickness: float = 0.02
+    # The default Dough's size: one definition of the dough the suite rolls unless told.
+    minor: float = Dough.minor
+    major: float = Dough.major
+    thickness: float = Dough.thickness
     variability: float = 1.0
 
     def __post_init__(self) -> None:
