@@ -20,7 +20,7 @@ from .controller import ControllerGains
 from .scene import CameraModel
 from .sim import Mode, SimConfig
 from .teacher import TeacherGains
-from .wam_model import HOME_JOINTS, ToolGeometry
+from .wam_model import ToolGeometry
 
 __all__ = ['WamSimConfig']
 
@@ -30,6 +30,8 @@ def _frame_id(value: str) -> str | None:
 
 
 _MODES = tuple(m.value for m in Mode)
+_DEFAULT = SimConfig()
+"""The simulator's own defaults, which are the parameters' defaults (one definition)."""
 
 
 @dataclass(frozen=True)
@@ -37,101 +39,125 @@ class WamSimConfig(NodeConfig):
     """Every parameter of the ``wam_sim`` node (the dough and two switches can change at run
     time)."""
 
-    control_rate: float = parameter(500.0, 'Torque control and joint-state publishing rate (Hz); '
-                                           'also the physics step.', ge=10, le=5000)
-    real_time: bool = parameter(True, 'Pace the simulation to the wall clock; '
-                                      'false runs as fast as possible (use /clock).')
-    gui: bool = parameter(False, 'Open the PyBullet GUI (needs a display) instead of '
-                                 'headless DIRECT.')
-    publish_clock: bool = parameter(True, 'Publish /clock (simulated time) every control step, '
-                                          'for use_sim_time.', runtime=True)
-    frame_id: str = parameter('wam_base', 'Frame of the robot base: tool, camera and dough poses '
-                                          'are expressed in it.', check=_frame_id)
-    camera_frame_id: str = parameter('camera_optical', 'Frame id of the image and camera info '
-                                                       '(z forward, x right, y down).',
-                                     check=_frame_id)
-    camera_enabled: bool = parameter(True, 'Render and publish /camera/image_raw and '
-                                           '/camera/camera_info (false: the camera stops, as '
-                                           'when its cable drops).', runtime=True)
-    camera_rate: float = parameter(15.0, 'Camera (and /dough/ground_truth) rate, '
-                                         'in simulated time (Hz).', ge=0.1, le=120)
-    camera_width: int = parameter(640, 'Image width (pixels).', ge=8, le=4096)
-    camera_height: int = parameter(480, 'Image height (pixels).', ge=8, le=4096)
-    camera_fov_y: float = parameter(45.0, 'Vertical field of view (degrees), square pixels.', ge=1,
-                                    le=170)
-    camera_eye: list[float] = parameter([0.62, 0.0, 1.15],
+    control_rate: float = parameter(_DEFAULT.control_rate,
+                                    'Torque control and joint-state publishing rate (Hz); also '
+                                    'the physics step.', ge=10, le=5000)
+    real_time: bool = parameter(True,
+                                'Pace the simulation to the wall clock; false runs as fast as '
+                                'possible (use /clock).')
+    gui: bool = parameter(_DEFAULT.gui,
+                          'Open the PyBullet GUI (needs a display) instead of headless DIRECT.')
+    publish_clock: bool = parameter(True,
+                                    'Publish /clock (simulated time) every control step, for '
+                                    'use_sim_time.', runtime=True)
+    frame_id: str = parameter('wam_base',
+                              'Frame of the robot base: tool, camera and dough poses are '
+                              'expressed in it.', check=_frame_id)
+    camera_frame_id: str = parameter('camera_optical',
+                                     'Frame id of the image and camera info (z forward, x right, '
+                                     'y down).', check=_frame_id)
+    camera_enabled: bool = parameter(True,
+                                     'Render and publish /camera/image_raw and '
+                                     '/camera/camera_info (false: the camera stops, as when its '
+                                     'cable drops).', runtime=True)
+    camera_rate: float = parameter(_DEFAULT.camera_rate,
+                                   'Camera (and /dough/ground_truth) rate, in simulated time '
+                                   '(Hz).', ge=0.1, le=120)
+    camera_width: int = parameter(_DEFAULT.camera.width, 'Image width (pixels).', ge=8, le=4096)
+    camera_height: int = parameter(_DEFAULT.camera.height, 'Image height (pixels).', ge=8, le=4096)
+    camera_fov_y: float = parameter(_DEFAULT.camera.fov_y,
+                                    'Vertical field of view (degrees), square pixels.',
+                                    ge=1, le=170)
+    camera_eye: list[float] = parameter(list(_DEFAULT.camera.eye),
                                         'Camera optical centre in wam_base (m).', length=3)
-    camera_target: list[float] = parameter([0.62, 0.0, 0.0],
+    camera_target: list[float] = parameter(list(_DEFAULT.camera.target),
                                            'A point on the optical axis in wam_base (m).',
                                            length=3)
-    camera_up: list[float] = parameter([1.0, 0.0, 0.0], 'Direction in wam_base that appears at '
-                                                        'the top of the image.', length=3)
-    dough_x: float = parameter(0.60, 'Dough centre x in wam_base (m).', runtime=True)
-    dough_y: float = parameter(0.0, 'Dough centre y in wam_base (m).', runtime=True)
-    dough_yaw: float = parameter(0.0, 'Yaw of the dough minor axis (rolling direction) (rad), '
-                                      'folded into (-pi/2, pi/2].', runtime=True)
-    dough_minor: float = parameter(0.20, 'Full length of the dough minor axis (m).', gt=0,
-                                   runtime=True)
-    dough_major: float = parameter(0.30,
+    camera_up: list[float] = parameter(list(_DEFAULT.camera.up),
+                                       'Direction in wam_base that appears at the top of the '
+                                       'image.', length=3)
+    dough_x: float = parameter(_DEFAULT.dough.x, 'Dough centre x in wam_base (m).', runtime=True)
+    dough_y: float = parameter(_DEFAULT.dough.y, 'Dough centre y in wam_base (m).', runtime=True)
+    dough_yaw: float = parameter(_DEFAULT.dough.yaw,
+                                 'Yaw of the dough minor axis (rolling direction) (rad), folded '
+                                 'into (-pi/2, pi/2].', runtime=True)
+    dough_minor: float = parameter(_DEFAULT.dough.minor,
+                                   'Full length of the dough minor axis (m).', gt=0, runtime=True)
+    dough_major: float = parameter(_DEFAULT.dough.major,
                                    'Full length of the dough major axis (m), >= dough_minor.',
-                                   gt=0,
-                                   runtime=True)
-    dough_thickness: float = parameter(0.02, 'Dough thickness: height of its top surface above '
-                                             'the worktop (m).', ge=0, runtime=True)
-    dough_color: list[int] = parameter([235, 200, 140], 'Dough colour, RGB 0-255.', ge=0, le=255,
-                                       length=3)
-    pin_radius: float = parameter(0.03, 'Rolling pin radius (m); the tool point rolls this '
-                                        'high above the dough.', gt=0)
-    pin_length: float = parameter(0.30, 'Rolling pin body length (m).', gt=0)
-    home_joints: list[float] = parameter(HOME_JOINTS.tolist(),
-                                         'Home configuration wam_j1..wam_j7 (rad), '
-                                         'used at start and by /wam_sim/reset; '
-                                         'also the null-space rest posture.', length=7)
+                                   gt=0, runtime=True)
+    dough_thickness: float = parameter(_DEFAULT.dough.thickness,
+                                       'Dough thickness: height of its top surface above the '
+                                       'worktop (m).', ge=0, runtime=True)
+    dough_color: list[int] = parameter(list(_DEFAULT.dough_color),
+                                       'Dough colour, RGB 0-255.', ge=0, le=255, length=3)
+    pin_radius: float = parameter(_DEFAULT.tool.pin_radius,
+                                  'Rolling pin radius (m); the tool point rolls this high above '
+                                  'the dough.', gt=0)
+    pin_length: float = parameter(_DEFAULT.tool.pin_length, 'Rolling pin body length (m).', gt=0)
+    home_joints: list[float] = parameter(list(_DEFAULT.home),
+                                         'Home configuration wam_j1..wam_j7 (rad), used at start '
+                                         'and by /wam_sim/reset; also the null-space rest '
+                                         'posture.', length=7)
     initial_mode: str = parameter('hold', 'Mode at start-up.', choices=_MODES)
-    command_timeout: float = parameter(0.2, 'In impedance mode, hold the current position '
-                                            'when no valid command arrived for this long '
-                                            '(s, simulated time).', gt=0)
-    hold_stiffness: float = parameter(600.0, 'Isotropic stiffness of hold mode and of holding '
-                                             'after a timeout or a rejected command (N/m).', gt=0)
-    orientation_stiffness: float = parameter(40.0, 'Stiffness keeping the pin horizontal at the '
-                                                   'commanded yaw (N m/rad).', ge=0)
-    damping_ratio: float = parameter(1.0, 'Damping ratio of the Cartesian spring-dampers '
-                                          '(1 = critical on each principal axis).', ge=0)
-    null_stiffness: float = parameter(10.0, 'Null-space pull towards home_joints, an acceleration '
-                                            'gain scaled by the mass matrix (1/s^2).', ge=0)
-    null_damping: float = parameter(6.0, 'Null-space joint damping for the redundancy, '
-                                         'scaled by the mass matrix (1/s).', ge=0)
-    max_force: float = parameter(100.0, 'Saturation of the spring force K (x* - x) of a far '
-                                        'attractor (N); the damping is added unsaturated.', ge=0)
-    stiffness_min: float = parameter(10.0, 'Eigenvalues of a commanded K below this are '
-                                           'raised to it (N/m).', gt=0)
-    stiffness_max: float = parameter(2000.0, 'Eigenvalues of a commanded K above this are '
-                                             'clipped to it (N/m).', gt=0)
-    stiffness_reject: float = parameter(1.0e5, 'A commanded K with an eigenvalue above this '
-                                               'is rejected (N/m).', gt=0)
-    max_command_speed: float = parameter(1.5, 'Largest accepted feed-forward speed |v*| (m/s).',
-                                         gt=0)
-    workspace_min: list[float] = parameter([0.20, -0.60, 0.02],
+    command_timeout: float = parameter(_DEFAULT.command_timeout,
+                                       'In impedance mode, hold the current position when no '
+                                       'valid command arrived for this long (s, simulated time).',
+                                       gt=0)
+    hold_stiffness: float = parameter(_DEFAULT.hold_stiffness,
+                                      'Isotropic stiffness of hold mode and of holding after a '
+                                      'timeout or a rejected command (N/m).', gt=0)
+    orientation_stiffness: float = parameter(_DEFAULT.gains.orientation_stiffness,
+                                             'Stiffness keeping the pin horizontal at the '
+                                             'commanded yaw (N m/rad).', ge=0)
+    damping_ratio: float = parameter(_DEFAULT.gains.damping_ratio,
+                                     'Damping ratio of the Cartesian spring-dampers (1 = critical '
+                                     'on each principal axis).', ge=0)
+    null_stiffness: float = parameter(_DEFAULT.gains.null_stiffness,
+                                      'Null-space pull towards home_joints, an acceleration gain '
+                                      'scaled by the mass matrix (1/s^2).', ge=0)
+    null_damping: float = parameter(_DEFAULT.gains.null_damping,
+                                    'Null-space joint damping for the redundancy, scaled by the '
+                                    'mass matrix (1/s).', ge=0)
+    max_force: float = parameter(_DEFAULT.gains.max_force,
+                                 'Saturation of the spring force K (x* - x) of a far attractor '
+                                 '(N); the damping is added unsaturated.', ge=0)
+    stiffness_min: float = parameter(_DEFAULT.limits.stiffness_min,
+                                     'Eigenvalues of a commanded K below this are raised to it '
+                                     '(N/m).', gt=0)
+    stiffness_max: float = parameter(_DEFAULT.limits.stiffness_max,
+                                     'Eigenvalues of a commanded K above this are clipped to it '
+                                     '(N/m).', gt=0)
+    stiffness_reject: float = parameter(_DEFAULT.limits.stiffness_reject,
+                                        'A commanded K with an eigenvalue above this is rejected '
+                                        '(N/m).', gt=0)
+    max_command_speed: float = parameter(_DEFAULT.limits.max_speed,
+                                         'Largest accepted feed-forward speed |v*| (m/s).', gt=0)
+    workspace_min: list[float] = parameter(list(_DEFAULT.limits.workspace_min),
                                            'Lower corner of the accepted attractor box in '
                                            'wam_base (m).', length=3)
-    workspace_max: list[float] = parameter([0.85, 0.60, 0.80],
+    workspace_max: list[float] = parameter(list(_DEFAULT.limits.workspace_max),
                                            'Upper corner of the accepted attractor box in '
                                            'wam_base (m).', length=3)
-    workspace_max_reach: float = parameter(0.84, 'Largest shoulder-to-wrist-centre distance of an '
-                                                 'accepted attractor (m).', gt=0)
-    teach_duration: float = parameter(8.0, 'Length of a simulated teacher demonstration (s, '
-                                           'simulated time).',
-                                      gt=0)
-    teach_seed: int = parameter(0, 'Seed of the teacher demonstrations (each demonstration draws '
-                                   'from one generator); -1: random.', ge=-1)
-    teach_variability: float = parameter(1.0, "Scale of the demonstrations' random variations "
-                                              "(0: nominal motion).", ge=0)
-    teacher_stiffness: float = parameter(500.0,
+    workspace_max_reach: float = parameter(_DEFAULT.limits.max_reach,
+                                           'Largest shoulder-to-wrist-centre distance of an '
+                                           'accepted attractor (m).', gt=0)
+    teach_duration: float = parameter(_DEFAULT.teach_duration,
+                                      'Length of a simulated teacher demonstration (s, simulated '
+                                      'time).', gt=0)
+    teach_seed: int = parameter(_DEFAULT.teach_seed,
+                                'Seed of the teacher demonstrations (each demonstration draws '
+                                'from one generator); -1: random.', ge=-1)
+    teach_variability: float = parameter(_DEFAULT.teach_variability,
+                                         "Scale of the demonstrations' random variations (0: "
+                                         'nominal motion).', ge=0)
+    teacher_stiffness: float = parameter(_DEFAULT.teacher.stiffness,
                                          "Stiffness of the simulated teacher's hands (N/m).", ge=0)
-    teacher_damping: float = parameter(60.0, "Damping of the simulated teacher's hands (N s/m).",
-                                       ge=0)
-    teacher_press_force: float = parameter(4.0, 'Downward force of the teacher while rolling '
-                                                'over the dough (N).', ge=0)
+    teacher_damping: float = parameter(_DEFAULT.teacher.damping,
+                                       "Damping of the simulated teacher's hands (N s/m).", ge=0)
+    teacher_press_force: float = parameter(_DEFAULT.teacher.press_force,
+                                           'Downward force of the teacher while rolling over the '
+                                           'dough (N).', ge=0)
 
     def _check(self) -> None:
         """Rules between parameters: those of the objects they make (e.g. dough_minor <=
