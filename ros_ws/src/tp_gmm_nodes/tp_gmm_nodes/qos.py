@@ -10,40 +10,35 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 __all__ = ['COLLECT', 'COLLECT_BEST_EFFORT', 'COLLECT_LATCHED', 'LATCHED', 'LATEST', 'RELIABLE',
            'SENSOR']
 
-LATCHED = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
-                     reliability=ReliabilityPolicy.RELIABLE,
-                     durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
+def _keep_last(depth: int, reliability: ReliabilityPolicy,
+               durability: DurabilityPolicy) -> QoSProfile:
+    # Every profile here keeps the last ``depth`` messages; none keeps all (an unbounded
+    # queue would grow without limit behind a slow subscriber).
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth, reliability=reliability,
+                      durability=durability)
+
+
+LATCHED = _keep_last(1, ReliabilityPolicy.RELIABLE, DurabilityPolicy.TRANSIENT_LOCAL)
 """The current value of a slow-changing fact (model, products, statuses, the camera pose):
 reliable and transient local, so a late or restarted node gets it at once."""
 
-LATEST = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
-                    reliability=ReliabilityPolicy.RELIABLE,
-                    durability=DurabilityPolicy.VOLATILE)
+LATEST = _keep_last(1, ReliabilityPolicy.RELIABLE, DurabilityPolicy.VOLATILE)
 """Only the newest message matters (the reproducer's dough poses and driver liveness): a
 depth of 1 means a busy node skips stale messages instead of working off a backlog."""
 
-RELIABLE = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
-                      reliability=ReliabilityPolicy.RELIABLE,
-                      durability=DurabilityPolicy.VOLATILE)
+RELIABLE = _keep_last(10, ReliabilityPolicy.RELIABLE, DurabilityPolicy.VOLATILE)
 """Every message counts, at a modest rate: commands and mode switches to the driver, the
 detected dough poses and sizes."""
 
-SENSOR = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=5,
-                    reliability=ReliabilityPolicy.BEST_EFFORT,
-                    durability=DurabilityPolicy.VOLATILE)
+SENSOR = _keep_last(5, ReliabilityPolicy.BEST_EFFORT, DurabilityPolicy.VOLATILE)
 """Camera images and camera info: best effort (a late image is worthless)."""
 
-COLLECT = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
-                     reliability=ReliabilityPolicy.RELIABLE,
-                     durability=DurabilityPolicy.VOLATILE)
+COLLECT = _keep_last(1000, ReliabilityPolicy.RELIABLE, DurabilityPolicy.VOLATILE)
 """An operator or a test collecting every message of a topic (e.g. the 500 Hz tool poses)."""
 
-COLLECT_BEST_EFFORT = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
-                                 reliability=ReliabilityPolicy.BEST_EFFORT,
-                                 durability=DurabilityPolicy.VOLATILE)
+COLLECT_BEST_EFFORT = _keep_last(100, ReliabilityPolicy.BEST_EFFORT, DurabilityPolicy.VOLATILE)
 """The same for best-effort topics (camera images)."""
 
-COLLECT_LATCHED = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
-                             reliability=ReliabilityPolicy.RELIABLE,
-                             durability=DurabilityPolicy.TRANSIENT_LOCAL)
+COLLECT_LATCHED = _keep_last(1000, ReliabilityPolicy.RELIABLE, DurabilityPolicy.TRANSIENT_LOCAL)
 """The same for a latched topic whose every update counts (the products in the benchmark)."""
