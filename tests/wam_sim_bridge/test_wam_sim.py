@@ -3,7 +3,6 @@ spring-damper, bad commands, teaching, the dough, fast mode and clean shutdown."
 from __future__ import annotations
 
 import signal
-import threading
 import time
 
 import numpy as np
@@ -29,6 +28,7 @@ from ros_helpers import (
     BEST_EFFORT,
     LATCHED,
     RELIABLE,
+    Repeater,
     RosClient,
     sim_time,
     wait_for,
@@ -42,6 +42,15 @@ def start_bridge(processes, **params):
     proc = processes.start('wam_sim', node_command('wam_sim_bridge.wam_sim', params=params))
     assert proc.wait_for_output('wam_sim ready', timeout=120.0), proc.output()
     return proc
+
+
+def bridge_with_tool_and_mode(processes, client, **params):
+    """The bridge started, its tool poses and mode collected, the first poses in."""
+    proc = start_bridge(processes, **params)
+    tool = client.collect('/wam/tool_pose', PoseStamped, RELIABLE)
+    mode = client.collect('/wam/mode_state', String, LATCHED)
+    assert wait_for(lambda: len(tool) > 10, 60.0)
+    return proc, tool, mode
 
 
 def stop_cleanly(proc, sig=signal.SIGINT):
@@ -96,24 +105,13 @@ def impedance_msg(position, yaw=0.0, K=None, velocity=(0, 0, 0), data=None):
     return msg
 
 
-class Commander:
+class Commander(Repeater):
     """Publishes one impedance command at 50 Hz from a thread (replaceable while running)."""
 
     def __init__(self, client, msg):
-        self.pub = client.publisher('/wam/impedance_command', Float64MultiArray)
         self.msg = msg
-        self.running = True
-        self.thread = threading.Thread(target=self._run, daemon=True)
-        self.thread.start()
-
-    def _run(self):
-        while self.running:
-            self.pub.publish(self.msg)
-            time.sleep(0.02)
-
-    def stop(self):
-        self.running = False
-        self.thread.join(1.0)
+        super().__init__(client.publisher('/wam/impedance_command', Float64MultiArray),
+                         lambda: self.msg, 0.02)
 
 
 @pytest.fixture
@@ -202,10 +200,7 @@ def test_driver_topics_rates_and_camera(processes, client):
 
 
 def test_gravity_compensation_holds_still_over_ros(processes, client):
-    proc = start_bridge(processes, camera_enabled=False)
-    tool = client.collect('/wam/tool_pose', PoseStamped, RELIABLE)
-    mode = client.collect('/wam/mode_state', String, LATCHED)
-    assert wait_for(lambda: len(tool) > 10, 60.0)
+    proc, tool, mode = bridge_with_tool_and_mode(processes, client, camera_enabled=False)
     set_mode(client, 'teach', mode)
     # 2 s of simulated time from 0.3 s after the switch (stamps: the client may lag behind).
     start = wait_sim_time(tool, 0.3) + 0.3
@@ -221,11 +216,8 @@ def test_gravity_compensation_holds_still_over_ros(processes, client):
 
 
 def test_spring_damper_reaches_the_attractor_then_reset(processes, client):
-    proc = start_bridge(processes, camera_enabled=False)
-    tool = client.collect('/wam/tool_pose', PoseStamped, RELIABLE)
+    proc, tool, mode = bridge_with_tool_and_mode(processes, client, camera_enabled=False)
     joints = client.collect('/wam/joint_states', JointState, RELIABLE)
-    mode = client.collect('/wam/mode_state', String, LATCHED)
-    assert wait_for(lambda: len(tool) > 10, 60.0)
     goal = np.array([0.55, 0.10, 0.20])
     cmd = Commander(client, impedance_msg(goal, yaw=0.3))
     try:
@@ -258,10 +250,7 @@ def test_spring_damper_reaches_the_attractor_then_reset(processes, client):
 
 
 def test_bad_commands_are_rejected_and_the_process_stays_up(processes, client):
-    proc = start_bridge(processes, camera_enabled=False)
-    tool = client.collect('/wam/tool_pose', PoseStamped, RELIABLE)
-    mode = client.collect('/wam/mode_state', String, LATCHED)
-    assert wait_for(lambda: len(tool) > 10, 60.0)
+    proc, tool, mode = bridge_with_tool_and_mode(processes, client, camera_enabled=False)
     good = np.array([0.50, 0.0, 0.30])
     cmd = Commander(client, impedance_msg(good))
     try:
@@ -300,12 +289,10 @@ def test_bad_commands_are_rejected_and_the_process_stays_up(processes, client):
 
 def test_teach_service_records_a_rolling_motion(processes, client):
     dough = Dough(0.62, 0.05, 0.4)
-    proc = start_bridge(processes, camera_enabled=False, teach_duration=5.0, teach_seed=7,
-                        dough_x=dough.x, dough_y=dough.y, dough_yaw=dough.yaw)
-    tool = client.collect('/wam/tool_pose', PoseStamped, RELIABLE)
+    proc, tool, mode = bridge_with_tool_and_mode(
+        processes, client, camera_enabled=False, teach_duration=5.0, teach_seed=7,
+        dough_x=dough.x, dough_y=dough.y, dough_yaw=dough.yaw)
     joints = client.collect('/wam/joint_states', JointState, RELIABLE)
-    mode = client.collect('/wam/mode_state', String, LATCHED)
-    assert wait_for(lambda: len(tool) > 10, 60.0)
     modes_seen = []
     client.node.create_subscription(String, '/wam/mode_state', lambda m: modes_seen.append(m.data),
                                     LATCHED)
