@@ -241,3 +241,14 @@ def test_pose_products_round_trip_with_their_dims_in_the_header(place_model):
     with pytest.raises(ValueError, match=r'covariances \(8, 8, 8\), got'):
         encode_products(mix.weights, mix.means, mix.covariances, frames_stamp=0.0,
                         frames_seq=1, n_frames=3)                  # pose data as position
+
+
+@pytest.mark.parametrize('old, new', [('dough_pose_topic', 'frame_topics'),
+                                      ('dough_status_topic', 'frame_status_topic'),
+                                      ('dough_timeout', 'frame_timeout')])
+def test_former_dough_parameter_names_are_refused_with_the_new_one(old, new):
+    # rcl ignores an override of an undeclared name: without this, the dough topic a user
+    # set by its former name would silently stay /dough/pose.
+    from tp_gmm_nodes.config import ParameterError
+    with pytest.raises(ParameterError, match=f'^{old} was renamed: {old} -> {new} '):
+        ReproducerConfig.from_mapping({old: '/x' if 'topic' in old else 1.0})

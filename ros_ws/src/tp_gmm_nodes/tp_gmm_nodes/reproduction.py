@@ -29,7 +29,7 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import Any, NamedTuple
+from typing import Any, ClassVar, NamedTuple
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -86,6 +86,11 @@ ORIENTATIONS = ('auto', 'model', 'frame_axis')
 @dataclass(frozen=True)
 class ReproducerConfig(task_frame_config(runtime=False)):          # type: ignore[misc]
     """The ``reproducer`` node's parameters (all read at start-up)."""
+
+    # Parameters of the dough-only reproducer -> what replaced them (refused with that hint).
+    renamed: ClassVar[Mapping[str, str]] = {'dough_pose_topic': 'frame_topics',
+                                            'dough_status_topic': 'frame_status_topic',
+                                            'dough_timeout': 'frame_timeout'}
 
     model_path: str = parameter(
         '', 'model file to load at start-up (empty: wait for the model topic)')
