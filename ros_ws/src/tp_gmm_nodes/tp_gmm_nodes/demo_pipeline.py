@@ -48,6 +48,7 @@ from tp_gmm_core.frames import rotation_to_quaternion, yaw_rotation
 from tp_gmm_core.tasks import Dough
 
 from .launching import ProcessGroup, acquire_domain, node_command, ros_environment
+from .node_operator import NodeOperator, StepFailed
 
 __all__ = ['Pipeline', 'Situation', 'StepFailed', 'main', 'parse_args']
 
@@ -73,10 +74,6 @@ SITUATIONS = [
     Situation('moved during the motion', 'moving', Dough(0.60, -0.04, math.radians(30)),
               moved_to=Dough(0.66, 0.08, math.radians(-20)), move_at=2.0),
 ]
-
-
-class StepFailed(RuntimeError):
-    """A step of the pipeline did not succeed; the message says which and why."""
 
 
 def _show(path: Path) -> str:
@@ -117,7 +114,7 @@ def _parse_overrides(items: list[str]) -> dict[str, dict[str, Any]]:
     return out
 
 
-class Pipeline:
+class Pipeline(NodeOperator):
     """Processes, a client node, and the measurements of one run of the demo."""
 
     def __init__(self, args: argparse.Namespace) -> None:
@@ -240,47 +237,15 @@ class Pipeline:
         return bag_dir if bag_dir.is_absolute() else self.root / data_root / bag_dir
 
     def stop(self) -> bool:
-        ok = True
-        if self.client is not None:
-            self.client.close()
-            import rclpy
-            rclpy.try_shutdown(context=self.context)
-        codes = self.group.stop_all()
-        for name, code in codes.items():
-            if code not in (0, None):
-                ok = False
-                _log(f'{name} exited with code {code}; its log: {self.group.nodes[name].log_path}')
+        ok = self.stop_nodes()
         _log('every process stopped' + (' cleanly' if ok else ''))
-        if self._domain_lock is not None:
-            self._domain_lock.close()
         return ok
 
-    def check_alive(self) -> None:
-        for name, proc in self.group.nodes.items():
-            if not proc.running:
-                raise StepFailed(f'{name} died (exit {proc.popen.poll()}):\n'
-                                 f'{proc.output()[-3000:]}')
+    def log(self, text: str) -> None:
+        _log(text)
 
-    # ------------------------------------------------------------- helpers
-    def wait(self, what: str, predicate: Callable[[], bool], timeout: float) -> None:
-        deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline:
-            if predicate():
-                return
-            self.check_alive()
-            time.sleep(0.05)
-        raise StepFailed(f'timed out after {timeout:.0f} s waiting for {what}')
-
-    def call(self, service: str, timeout: float = 30.0) -> str:
-        from std_srvs.srv import Trigger
-        try:
-            res = self.client.call(Trigger, service, timeout=timeout)
-        except TimeoutError as exc:
-            self.check_alive()
-            raise StepFailed(str(exc)) from None
-        if not res.success:
-            raise StepFailed(f'{service} refused: {res.message}')
-        return res.message
+    def died(self, name: str, proc: Any) -> str:
+        return f'{name} died (exit {proc.popen.poll()}):\n{proc.output()[-3000:]}'
 
     def place_dough(self, dough: Dough, *, wait_detection: bool = True) -> Dough | None:
         """Put the dough at a pose and wait until the detector reports it there."""

@@ -31,7 +31,7 @@ import sys
 import threading
 import time
 import traceback
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from datetime import datetime
 from pathlib import Path
@@ -61,6 +61,7 @@ from .example_place_report import (
     write_results,
 )
 from .launching import ProcessGroup, acquire_domain, node_command, ros_environment
+from .node_operator import NodeOperator, StepFailed
 
 __all__ = ['DEFAULT_CONFIG', 'FollowerDriver', 'Outcome', 'PlaceExample', 'StepFailed',
            'Trackers', 'main', 'parse_args', 'run']
@@ -82,10 +83,6 @@ def _driver_qos() -> Any:
 
 _STATUS = '/reproducer/status'
 _MODEL = '/tp_gmm/model'
-
-
-class StepFailed(RuntimeError):
-    """A step did not succeed; the message says which and why."""
 
 
 def _log(text: str) -> None:
@@ -214,7 +211,7 @@ class Trackers:
         self.thread.join(2.0)
 
 
-class PlaceExample:
+class PlaceExample(NodeOperator):
     """The node processes, the stand-ins for the driver and the trackers, and the steps.
 
     Parameters
@@ -231,6 +228,8 @@ class PlaceExample:
     domain : int, optional
         ``ROS_DOMAIN_ID``; default a free one in 101-200.
     """
+
+    call_timeout = 60.0
 
     def __init__(self, config: PlaceTaskConfig, root: Path, bag_dir: Path, model_path: Path,
                  log_dir: Path, domain: int | None = None) -> None:
@@ -296,46 +295,10 @@ class PlaceExample:
         for part in (self.driver, self.trackers):
             if part is not None:
                 part.stop()
-        if self.client is not None:
-            import rclpy
-            self.client.close()
-            rclpy.try_shutdown(context=self.context)
-        ok = True
-        for name, code in self.group.stop_all().items():
-            if code not in (0, None):
-                ok = False
-                _log(f'{name} exited with code {code}; its log: {self.group.nodes[name].log_path}')
-        if self._domain_lock is not None:
-            self._domain_lock.close()
-        return ok
+        return self.stop_nodes()
 
-    # -------------------------------------------------------------------- helpers
-    def check_alive(self) -> None:
-        for name, proc in self.group.nodes.items():
-            if not proc.running:
-                tail = proc.output().strip().splitlines()[-1:] or ['(no output)']
-                raise StepFailed(f'{name} died (exit {proc.popen.poll()}): {tail[0]}; its '
-                                 f'log: {proc.log_path}')
-
-    def wait(self, what: str, predicate: Callable[[], bool], timeout: float) -> None:
-        deadline = time.monotonic() + timeout
-        while not predicate():
-            self.check_alive()
-            if time.monotonic() > deadline:
-                raise StepFailed(f'timed out after {timeout:.0f} s waiting for {what}')
-            time.sleep(0.02)
-
-    def call(self, service: str, timeout: float = 60.0) -> str:
-        """Call a Trigger service; its answer, or StepFailed naming the service and why."""
-        from std_srvs.srv import Trigger
-        try:
-            res = self.client.call(Trigger, service, timeout=timeout)
-        except TimeoutError as exc:
-            self.check_alive()
-            raise StepFailed(str(exc)) from None
-        if not res.success:
-            raise StepFailed(f'{service} refused: {res.message}')
-        return res.message
+    def log(self, text: str) -> None:
+        _log(text)
 
     # ---------------------------------------------------------------------- steps
     def wait_recorder(self) -> None:
