@@ -31,6 +31,7 @@ from .config import NodeConfig, parameter
 __all__ = [
     'DOUGH_FRAMES',
     'FRAME_MODES',
+    'FrameListError',
     'POSE_DIMS',
     'POSITION_DIMS',
     'FrameSpec',
@@ -71,14 +72,26 @@ DOUGH_FRAMES = (FrameSpec('robot', ''), FrameSpec('dough', '/dough/pose'))
 """The dough task's frames: the robot base, then the dough from the detector."""
 
 
+class FrameListError(ValueError):
+    """A bad frame list; ``str()`` is ``'<parameter> <reason>'``, the parameter being
+    ``frame_names``, ``frame_topics`` or ``frame_modes``."""
+
+    def __init__(self, parameter: str, reason: str) -> None:
+        self.parameter, self.reason = parameter, reason
+        super().__init__(f'{parameter} {reason}')
+
+
 def _check_entry(i: int, name: str, topic: str, mode: str) -> None:
     if not _NAME.match(name):
-        raise ValueError(f"frame_names entry {i} {name!r} must be an identifier like 'dough'")
+        raise FrameListError('frame_names', f"entry {i} {name!r} must be an identifier like "
+                                            "'dough'")
     if topic and not (topic.startswith('/') and len(topic) >= 2 and topic.strip() == topic):
-        raise ValueError(f"frame_topics entry {i} {topic!r} must be an absolute topic name like "
-                         "/dough/pose, or '' for the fixed robot base frame")
+        raise FrameListError('frame_topics', f"entry {i} {topic!r} must be an absolute topic "
+                                             "name like /dough/pose, or '' for the fixed robot "
+                                             'base frame')
     if mode not in FRAME_MODES:
-        raise ValueError(f"frame_modes entry {i} {mode!r} must be one of {', '.join(FRAME_MODES)}")
+        raise FrameListError('frame_modes', f"entry {i} {mode!r} must be one of "
+                                            f"{', '.join(FRAME_MODES)}")
 
 
 def frame_specs(names: Sequence[str], topics: Sequence[str],
@@ -87,22 +100,23 @@ def frame_specs(names: Sequence[str], topics: Sequence[str],
 
     Raises
     ------
-    ValueError
-        Naming the bad entry: lengths differ, no frame, a bad name or topic, a repeated name
-        or topic, an unknown mode.
+    FrameListError
+        (a ValueError) naming the parameter and the bad entry: lengths differ, no frame, a
+        bad name or topic, a repeated name or topic, an unknown mode.
     """
     names, topics, modes = list(names), list(topics), list(modes) or ['start'] * len(names)
     if not names:
-        raise ValueError('frame_names must name at least one task frame')
+        raise FrameListError('frame_names', 'must name at least one task frame')
     if not len(names) == len(topics) == len(modes):
-        raise ValueError(f'frame_names ({len(names)}), frame_topics ({len(topics)}) and '
-                         f'frame_modes ({len(modes)}) must have one entry per frame')
+        raise FrameListError('frame_names', f'({len(names)}), frame_topics ({len(topics)}) and '
+                                            f'frame_modes ({len(modes)}) must have one entry '
+                                            'per frame')
     for i, entry in enumerate(zip(names, topics, modes)):
         _check_entry(i, *entry)
     for label, values in (('frame_names', names), ('frame_topics', [t for t in topics if t])):
         repeated = sorted({v for v in values if values.count(v) > 1})
         if repeated:
-            raise ValueError(f'{label} must not repeat {", ".join(repeated)}')
+            raise FrameListError(label, f'must not repeat {", ".join(repeated)}')
     return tuple(FrameSpec(n, t, m) for n, t, m in zip(names, topics, modes))
 
 
@@ -134,11 +148,8 @@ def task_frame_config(*, runtime: bool) -> type[NodeConfig]:
             super()._check()
             try:
                 frame_specs(self.frame_names, self.frame_topics, self.frame_modes)
-            except ValueError as exc:
-                name = str(exc).split(' ', 1)[0]
-                name = name if name in ('frame_names', 'frame_topics', 'frame_modes') \
-                    else 'frame_names'
-                raise self.error_type(name, str(exc).removeprefix(name).lstrip(' ')) from exc
+            except FrameListError as exc:
+                raise self.error_type(exc.parameter, exc.reason) from exc
 
         @property
         def frames(self) -> tuple[FrameSpec, ...]:
