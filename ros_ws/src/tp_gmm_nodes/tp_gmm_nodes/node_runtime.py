@@ -10,12 +10,18 @@
 * :func:`run_node` is every node's ``main``: ``--help`` from the declarations; a bad
   parameter ends the node with exit code 2 and one line naming it; SIGINT and SIGTERM stop
   it with exit code 0 whatever it is doing, and cleanup (closing a bag, joining a thread)
-  runs to its end whatever signals arrive meanwhile.
+  runs to its end whatever signals arrive meanwhile. A stop never hangs: the executor stops
+  on the signal itself (not on rclpy's signal thread shutting the context down, which can
+  come after the executor looked: see :class:`_StopSignal`), and a node not gone
+  ``stop_deadline`` s after the signal prints its thread stacks and exits with code 3.
 """
 from __future__ import annotations
 
+import faulthandler
+import os
 import signal
 import sys
+import threading
 import traceback
 from collections.abc import Callable, Sequence
 from typing import Any, ClassVar
@@ -25,10 +31,15 @@ from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 from rclpy.executors import Executor, ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.signals import uninstall_signal_handlers
+from rclpy.task import Future
 
 from .config import NodeConfig, ParameterError, help_text
 
-__all__ = ['ConfiguredNode', 'ParameterBinding', 'run_node', 'wants_help']
+__all__ = ['STOP_DEADLINE_EXIT_CODE', 'ConfiguredNode', 'ParameterBinding', 'run_node',
+           'wants_help']
+
+# Exit code of a node whose stop did not finish within run_node's stop_deadline.
+STOP_DEADLINE_EXIT_CODE = 3
 
 
 class ParameterBinding:
@@ -142,12 +153,19 @@ class _Signals:
 
     Installed before ``rclpy.init``, whose handlers shut the context down and then call
     these: so no ``KeyboardInterrupt`` interrupts a callback or, on a second signal, the
-    cleanup (a bag half closed, a thread not joined).
+    cleanup (a bag half closed, a thread not joined). The first signal also wakes
+    ``executor`` (see :class:`_StopSignal`) and arms faulthandler's watchdog: a C thread
+    that dumps every thread's stack and exits with code 1 ``backstop`` s later, even if the
+    GIL is never released again or the interpreter hangs while finalising. The handler
+    takes no Python lock: it runs between two bytecodes of the main thread, which may hold
+    that very lock.
     """
 
-    def __init__(self) -> None:
+    def __init__(self, backstop: float) -> None:
         self.received: list[int] = []
         self.cleaning_up = False
+        self.backstop = backstop
+        self.executor: Executor | None = None
         self.on_stop: Callable[[], None] | None = None
         self.on_late_signal: Callable[[int], None] | None = None
         for sig in (signal.SIGINT, signal.SIGTERM):
@@ -155,6 +173,11 @@ class _Signals:
 
     def _handle(self, signum: int, frame: Any) -> None:
         self.received.append(signum)
+        if len(self.received) == 1:
+            faulthandler.dump_traceback_later(self.backstop, exit=True)
+        if self.executor is not None:
+            executor, self.executor = self.executor, None   # once
+            executor.wake()
         if self.on_stop is not None:
             callback, self.on_stop = self.on_stop, None   # once
             callback()
@@ -163,10 +186,61 @@ class _Signals:
             callback(signum)
 
 
+class _StopSignal(Future):
+    """A future that is done once a stop signal arrived: spin the executor until it is.
+
+    rclpy's signal thread first wakes the executors (its signal guard condition), then shuts
+    the contexts down. An executor woken in between sees a live context and waits again,
+    for ever unless a timer or a message wakes it: ``wam_sim`` and ``trainer`` have neither
+    once stopping (measured: ``tests/faults/test_stop_signal_race.py`` delays that shutdown
+    as a busy machine does, and both hung). Their main thread runs the Python handler as
+    soon as it is woken, so the executor stops on the signal itself: ``done`` reads the
+    handler's count (no lock, see :class:`_Signals`) and the handler wakes the executor.
+    Done callbacks are never called, so none is kept (the executor adds one per wait).
+    """
+
+    def __init__(self, signals: _Signals) -> None:
+        super().__init__()
+        self._signals = signals
+
+    def done(self) -> bool:
+        return bool(self._signals.received)
+
+    def add_done_callback(self, callback: Callable[[Future], None]) -> None:
+        pass
+
+
+def _stop_watchdog(name: str, signals: _Signals, finished: threading.Event,
+                   deadline: float) -> threading.Thread:
+    """A thread that ends the process if it is not stopped ``deadline`` s after a signal.
+
+    It prints one line and every thread's stack, then exits with
+    ``STOP_DEADLINE_EXIT_CODE``, unless ``finished`` is set (``run_node`` returns). If it
+    cannot run (the GIL held for ever), faulthandler's watchdog ends the process 5 s later
+    (see :class:`_Signals`).
+    """
+    def watch() -> None:
+        while not signals.received:    # polled: a signal handler must not take a lock
+            if finished.wait(0.2):
+                return
+        if finished.wait(deadline):
+            return
+        print(f'[{name}] not stopped {deadline:g} s after '
+              f'{signal.Signals(signals.received[0]).name}: thread stacks follow; exiting '
+              f'with code {STOP_DEADLINE_EXIT_CODE}', file=sys.stderr, flush=True)
+        faulthandler.dump_traceback(file=sys.stderr, all_threads=True)
+        sys.stderr.flush()
+        os._exit(STOP_DEADLINE_EXIT_CODE)
+
+    thread = threading.Thread(target=watch, name=f'{name}_stop_watchdog', daemon=True)
+    thread.start()
+    return thread
+
+
 def run_node(node_class: type[ConfiguredNode], *, args: Sequence[str] | None = None,
              summary: str = '',
              executor: Callable[[], Executor] = SingleThreadedExecutor,
-             shutdown_timeout: float = 10.0) -> int:
+             shutdown_timeout: float = 10.0, stop_deadline: float = 30.0) -> int:
     """Run a node until SIGINT or SIGTERM; returns the process exit code.
 
     ``--help`` prints the parameters (from ``node_class.CONFIG``) without starting ROS.
@@ -176,7 +250,11 @@ def run_node(node_class: type[ConfiguredNode], *, args: Sequence[str] | None = N
     traceback), or the node's own ``exit_code``. When the executor has stopped, the node's
     :meth:`~ConfiguredNode.close` runs, then the executor is shut down (waiting up to
     ``shutdown_timeout`` s for running callbacks) and the node destroyed, every step even if
-    another failed, signals only counted meanwhile.
+    another failed, signals only counted meanwhile. A process still there ``stop_deadline``
+    s after the first signal prints its thread stacks and exits with
+    ``STOP_DEADLINE_EXIT_CODE`` (3); one whose GIL is held for ever, or that is still
+    there 5 s later (its interpreter hanging while finalising), dumps them and exits with 1
+    (faulthandler's ``Timeout`` line first).
 
     Parameters
     ----------
@@ -187,17 +265,24 @@ def run_node(node_class: type[ConfiguredNode], *, args: Sequence[str] | None = N
         What the node does (its module docstring: the first paragraph is used).
     executor : callable
         Makes the executor (e.g. ``lambda: MultiThreadedExecutor(num_threads=3)``).
+    shutdown_timeout : float
+        Seconds the executor's shutdown waits for running callbacks.
+    stop_deadline : float
+        Seconds from the first stop signal to the end of the process, cleanup included.
     """
     argv = list(sys.argv if args is None else args)
     name = node_class.NAME
     if wants_help(argv):
         print(help_text(name, summary.strip().split('\n\n')[0], node_class.CONFIG))
         return 0
-    signals = _Signals()
+    signals = _Signals(backstop=stop_deadline + 5.0)
+    finished = threading.Event()
+    _stop_watchdog(name, signals, finished, stop_deadline)
     rclpy.init(args=argv)
     logger = rclpy.logging.get_logger(name)
     node: ConfiguredNode | None = None
     spinner = executor()
+    signals.executor = spinner
     code = 0
     try:
         try:
@@ -209,7 +294,7 @@ def run_node(node_class: type[ConfiguredNode], *, args: Sequence[str] | None = N
         if signals.received:          # a signal came while the node was being made
             node.stop_requested()
         spinner.add_node(node)
-        spinner.spin()
+        spinner.spin_until_future_complete(_StopSignal(signals))
     except ExternalShutdownException:
         pass
     except BaseException as exc:
@@ -221,7 +306,7 @@ def run_node(node_class: type[ConfiguredNode], *, args: Sequence[str] | None = N
             code = 1
     finally:
         signals.cleaning_up = True
-        signals.on_stop = None
+        signals.executor = signals.on_stop = None
         signals.on_late_signal = lambda sig: print(   # rosout is gone by now: plain stderr
             f'[{name}] {signal.Signals(sig).name} during shutdown: finishing the cleanup first',
             file=sys.stderr, flush=True)
@@ -230,6 +315,7 @@ def run_node(node_class: type[ConfiguredNode], *, args: Sequence[str] | None = N
         # Stopped: no later signal may kill the exit (Python keeps SIG_IGN while finalising).
         for sig in (signal.SIGINT, signal.SIGTERM):
             signal.signal(sig, signal.SIG_IGN)
+        finished.set()
     if code == 0 and node is not None:
         code = int(node.exit_code)
     return code
