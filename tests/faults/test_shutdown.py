@@ -119,18 +119,19 @@ FAULT = '''
 import runpy, sys
 import rclpy.executors as ex
 
-def inject(cls):
-    original = cls.spin_once
-    def spin_once(self, timeout_sec=None):
+def inject(cls, name):
+    original = getattr(cls, name)
+    def spin(self, *args, **kwargs):
         try:
-            original(self, timeout_sec)
+            original(self, *args, **kwargs)
         finally:
             if not self._context.ok():   # what take_message does when the context shuts down
                 raise RuntimeError("Unable to convert call argument '0' to Python object")
-    cls.spin_once = spin_once
+    setattr(cls, name, spin)
 
 for cls in (ex.SingleThreadedExecutor, ex.MultiThreadedExecutor):
-    inject(cls)
+    for name in ('spin_once', 'spin_once_until_future_complete'):   # run_node spins with either
+        inject(cls, name)
 sys.argv = [sys.argv[1]] + sys.argv[2:]
 runpy.run_module(sys.argv[0], run_name='__main__', alter_sys=True)
 '''
