@@ -408,6 +408,9 @@ class WamSimNode(ConfiguredNode):
         self._running = False
         if self._thread.is_alive() and threading.current_thread() is not self._thread:
             self._thread.join(timeout=5.0)
+            if self._thread.is_alive():   # sim.close() waits for its step (the sim's lock)
+                print('wam_sim: the simulation thread is still in a step 5 s after the stop; '
+                      'disconnecting PyBullet after it', file=sys.stderr, flush=True)
         self.sim.close()
         print(f'wam_sim: stopped after {self.stats["steps"]} control steps, '
               f'{self.stats["frames"]} camera '
