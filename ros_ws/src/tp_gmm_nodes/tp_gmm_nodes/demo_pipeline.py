@@ -47,7 +47,7 @@ import numpy as np
 from tp_gmm_core.frames import rotation_to_quaternion, yaw_rotation
 from tp_gmm_core.tasks import Dough
 
-from .launching import ProcessGroup, acquire_domain, node_command, ros_environment
+from .launching import ProcessGroup, node_command, ros_environment
 from .node_operator import NodeOperator, StepFailed
 
 __all__ = ['Pipeline', 'Situation', 'StepFailed', 'main', 'parse_args']
@@ -128,12 +128,9 @@ class Pipeline(NodeOperator):
         self.work = self.results / 'demo_logs'
         if self.work.exists():
             shutil.rmtree(self.work)
-        if args.attach:   # nodes started elsewhere (ros2 launch, docker compose): their domain
-            self.domain, self._domain_lock = int(os.environ.get('ROS_DOMAIN_ID', '0')), None
-        elif args.domain is None:
-            self.domain, self._domain_lock = acquire_domain(101, 200)
-        else:
-            self.domain, self._domain_lock = args.domain, None
+        # --attach: the nodes were started elsewhere (ros2 launch, docker compose), on their domain
+        self.take_domain(int(os.environ.get('ROS_DOMAIN_ID', '0')) if args.attach
+                         else args.domain)
         self.env = ros_environment(self.domain, log_dir=self.work / 'ros_log')
         self.group = ProcessGroup(self.env, self.work)
         self.overrides = _parse_overrides(args.param)
@@ -175,14 +172,11 @@ class Pipeline(NodeOperator):
              f'(ROS_DOMAIN_ID={self.domain}, logs in {_show(self.work)})')
 
     def connect(self) -> None:
-        import rclpy
         from geometry_msgs.msg import PoseStamped
         from std_msgs.msg import String
 
-        from .ros_client import LATCHED, RELIABLE, RosClient
-        self.context = rclpy.Context()
-        rclpy.init(context=self.context, domain_id=self.domain)
-        self.client = RosClient(self.context, name='demo_operator')
+        from .ros_client import LATCHED, RELIABLE
+        self.open_client('demo_operator')
         from std_msgs.msg import Float64MultiArray
         self.client.node.create_subscription(PoseStamped, '/wam/tool_pose', self._on_tool,
                                              RELIABLE)

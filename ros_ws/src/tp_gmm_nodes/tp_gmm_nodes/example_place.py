@@ -60,7 +60,7 @@ from .example_place_report import (
     nominal_motion,
     write_results,
 )
-from .launching import ProcessGroup, acquire_domain, node_command, ros_environment
+from .launching import ProcessGroup, node_command, ros_environment
 from .node_operator import NodeOperator, StepFailed
 
 __all__ = ['DEFAULT_CONFIG', 'FollowerDriver', 'Outcome', 'PlaceExample', 'StepFailed',
@@ -235,10 +235,7 @@ class PlaceExample(NodeOperator):
                  log_dir: Path, domain: int | None = None) -> None:
         self.config, self.root = config, Path(root).resolve()
         self.bag_dir, self.model_path = Path(bag_dir), Path(model_path)
-        if domain is None:
-            self.domain, self._domain_lock = acquire_domain(101, 200)
-        else:
-            self.domain, self._domain_lock = domain, None
+        self.take_domain(domain)
         self.group = ProcessGroup(ros_environment(self.domain, log_dir=log_dir / 'ros_log'),
                                   log_dir)
         self.client: Any = None
@@ -276,14 +273,11 @@ class PlaceExample(NodeOperator):
              f'its own process (ROS_DOMAIN_ID={self.domain}, logs in {self.group.log_dir})')
 
     def connect(self) -> None:
-        import rclpy
         from std_msgs.msg import Float64MultiArray, String, UInt8MultiArray
 
         from .qos import COLLECT_LATCHED
-        from .ros_client import LATCHED, RosClient
-        self.context = rclpy.Context()
-        rclpy.init(context=self.context, domain_id=self.domain)
-        self.client = RosClient(self.context, name='example_place_operator')
+        from .ros_client import LATCHED
+        self.open_client('example_place_operator')
         self.driver = FollowerDriver(self.client, self.config)
         self.trackers = Trackers(self.client, self.config)
         self.products = self.client.collect(_PRODUCTS, Float64MultiArray, COLLECT_LATCHED)

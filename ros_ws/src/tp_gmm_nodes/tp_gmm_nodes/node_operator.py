@@ -11,6 +11,8 @@ import time
 from collections.abc import Callable
 from typing import Any
 
+from .launching import acquire_domain
+
 __all__ = ['NodeOperator', 'StepFailed']
 
 
@@ -19,15 +21,34 @@ class StepFailed(RuntimeError):
 
 
 class NodeOperator:
-    """Base of an operator; subclasses set ``group``, ``client``, ``context``, ``_domain_lock``
-    and :meth:`log`."""
+    """Base of an operator; subclasses set ``group`` (after :meth:`take_domain`), open the
+    client with :meth:`open_client` and may override :meth:`log`."""
 
     call_timeout: float = 30.0
     """Seconds :meth:`call` waits for an answer unless told otherwise."""
     group: Any
+    domain: int
     client: Any = None
     context: Any = None
     _domain_lock: Any = None
+
+    def take_domain(self, domain: int | None) -> None:
+        """``domain`` as the ``ROS_DOMAIN_ID`` of the run, or, if None, a free one in 101-200
+        held until :meth:`stop_nodes`."""
+        if domain is None:
+            self.domain, self._domain_lock = acquire_domain(101, 200)
+        else:
+            self.domain, self._domain_lock = domain, None
+
+    def open_client(self, name: str) -> None:
+        """An rclpy context on :attr:`domain` and a client node ``name`` in it (both closed by
+        :meth:`stop_nodes`)."""
+        import rclpy
+
+        from .ros_client import RosClient
+        self.context = rclpy.Context()
+        rclpy.init(context=self.context, domain_id=self.domain)
+        self.client = RosClient(self.context, name=name)
 
     def log(self, text: str) -> None:
         print(text, flush=True)
