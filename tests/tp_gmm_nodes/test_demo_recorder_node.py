@@ -86,9 +86,24 @@ class FakeRobot:
     def all_acked(self):
         return all(p.wait_for_all_acked(Duration(seconds=60)) for p in self.reliable)
 
+    def publish_acked(self, seconds):
+        """:meth:`publish_for` ``seconds``, then wait until the recorder acknowledged every
+        reliable message; the number of the first one published."""
+        first = self.n
+        self.publish_for(seconds)
+        assert self.all_acked()
+        return first
+
 
 def _call(client, name):
     return client.call(Trigger, name, timeout=60.0)
+
+
+def _start_demo(client, root):
+    """Start a demonstration; the bag the recorder writes it into (below ``root``)."""
+    res = _call(client, '/demo_recorder/start')
+    assert res.success, res.message
+    return root / re.search(r'recording (bags/\S+):', res.message).group(1)
 
 
 def _start_retrying(client, attempts=12):
@@ -127,12 +142,9 @@ def test_recorder_bags_hold_every_message_and_survive_sigterm_and_sigkill(proces
                         60), proc.output()
 
         # ---- 1. a demonstration: every published message is in the bag, at the expected rates.
-        res = _call(client, '/demo_recorder/start')
-        assert res.success, res.message
-        first = tmp_path / re.search(r'recording (bags/\S+):', res.message).group(1)
-        n0, slow0 = robot.n, robot.n_slow
-        robot.publish_for(2.0)
-        assert robot.all_acked()
+        first = _start_demo(client, tmp_path)
+        slow0 = robot.n_slow
+        n0 = robot.publish_acked(2.0)
         res = _call(client, '/demo_recorder/stop')
         assert res.success and res.message.startswith(f'closed bags/{first.name}:'), res.message
         published, slow = robot.n - n0, robot.n_slow - slow0
@@ -166,12 +178,8 @@ def test_recorder_bags_hold_every_message_and_survive_sigterm_and_sigkill(proces
         assert f'/wam/tool_pose: {published} at' in res.message
 
         # ---- 2. SIGTERM in the middle of a demonstration: the bag is closed properly, exit 0.
-        res = _call(client, '/demo_recorder/start')
-        assert res.success, res.message
-        second = tmp_path / re.search(r'recording (bags/\S+):', res.message).group(1)
-        n1 = robot.n
-        robot.publish_for(0.5)
-        assert robot.all_acked()
+        second = _start_demo(client, tmp_path)
+        n1 = robot.publish_acked(0.5)
         proc.signal(signal.SIGTERM)
         assert wait_for(lambda: not proc.running, 60)
         assert proc.popen.returncode == 0, proc.output()
@@ -183,12 +191,8 @@ def test_recorder_bags_hold_every_message_and_survive_sigterm_and_sigkill(proces
         proc = _start_recorder(processes, tmp_path, name='demo_recorder_2')
         assert wait_for(lambda: proc.output().count('subscribed to') == len(TOPICS),
                         120), proc.output()
-        res = _call(client, '/demo_recorder/start')
-        assert res.success, res.message
-        third = tmp_path / re.search(r'recording (bags/\S+):', res.message).group(1)
-        n2 = robot.n
-        robot.publish_for(1.0)
-        assert robot.all_acked()
+        third = _start_demo(client, tmp_path)
+        n2 = robot.publish_acked(1.0)
         assert wait_for(lambda: third.joinpath(f'{third.name}.mcap').stat().st_size > 20_000, 60)
         proc.signal(signal.SIGKILL)
         assert wait_for(lambda: not proc.running, 60)
