@@ -48,19 +48,15 @@ def test_bad_frames_never_reach_the_robot(processes, ros_context, tmp_path):
     from std_msgs.msg import Float64MultiArray, String
 
     from tp_gmm_core.frames import yaw_rotation
-    from tp_gmm_nodes.launching import node_command
     from tp_gmm_nodes.messages import arrays_to_pose, decode_impedance, decode_products
     from tp_gmm_nodes.reproduction import tool_orientation
 
-    from fault_helpers import FakeToolPoses, dough_pose, small_model
+    from fault_helpers import FakeToolPoses, dough_pose, start_small_model_reproducer
     from ros_helpers import LATCHED, RosClient, start_reproducer, wait_for
 
-    small_model(tmp_path / 'model.npz')
     # No start blend: every command is then oriented by the dough frame alone (with it, the
     # first 1.5 s turn from the fake driver's orientation).
-    proc = processes.start('reproducer', node_command('tp_gmm_nodes.reproducer', params={
-        'model_path': str(tmp_path / 'model.npz'), 'control_rate': 100.0, 'duration': 30.0,
-        'start_blend_duration': 0.0}))
+    proc = start_small_model_reproducer(processes, tmp_path, 30.0, start_blend_duration=0.0)
     client = RosClient(ros_context, 'bad_frames_test')
     driver = FakeToolPoses(client)
     try:

@@ -24,7 +24,7 @@ from std_msgs.msg import Float64MultiArray, String
 from tp_gmm_nodes.launching import node_command
 from tp_gmm_nodes.messages import decode_impedance
 
-from fault_helpers import dough_pose, small_model
+from fault_helpers import dough_pose, start_small_model_reproducer
 from ros_helpers import (
     LATCHED,
     RosClient,
@@ -49,12 +49,9 @@ def _positions(box, since: float, until: float = float('inf')) -> np.ndarray:
 
 def test_reproducer_pauses_while_the_bridge_is_silent_and_the_bridge_holds_without_commands(
         processes, ros_context, tmp_path):
-    small_model(tmp_path / 'model.npz')
     sim = processes.start('wam_sim', node_command('wam_sim_bridge.wam_sim', params={
         'real_time': True, 'camera_enabled': False}))
-    rep = processes.start('reproducer', node_command('tp_gmm_nodes.reproducer', params={
-        'model_path': str(tmp_path / 'model.npz'), 'control_rate': 100.0, 'duration': 12.0,
-        'driver_timeout': 0.3}))
+    rep = start_small_model_reproducer(processes, tmp_path, 12.0, driver_timeout=0.3)
     client = RosClient(ros_context, 'bridge_fault_test')
     try:
         tool = client.collect('/wam/tool_pose', PoseStamped)

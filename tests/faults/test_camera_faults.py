@@ -26,7 +26,7 @@ from tp_gmm_nodes.launching import node_command
 from tp_gmm_nodes.messages import decode_impedance, decode_products
 from tp_gmm_nodes.reproduction import tool_orientation
 
-from fault_helpers import dough_pose, small_model
+from fault_helpers import dough_pose, start_small_model_reproducer
 from ros_helpers import LATCHED, RosClient, start_reproducer, wait_for, wait_sim_time
 
 pytestmark = [pytest.mark.faults, pytest.mark.ros, pytest.mark.sim, pytest.mark.slow]
@@ -47,15 +47,12 @@ def _camera(client, enabled: bool) -> None:
 def test_dough_lost_gives_no_stale_pose_and_the_reproducer_holds_the_last_frames(processes,
                                                                                  ros_context,
                                                                                  tmp_path):
-    small_model(tmp_path / 'model.npz')
     sim = processes.start('wam_sim', node_command('wam_sim_bridge.wam_sim',
                                                   params={'real_time': True}))
     detector = processes.start('dough_detector', node_command('tp_gmm_nodes.dough_detector'))
-    rep = processes.start('reproducer', node_command('tp_gmm_nodes.reproducer', params={
-        'model_path': str(tmp_path / 'model.npz'), 'control_rate': 100.0, 'duration': 3.0,
-        # Without a start blend every command has the orientation of the last dough frames
-        # (with one, the first seconds turn from the measured tool orientation to it).
-        'start_blend_duration': 0.0}))
+    # Without a start blend every command has the orientation of the last dough frames (with
+    # one, the first seconds turn from the measured tool orientation to it).
+    rep = start_small_model_reproducer(processes, tmp_path, 3.0, start_blend_duration=0.0)
     client = RosClient(ros_context, 'camera_fault_test')
     try:
         poses = client.collect('/dough/pose', PoseStamped)

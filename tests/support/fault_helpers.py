@@ -19,7 +19,7 @@ import numpy as np
 from ros_helpers import Repeater
 
 __all__ = ['FakeToolPoses', 'InotifyWatch', 'dough_pose', 'file_digest', 'small_model',
-           'tree_digest']
+           'start_small_model_reproducer', 'tree_digest']
 
 
 def small_model(path: Path, seed: int = 3, n_components: int = 6, duration: float = 8.0):
@@ -39,6 +39,17 @@ def small_model(path: Path, seed: int = 3, n_components: int = 6, duration: floa
     model = TPGMM(n_components).fit(X, A, b, lengths=lengths)
     model.save(path, training={'t_max': duration})
     return model
+
+
+def start_small_model_reproducer(processes, folder: Path, duration: float, **params):
+    """:func:`small_model` saved as ``folder/model.npz`` and a ``reproducer`` process on it,
+    controlling at 100 Hz movements of ``duration`` s (``params``: further parameters);
+    returns the process."""
+    from tp_gmm_nodes.launching import node_command
+    path = Path(folder) / 'model.npz'
+    small_model(path)
+    return processes.start('reproducer', node_command('tp_gmm_nodes.reproducer', params={
+        'model_path': str(path), 'control_rate': 100.0, 'duration': duration, **params}))
 
 
 def dough_pose(x: float, y: float, yaw: float, z: float = 0.02, stamp=None,
