@@ -6,6 +6,7 @@
 * :func:`gmm_e_step`: its E-step, shared with PGMM.
 * :func:`log_gaussians`: ``log N(x_n | mu_(n)i, Sigma_i)`` for every datapoint and component.
 * :class:`TaskParameterEncoder`: the task-parameter vector ``Q`` of GPR and PGMM.
+* :func:`stored_mixtures`: a batch of mixtures read back from a model file, checked.
 * :func:`gmr_time`: Gaussian mixture regression on time (Eq. 3) when every step has its own
   mixture, priors included (GPR predicts priors, so :class:`~tp_gmm_core.GaussianMixture`,
   whose batched form shares one set of weights, cannot hold it).
@@ -36,6 +37,7 @@ __all__ = [
     'one_hot',
     'sort_by_time',
     'split_by_lengths',
+    'stored_mixtures',
 ]
 
 _LOG_2PI = float(np.log(2.0 * np.pi))
@@ -275,3 +277,20 @@ def normalised_priors(arrays: Mapping[str, NDArray[np.float64]], name: str,
     priors = check_stored_array(arrays, name, shape, where)
     check_priors(priors, name)
     return priors / priors.sum(axis=-1, keepdims=True)
+
+
+def stored_mixtures(arrays: Mapping[str, NDArray[np.float64]], prefix: str, n: int, k: int,
+                    d: int, where: str,
+                    ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+    """``n`` stored mixtures of ``k`` components in ``d`` dimensions (one per frame or per
+    demonstration), checked: priors (n, k) renormalised, means (n, k, d), covariances
+    (n, k, d, d) SPD and symmetrised.
+
+    The arrays are ``{prefix}priors``, ``{prefix}means`` and ``{prefix}covariances``;
+    ``where`` names the sizes in the errors.
+    """
+    priors = normalised_priors(arrays, f'{prefix}priors', (n, k), where)
+    means = check_stored_array(arrays, f'{prefix}means', (n, k, d), where)
+    covs = check_stored_array(arrays, f'{prefix}covariances', (n, k, d, d), where)
+    check_spd(covs, f'{prefix}covariances')
+    return priors, means, symmetrized(covs)

@@ -53,7 +53,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from .._linalg import symmetrized
-from .._validation import check_random_state, check_spd, check_stored_array
+from .._validation import check_random_state, check_stored_array
 from ..base import TaskParameterizedModel
 from ..frames import validate_frames
 from ..gmm import GaussianMixture
@@ -63,9 +63,9 @@ from ._common import (
     TaskParameterEncoder,
     fit_gmm_restarts,
     gmr_time,
-    normalised_priors,
     sort_by_time,
     split_by_lengths,
+    stored_mixtures,
 )
 
 __all__ = ['GPRTrajectoryModels', 'HYPER_BOUNDS']
@@ -352,19 +352,14 @@ class GPRTrajectoryModels(TaskParameterizedModel):
         if m < 2:
             raise ValueError(f'the database holds {m} demonstration(s); GPR needs at least 2')
         where = f'K={k}, P={p}, D={d}, M={m}'
-        priors = normalised_priors(arrays, 'demo_priors', (m, k), where)
-        means = check_stored_array(arrays, 'demo_means', (m, k, d), where)
-        covs = check_stored_array(arrays, 'demo_covariances', (m, k, d, d), where)
-        check_spd(covs, 'demo_covariances')
+        mixtures = stored_mixtures(arrays, 'demo_', m, k, d, where)
         encoder = TaskParameterEncoder.from_arrays(arrays, p, d)
         queries = check_stored_array(arrays, 'queries', (m, encoder.n_features), where)
         hyper = check_stored_array(arrays, 'hyperparameters', (3,), where)
         if np.any(hyper <= 0):
             raise ValueError('hyperparameters must be positive')
         model = cls._from_header(header)
-        model.demo_priors_ = priors
-        model.demo_means_ = means
-        model.demo_covariances_ = symmetrized(covs)
+        model.demo_priors_, model.demo_means_, model.demo_covariances_ = mixtures
         model.queries_ = queries
         model._encoder = encoder
         model.n_demonstrations_ = m          # the stored per-demonstration models are the truth

@@ -22,8 +22,7 @@ from typing import Any, Literal
 import numpy as np
 from numpy.typing import NDArray
 
-from .._linalg import symmetrized
-from .._validation import check_random_state, check_spd, check_stored_array
+from .._validation import check_random_state, check_stored_array
 from ..base import TaskParameterizedModel
 from ..gmm import GaussianMixture
 from ..model_io import register_model_type
@@ -31,7 +30,7 @@ from ..retrieval import check_time_decoupled, gmr_then_product
 from ..tpgmm import _PreparedData
 from ._common import (
     fit_gmm_restarts,
-    normalised_priors,
+    stored_mixtures,
 )
 
 __all__ = ['MultiStreamGMR']
@@ -131,16 +130,11 @@ class MultiStreamGMR(TaskParameterizedModel):
                     arrays: Mapping[str, NDArray[np.float64]]) -> MultiStreamGMR:
         k, p, d = header['n_components'], header['n_frames'], header['n_dims']
         where = f'K={k}, P={p}, D={d}'
-        priors = normalised_priors(arrays, 'priors', (p, k), where)
-        means = check_stored_array(arrays, 'means', (p, k, d), where)
-        covs = check_stored_array(arrays, 'covariances', (p, k, d, d), where)
-        check_spd(covs, 'covariances')
+        mixtures = stored_mixtures(arrays, '', p, k, d, where)
         lower = (check_stored_array(arrays, 'lower_bounds', (p,), where)
                  if 'lower_bounds' in arrays else np.full(p, np.nan))
         model = cls._from_header(header)
-        model.priors_ = priors
-        model.means_ = means
-        model.covariances_ = symmetrized(covs)
+        model.priors_, model.means_, model.covariances_ = mixtures
         model.lower_bounds_ = lower
         model._mixtures = None
         return model
