@@ -32,6 +32,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from tp_gmm_core.frames import normalize_quaternion
 
+from ._checks import check_numbers
 from .kinematics import yaw_of_quaternion
 from .wam_model import SHOULDER_HEIGHT
 
@@ -105,12 +106,8 @@ class CommandLimits:
                              f'got {lo} and {hi}')
         object.__setattr__(self, 'workspace_min', tuple(lo.tolist()))
         object.__setattr__(self, 'workspace_max', tuple(hi.tolist()))
-        for name in ('max_reach', 'wrist_height', 'stiffness_min', 'stiffness_max',
-                     'stiffness_reject',
-                     'max_speed', 'symmetry_tol'):
-            v = getattr(self, name)
-            if not (np.isfinite(v) and v > 0):
-                raise ValueError(f'{name} must be a positive number, got {v!r}')
+        check_numbers(self, ('max_reach', 'wrist_height', 'stiffness_min', 'stiffness_max',
+                             'stiffness_reject', 'max_speed', 'symmetry_tol'), positive=True)
         if not (self.stiffness_min <= self.stiffness_max <= self.stiffness_reject):
             raise ValueError(
                 'stiffness bounds need stiffness_min <= stiffness_max <= stiffness_reject, '

@@ -27,6 +27,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from ._checks import check_numbers
 from .kinematics import pin_down_rotation, rotation_error
 from .scene import RobotState
 from .wam_model import EFFORT_LIMITS, HOME_JOINTS, N_JOINTS
@@ -119,11 +120,8 @@ class ControllerGains:
     max_force: float = 100.0
 
     def __post_init__(self) -> None:
-        for name in ('orientation_stiffness', 'damping_ratio', 'null_stiffness', 'null_damping',
-                     'max_force'):
-            v = getattr(self, name)
-            if not (np.isfinite(v) and v >= 0):
-                raise ValueError(f'{name} must be a finite number >= 0, got {v!r}')
+        check_numbers(self, ('orientation_stiffness', 'damping_ratio', 'null_stiffness',
+                             'null_damping', 'max_force'), positive=False)
         for name in ('rest_posture', 'effort_limits'):
             v = np.asarray(getattr(self, name), dtype=np.float64)
             if v.shape != (N_JOINTS,) or not np.all(np.isfinite(v)):

@@ -21,6 +21,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from tp_gmm_core.tasks import PIN_RADIUS, Demonstration, Dough, dough_rolling_demo
 
+from ._checks import check_numbers
 from .kinematics import pin_down_rotation, rotation_error, wrap_pin_yaw
 
 __all__ = ['SimulatedTeacher', 'TeacherGains']
@@ -61,12 +62,9 @@ class TeacherGains:
     max_force: float = 60.0
 
     def __post_init__(self) -> None:
-        for name in ('stiffness', 'damping', 'orientation_stiffness', 'orientation_damping',
-                     'press_force',
-                     'max_force'):
-            v = getattr(self, name)
-            if not (np.isfinite(v) and v >= 0):
-                raise ValueError(f'teacher {name} must be a finite number >= 0, got {v!r}')
+        check_numbers(self, ('stiffness', 'damping', 'orientation_stiffness',
+                             'orientation_damping', 'press_force', 'max_force'),
+                      positive=False, what='teacher ')
 
 
 class SimulatedTeacher:

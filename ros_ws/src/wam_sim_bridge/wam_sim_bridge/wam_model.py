@@ -31,6 +31,8 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
+from ._checks import check_numbers
+
 __all__ = [
     'DH_A',
     'DH_ALPHA',
@@ -143,10 +145,8 @@ class ToolGeometry:
     mass: float = 0.70
 
     def __post_init__(self) -> None:
-        for name in ('pin_radius', 'pin_length', 'handle_length', 'offset', 'mass'):
-            v = getattr(self, name)
-            if not (np.isfinite(v) and v > 0):
-                raise ValueError(f'tool {name} must be a positive number, got {v!r}')
+        check_numbers(self, ('pin_radius', 'pin_length', 'handle_length', 'offset', 'mass'),
+                      positive=True, what='tool ')
         if self.offset <= self.pin_radius:
             raise ValueError(f'tool offset ({self.offset} m) must exceed the pin radius '
                              f'({self.pin_radius} m): the pin would cut the flange')
