@@ -262,43 +262,59 @@ def product_from_factors(means: NDArray[np.float64], factors: NDArray[np.float64
     ``factors`` (..., P, d, d) are ``U_j`` with ``Lambda_j = U_j^T U_j`` (see
     :func:`precision_factors`). Gauss-Newton on the whitened residuals ``U_j log_map(mu_j, x)``
     stacked over the P factors: each step is one small least-squares solve. ``init``
-    (..., n + 4) is the starting point (e.g. the products for the frames a moment ago: then
-    two steps suffice); by default the mean of the most precise factor.
+    (..., n + 4) is the starting point (e.g. the products for the frames a moment ago); by
+    default the mean of the most precise factor.
+
+    All components step together (one array operation per quantity and step, over every
+    leading axis): the numpy calls, not the arithmetic, are the cost at K = 12, P = 3, so a
+    step is about 25 calls. The whitened Jacobian and residual share one array, so that
+    ``J^T [J | r]`` gives the Gauss-Newton matrix and gradient in one product; only the
+    rotation columns of ``J`` change from step to step (the Euclidean ones are ``U_j``'s).
     """
     n = n_euclidean
     d = n + 3
     p = means.shape[-2]
     lead = means.shape[:-2]
-    upper = factors
-    u_rot = upper[..., n:]                                              # columns of the rotation
-    whitened = upper.copy()
-    if init is None:   # the mean of the most precise factor (trace of U^T U = |U|_F^2)
-        strength = np.einsum('...ij,...ij->...', upper, upper)
-        best = np.argmax(strength, axis=-1)[..., None, None]
-        init = np.take_along_axis(means, best, axis=-2)[..., 0, :]
+    if init is None:
+        init = _most_precise_mean(means, factors)
     x_e = np.array(np.broadcast_to(init[..., :n], (*lead, n)))
     x_q = np.array(np.broadcast_to(init[..., n:], (*lead, 4)))
     m_e = means[..., :n]
     to_local = quat.left_matrix(quat.conjugate(means[..., n:]))        # x -> conj(mu_j) ⊗ x
+    u_rot = factors[..., n:]                                           # columns of the rotation
+    # [U_j J_j | U_j r_j] per factor; the Euclidean columns of U_j J_j are those of U_j.
+    system = np.empty((*lead, p, d, d + 1))
+    system[..., :n] = factors[..., :n]
     resid = np.empty((*lead, p, d, 1))
+    stacked = system.reshape(*lead, p * d, d + 1)
+    jac_t = np.swapaxes(stacked[..., :d], -1, -2)
     cov = None
     for _ in range(max_iter):
         rot, jac_rot = quat.log_with_jacobian((to_local @ x_q[..., None, :, None])[..., 0])
-        resid[..., :n, 0] = x_e[..., None, :] - m_e
+        np.subtract(x_e[..., None, :], m_e, out=resid[..., :n, 0])
         resid[..., n:, 0] = rot                                         # log_map(mu_j, x)
-        whitened[..., n:] = u_rot @ jac_rot                             # U_j J_j
-        jac = whitened.reshape(*lead, p * d, d)
-        jac_t = np.swapaxes(jac, -1, -2)
-        cov = fast_inv(jac_t @ jac)                                     # (sum J^T Lambda J)^-1
-        grad = (jac_t @ (upper @ resid).reshape(*lead, p * d, 1))[..., 0]
-        step = (cov @ grad[..., None])[..., 0]
+        np.matmul(u_rot, jac_rot, out=system[..., n:d])                 # U_j J_j
+        np.matmul(factors, resid, out=system[..., d:])                  # U_j r_j
+        normal = jac_t @ stacked                                        # [J^T J | J^T r]
+        cov = fast_inv(normal[..., :d])                                 # (sum J^T Lambda J)^-1
+        grad = normal[..., d]
+        step = (cov @ normal[..., d:])[..., 0]
         x_e -= step[..., :n]
         x_q = quat.multiply(x_q, quat.exp(-step[..., n:]))
-        if np.max(np.sum(step * grad, axis=-1)) < tol * tol:      # step^T H step
+        if np.max(np.einsum('...i,...i->...', step, grad)) < tol * tol:     # step^T H step
             break
     assert cov is not None
     cov = symmetrized(cov)
     return np.concatenate([x_e, quat.canonical(x_q)], axis=-1), cov
+
+
+def _most_precise_mean(means: NDArray[np.float64],
+                       factors: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Mean (..., n + 4) of the factor with the largest precision trace ``|U|_F^2`` (..., P)."""
+    strength = np.einsum('...ij,...ij->...', factors, factors)
+    flat = means.reshape(-1, *means.shape[-2:])
+    best = np.argmax(strength.reshape(flat.shape[:2]), axis=-1)
+    return flat[np.arange(flat.shape[0]), best].reshape(*means.shape[:-2], means.shape[-1])
 
 
 # ------------------------------------------------------------------------------------ GMR
