@@ -33,6 +33,7 @@ from tp_gmm_nodes.reproduction import (
     TaskFrames,
     ToolOrientation,
     check_model,
+    frame_products,
     plan_start,
 )
 from tp_gmm_nodes.task_layout import POSE_DIMS, POSITION_DIMS, FrameSpec, TaskLayout
@@ -252,3 +253,27 @@ def test_former_dough_parameter_names_are_refused_with_the_new_one(old, new):
     from tp_gmm_nodes.config import ParameterError
     with pytest.raises(ParameterError, match=f'^{old} was renamed: {old} -> {new} '):
         ReproducerConfig.from_mapping({old: '/x' if 'topic' in old else 1.0})
+
+
+def test_the_products_of_a_frame_set_are_computed_once_for_publishing_ticks_and_paths(
+        place_model, monkeypatch):
+    # The node publishes the products of each new frame set; the control tick and the planned
+    # path retrieve from the same frames. A Gauss-Newton product costs ~0.3 ms (K = 12,
+    # P = 3): it must run once per frame set, not once per caller.
+    frames = _place_frames(SITUATION)
+    calls = []
+    product = place_model.product
+    monkeypatch.setattr(place_model, 'product',
+                        lambda *a, **k: calls.append(1) or product(*a, **k))
+    tick, path = Retrieval(place_model), Retrieval(place_model)
+    published = frame_products(place_model, frames.current)
+    step = tick.step(0.5, 0.005, frames.current)
+    tick.step(0.505, 0.005, frames.current)
+    positions, _, _ = path.poses([0.5, 1.0], frames.current)
+    assert len(calls) == 1
+    ref = product(frames.A, frames.b)
+    np.testing.assert_array_equal(published.means, ref.means)
+    np.testing.assert_allclose(step.mean, positions[0], atol=1e-12)
+    frames.update([0.52, 0.27, 0.03], _q(0.2), 'object')      # a new frame set: new products
+    tick.step(0.51, 0.005, frames.current)
+    assert len(calls) == 2

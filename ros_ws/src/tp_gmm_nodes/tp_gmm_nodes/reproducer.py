@@ -54,6 +54,7 @@ from .reproduction import (
     TaskFrames,
     ToolOrientation,
     check_model,
+    frame_products,
     model_duration,
     order_mismatch,
     plan_start,
@@ -271,7 +272,7 @@ class Reproducer(ConfiguredNode):
             if model is None or frames is None:
                 return
             if hasattr(model, 'product'):
-                mix = model.product(frames.A, frames.b, validate=False)
+                mix = frame_products(model, frames)    # the tick and the path reuse them
                 kind = self.served.kind if self.served is not None else 'position'
                 self.pub_products.publish(encode_products(mix.weights, mix.means,
                                                           mix.covariances,

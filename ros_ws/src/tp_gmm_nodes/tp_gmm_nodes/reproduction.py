@@ -71,6 +71,7 @@ __all__ = [
     'Tick',
     'ToolOrientation',
     'check_model',
+    'frame_products',
     'model_duration',
     'order_mismatch',
     'plan_start',
@@ -326,6 +327,9 @@ class FrameSet(NamedTuple):
     seq: int
     names: tuple[str, ...] = ()
     fixed: tuple[bool, ...] = ()
+    products: dict[int, Any] | None = None
+    """The Eq. 5 products computed for these frames, by model (see :func:`frame_products`);
+    :class:`TaskFrames` gives every set a dict of its own, None: nothing is kept."""
 
     def describe(self) -> str:
         """The origins of the frames read from topics, for the start answer."""
@@ -445,7 +449,7 @@ class TaskFrames:
     def _publish(self) -> None:
         A, b = task_frames_from_poses(self._positions, self._rotations, robot=False)
         self.current = FrameSet(A, b, self._positions, self._rotations, self.updates + 1,
-                                self.names, tuple(f.fixed for f in self.specs))
+                                self.names, tuple(f.fixed for f in self.specs), {})
 
     def missing(self) -> list[FrameSpec]:
         """Frames read from topics that have not given a valid pose yet."""
@@ -479,6 +483,26 @@ class TaskFrames:
         return None if self.current is None else self.current.rotations[self.index(None)]
 
 
+def frame_products(model: Any, frames: FrameSet) -> Any:
+    """``model.product(frames.A, frames.b)`` (frames validated on arrival), once per frame set.
+
+    The node publishes the products of every new frame set, and the control tick and the
+    visualisation retrieve from the same frames: for a pose model each product is a
+    Gauss-Newton solve (~0.3 ms at K = 12, P = 3), so the first caller computes it and keeps
+    it in ``frames.products`` for the others (any thread: two callers racing both compute
+    the same result). The products are exactly those of ``model.product``.
+    """
+    memo = frames.products
+    if memo is None:
+        return model.product(frames.A, frames.b, validate=False)
+    kept = memo.get(id(model))
+    if kept is not None and kept[0] is model:     # the model is kept too: its id stays its own
+        return kept[1]
+    mix = model.product(frames.A, frames.b, validate=False)
+    memo[id(model)] = (model, mix)
+    return mix
+
+
 class Step(NamedTuple):
     """One control tick's retrieval: mean at ``t`` (3,), mean at ``t + h`` (3,), position
     covariance at ``t`` (3, 3); for pose models also the retrieved quaternion (4,) and the
@@ -506,9 +530,9 @@ class Retrieval:
     the orientations too; :meth:`step` is the control loop's fast path, one tick: for
     product-then-GMR the TP-GMM stepper (products only when the frames changed, then GMR at
     ``t`` and ``t + h``), for GMR-then-product ``reproduce`` at those two times (the
-    per-frame mixtures are cached by the model), for a pose model the products when the
-    frames changed (started from the previous ones) and GMR on the cached products. Use one
-    instance per thread (the stepper's buffers and the cached products are its own).
+    per-frame mixtures are cached by the model), for a pose model GMR on the products of
+    the frame set (:func:`frame_products`: computed once per frame set, whoever asks first).
+    Use one instance per thread (the stepper's buffers are its own).
     """
 
     def __init__(self, model: Any, order: str = RECOMMENDED_ORDER) -> None:
@@ -519,7 +543,6 @@ class Retrieval:
         self.order: str | None = order if isinstance(model, TPGMM) else None
         self._stepper: Any = None                  # made at the first step (product-gmr)
         self._stepper_seq: int | None = None
-        self._products: Any = None                 # pose model: products of _stepper_seq
 
     @property
     def description(self) -> str:
@@ -535,8 +558,7 @@ class Retrieval:
         covariances (T, 3, 3) at times ``t`` (T,) for ``frames``."""
         t_arr = np.atleast_1d(np.asarray(t, dtype=np.float64))
         if self.pose:
-            mix = self.model.product(frames.A, frames.b, validate=False)
-            means, covs = mix.condition([0], t_arr)
+            means, covs = frame_products(self.model, frames).condition([0], t_arr)
             return means[:, :3], means[:, 3:], covs[:, :3, :3]
         if self.order is None:
             means, covs = self.model.reproduce(t_arr, frames.A, frames.b)
@@ -570,12 +592,7 @@ class Retrieval:
         return Step(mean, ahead.copy(), cov)
 
     def _pose_step(self, t: float, h: float, frames: FrameSet) -> Step:
-        if frames.seq != self._stepper_seq or self._products is None:
-            # A frame moved a little: Gauss-Newton from the previous products (2-3 steps).
-            self._products = self.model.product(frames.A, frames.b, validate=False,
-                                                init=self._products)
-            self._stepper_seq = frames.seq
-        means, covs = self._products.condition([0], np.array([t, t + h]))
+        means, covs = frame_products(self.model, frames).condition([0], np.array([t, t + h]))
         return Step(means[0, :3], means[1, :3], covs[0, :3, :3], means[0, 3:], covs[0, 3:, 3:])
 
 
