@@ -526,8 +526,9 @@ def _products(means: NDArray[np.float64], factors: NDArray[np.float64], A_inv: N
     world[..., e:] = quat.multiply(q_frames[:, None], means[None, ..., e:])
     # A residual in the base frame is J r with J = blkdiag(A, I_3): the factor becomes U J^-1,
     # i.e. only its Euclidean columns change, to U_E A^-1.
-    moved = np.array(np.broadcast_to(factors, (A.shape[0], *factors.shape)))
-    moved[..., :e] = factors[None, ..., :e] @ A_inv[:, None]
+    moved = np.empty((A.shape[0], *factors.shape))
+    moved[..., e:] = factors[..., e:]
+    np.matmul(factors[..., :e], A_inv[:, None], out=moved[..., :e])
     return product_from_factors(world, moved, e, init=init)
 
 

@@ -21,6 +21,8 @@ Everything is batched over leading axes and pure numpy.
 """
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
@@ -99,8 +101,8 @@ def multiply(p: ArrayLike, q: ArrayLike) -> NDArray[np.float64]:
     """Hamilton product ``p ⊗ q`` of ``(..., 4)`` arrays (broadcast), ``(x, y, z, w)`` order."""
     p = np.asarray(p, dtype=np.float64)
     q = np.asarray(q, dtype=np.float64)
-    shape = np.broadcast_shapes(p.shape, q.shape)
-    if np.prod(shape) <= 2048:
+    shape = p.shape if p.shape == q.shape else np.broadcast_shapes(p.shape, q.shape)
+    if math.prod(shape) <= 2048:
         # Few quaternions (the hot paths): the 16 products p_j q_k, then one small matmul
         # with the structure tensor; a few microseconds.
         outer = p[..., :, None] * q[..., None, :]
@@ -268,18 +270,25 @@ def from_rotation_matrix(R: ArrayLike) -> NDArray[np.float64]:
     return canonical(q)
 
 
-_MINUS_LEVI_CIVITA = np.zeros((3, 3, 3))
+_SKEW_MATRIX = np.zeros((3, 3, 3))
+"""``omega @ _SKEW_MATRIX.reshape(3, 9)`` is ``[omega]x`` flattened: ``[w]x_ij = -eps_ijk w_k``."""
 for _i, _j, _k in ((0, 1, 2), (1, 2, 0), (2, 0, 1)):
-    _MINUS_LEVI_CIVITA[_i, _j, _k], _MINUS_LEVI_CIVITA[_i, _k, _j] = -1.0, 1.0
+    _SKEW_MATRIX[_k, _i, _j], _SKEW_MATRIX[_k, _j, _i] = -1.0, 1.0
 del _i, _j, _k
+_SKEW_MATRIX = _SKEW_MATRIX.reshape(3, 9)
 
 
 def _assemble_jacobian(omega: NDArray[np.float64], t2: NDArray[np.float64], skew: ArrayLike,
                        c: NDArray[np.float64]) -> NDArray[np.float64]:
-    """``skew [omega]x + c omega omega^T + (1 - c |omega|^2) I`` (..., 3, 3)."""
-    out = np.einsum('ijk,...k->...ij', _MINUS_LEVI_CIVITA, skew * omega)   # [w]x_ij = -eps_ijk w_k
-    out += (c[..., None, None] * omega[..., :, None]) * omega[..., None, :]
-    out += (1.0 - c * t2)[..., None, None] * np.eye(3)
+    """``skew [omega]x + c omega omega^T + (1 - c |omega|^2) I`` (..., 3, 3).
+
+    Few numpy calls (this runs every Gauss-Newton step of a pose product): the skew part
+    is one small matrix product, the identity part is added on the strided diagonal.
+    """
+    flat = (skew * omega) @ _SKEW_MATRIX                                # (..., 9)
+    out = flat.reshape(*omega.shape[:-1], 3, 3)
+    out += (c[..., None] * omega)[..., :, None] * omega[..., None, :]
+    flat[..., ::4] += (1.0 - c * t2)[..., None]                         # the diagonal
     return out
 
 

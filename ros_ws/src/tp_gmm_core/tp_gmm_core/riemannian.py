@@ -277,10 +277,14 @@ def product_from_factors(means: NDArray[np.float64], factors: NDArray[np.float64
     lead = means.shape[:-2]
     if init is None:
         init = _most_precise_mean(means, factors)
-    x_e = np.array(np.broadcast_to(init[..., :n], (*lead, n)))
-    x_q = np.array(np.broadcast_to(init[..., n:], (*lead, 4)))
+    if init.shape[:-1] != lead:
+        init = np.broadcast_to(init, (*lead, n + 4))
+    x_e = init[..., :n].copy()
+    x_q = init[..., n:].copy()
     m_e = means[..., :n]
-    to_local = quat.left_matrix(quat.conjugate(means[..., n:]))        # x -> conj(mu_j) ⊗ x
+    # conj(mu_j) ⊗ x = L(mu_j)^T x (L of a unit quaternion is orthogonal): as a row vector,
+    # x^T L(mu_j), for every j at once.
+    to_local = quat.left_matrix(means[..., n:])
     u_rot = factors[..., n:]                                           # columns of the rotation
     # [U_j J_j | U_j r_j] per factor; the Euclidean columns of U_j J_j are those of U_j.
     system = np.empty((*lead, p, d, d + 1))
@@ -290,7 +294,7 @@ def product_from_factors(means: NDArray[np.float64], factors: NDArray[np.float64
     jac_t = np.swapaxes(stacked[..., :d], -1, -2)
     cov = None
     for _ in range(max_iter):
-        rot, jac_rot = quat.log_with_jacobian((to_local @ x_q[..., None, :, None])[..., 0])
+        rot, jac_rot = quat.log_with_jacobian((x_q[..., None, None, :] @ to_local)[..., 0, :])
         np.subtract(x_e[..., None, :], m_e, out=resid[..., :n, 0])
         resid[..., n:, 0] = rot                                         # log_map(mu_j, x)
         np.matmul(u_rot, jac_rot, out=system[..., n:d])                 # U_j J_j
@@ -301,7 +305,7 @@ def product_from_factors(means: NDArray[np.float64], factors: NDArray[np.float64
         step = (cov @ normal[..., d:])[..., 0]
         x_e -= step[..., :n]
         x_q = quat.multiply(x_q, quat.exp(-step[..., n:]))
-        if np.max(np.einsum('...i,...i->...', step, grad)) < tol * tol:     # step^T H step
+        if np.einsum('...i,...i->...', step, grad).max() < tol * tol:       # step^T H step
             break
     assert cov is not None
     cov = symmetrized(cov)
