@@ -171,6 +171,7 @@ class BenchResult:
     output: str = field(repr=False)
     product_ms: float | None = None                     # in-process: one model.product
     step_ms: float | None = None                        # in-process: one Retrieval.step
+    frame_set_ms: float | None = None                   # in-process: one new frame set
 
     def window(self, first: bool, fraction: float = 0.1) -> np.ndarray:
         """Latencies (ms) of the products that arrived in the first (or last) ``fraction`` of the
@@ -210,6 +211,9 @@ class BenchResult:
             out.append(f'  in this process, medians of 200 calls: model.product '
                        f'{self.product_ms:.3f} ms, Retrieval.step (one control tick) '
                        f'{self.step_ms:.3f} ms')
+        if self.frame_set_ms is not None:
+            out.append(f'  a new frame set as the node takes it (pose check, products, message, '
+                       f'a control tick on them): {self.frame_set_ms:.3f} ms')
         return out
 
 
@@ -323,19 +327,21 @@ def run(rate: float = 100.0, seconds: float = 10.0, *, task: str = 'dough', load
     n, sent_for, last_stamp, rec, final = measured
     model = load_model(model_path)
     final_error, final_is_last = _final_check(final, n, last_stamp, model, bench)
-    product_ms, step_ms = _in_process_costs(model, bench, params)
+    product_ms, step_ms, frame_set_ms = _in_process_costs(model, bench, params)
     return BenchResult(rate=rate, seconds=seconds, task=task, load=load, moving=moving,
                        n_poses=n,
                        sent_for=sent_for,
                        latency_ms=rec[:, 1] * 1e3, arrival=rec[:, 0], frames_seq=rec[:, 2],
                        final_error=final_error, final_is_last_pose=final_is_last, alive=alive,
-                       output=output, product_ms=product_ms, step_ms=step_ms)
+                       output=output, product_ms=product_ms, step_ms=step_ms,
+                       frame_set_ms=frame_set_ms)
 
 
 def _in_process_costs(model: Any, bench: BenchTask,
-                      params: dict[str, Any]) -> tuple[float, float]:
-    """Median ms of one ``model.product`` (frames moving) and one ``Retrieval.step`` (a control
-    tick, frames fixed, the node's retrieval order), each over 200 calls."""
+                      params: dict[str, Any]) -> tuple[float, float, float]:
+    """Median ms of one ``model.product`` (frames moving), one ``Retrieval.step`` (a control
+    tick, frames fixed, the node's retrieval order), each over 200 calls, and of one new
+    frame set as the node's executor thread takes it (:func:`_frame_set_cost`)."""
     from .reproduction import ReproducerConfig, Retrieval, TaskFrames
     config = ReproducerConfig(**{k: v for k, v in params.items()
                                  if k in ('frame_names', 'frame_topics', 'frame_modes',
@@ -359,7 +365,31 @@ def _in_process_costs(model: Any, bench: BenchTask,
         t2 = time.perf_counter()
         product.append(t1 - t0)
         step.append(t2 - t1)
-    return 1e3 * float(np.median(product)), 1e3 * float(np.median(step))
+    return (1e3 * float(np.median(product)), 1e3 * float(np.median(step)),
+            _frame_set_cost(model, bench, config, frames))
+
+
+def _frame_set_cost(model: Any, bench: BenchTask, config: Any, frames: Any) -> float:
+    """Median ms over 200 poses of what the reproducer's executor thread does for each: take
+    the pose (:meth:`TaskFrames.update`), the products (:func:`frame_products`) and their
+    message, then a control tick on the new frames (``Retrieval.step``)."""
+    from .messages import encode_products
+    from .reproduction import Retrieval, frame_products
+    names = {f.topic: f.name for f in config.frames}
+    retrieval = Retrieval(model, config.retrieval_order)
+    kind = 'pose' if retrieval.pose else 'position'
+    costs = []
+    for i in range(200):
+        topic, position, quaternion = bench.pose(i + 2)
+        t0 = time.perf_counter()
+        frames.update(position, quaternion, names[topic])
+        current = frames.current
+        mix = frame_products(model, current)
+        encode_products(mix.weights, mix.means, mix.covariances, frames_stamp=0.0,
+                        frames_seq=current.seq, n_frames=len(current.A), kind=kind)
+        retrieval.step(0.01 * i, 0.005, current)
+        costs.append(time.perf_counter() - t0)
+    return 1e3 * float(np.median(costs))
 
 
 _DRIVER = """
