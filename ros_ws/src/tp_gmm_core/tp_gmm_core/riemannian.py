@@ -451,8 +451,16 @@ class _ManifoldRegression:
         s_ii = cov[..., in_idx[:, None], in_idx]
         s_oi = cov[..., out_tan[:, None], in_idx]
         s_oo = cov[..., out_tan[:, None], out_tan]
-        self.chol_in = check_spd(s_ii, 'input block of the covariances')
-        self.gain = np.swapaxes(np.linalg.solve(s_ii, np.swapaxes(s_oi, -1, -2)), -1, -2)
+        if len(in_key) == 1:   # time: 1 x 1 blocks, no factorisation (a pose model's tick
+            var = s_ii[..., 0]  # conditions new products on every new frame set)
+            if not np.all(var > 0):
+                raise ValueError('input block of the covariances must be positive definite; '
+                                 'increase reg_covar or check the data')
+            self.chol_in = np.sqrt(var)[..., None]
+            self.gain = s_oi / var[..., None]
+        else:
+            self.chol_in = check_spd(s_ii, 'input block of the covariances')
+            self.gain = np.swapaxes(np.linalg.solve(s_ii, np.swapaxes(s_oi, -1, -2)), -1, -2)
         cond = s_oo - self.gain @ np.swapaxes(s_oi, -1, -2)
         self.cond_covs = symmetrized(cond)      # (..., K, do, do)
         # One input (time): scalar variances, no triangular solves on the hot path.
