@@ -152,8 +152,7 @@ def test_a_pose_model_is_retrieved_per_tick_as_its_reproduce(place_model):
     retrieval, frames = Retrieval(place_model), _place_frames(SITUATION)
     assert retrieval.pose and retrieval.order is None and 'R^3 x S^3' in retrieval.description
     h = 0.005
-    # After a move the products start from the previous ones: the same within the
-    # Gauss-Newton tolerance.
+    # After a move the tick computes the products of the new frame set (frame_products).
     for t0 in (0.5, 0.505, 6.0):              # frames fixed, then moved (products again)
         step = retrieval.step(t0, h, frames.current)
         ref, ref_cov = place_model.reproduce([t0, t0 + h], frames.A, frames.b)
