@@ -46,6 +46,10 @@ from .task_layout import POSE_DIMS, FrameSpec, TaskLayout
 
 __all__ = ['TASKS', 'BenchResult', 'BenchTask', 'busy_processes', 'main', 'pose_of', 'run']
 
+# Longest wait (s) for the products of a given pose (the warm-up's, the last one's): events
+# with a deadline fit for a loaded host, not a fixed sleep.
+WAIT_FOR_PRODUCTS = 30.0
+
 
 def _train_model(path: Path) -> None:
     from tp_gmm_core import TPGMM
@@ -232,6 +236,7 @@ class _Probe:
         self.last: Any = None
         self.status: list[str] = []
         self.lock = threading.Lock()
+        self.arrived = threading.Condition(self.lock)   # products came (see wait_for_products)
         self.node.create_subscription(Float64MultiArray, '/tp_gmm/products', self._on_products,
                                       qos.COLLECT_LATCHED)
         self.node.create_subscription(String, '/reproducer/status',
@@ -247,6 +252,18 @@ class _Probe:
         with self.lock:
             self.records.append((time.monotonic(), now - msg.data[0], msg.data[1]))
             self.last = msg
+            self.arrived.notify_all()
+
+    def wait_for_products(self, stamp: float, timeout: float) -> bool:
+        """Wait until the latest products are those of the pose stamped ``stamp`` (s).
+
+        Returns whether they came within ``timeout`` s: a busy machine may take seconds, so
+        the benchmark waits on them instead of sleeping a fixed time.
+        """
+        with self.arrived:
+            return self.arrived.wait_for(
+                lambda: self.last is not None and abs(self.last.data[0] - stamp) < 1e-6,
+                timeout)
 
     def publish(self, topic: str, position: Any, quaternion: Any) -> Any:
         """A pose on ``topic`` stamped now; returns the stamp."""
@@ -498,10 +515,12 @@ def _wait_ready(probe: _Probe, proc: Any, bench: BenchTask) -> None:
         time.sleep(0.05)
     if not probe.status:
         raise RuntimeError('reproducer did not start:\n' + proc.output())
+    stamp = None
     for i in range(len(probe.pubs)):                                   # warm-up
         topic, position, quaternion = bench.pose(i + 50)
-        probe.publish(topic, position, quaternion)
-    time.sleep(1.0)
+        stamp = probe.publish(topic, position, quaternion)
+    if stamp is not None:
+        probe.wait_for_products(_seconds(stamp), WAIT_FOR_PRODUCTS)
 
 
 def _stream(probe: _Probe, bench: BenchTask, rate: float,
@@ -523,8 +542,13 @@ def _stream(probe: _Probe, bench: BenchTask, rate: float,
         if delay > 0:
             time.sleep(delay)
     sent_for = time.monotonic() - start
-    time.sleep(1.0)
+    if last_stamp is not None:   # the final check needs the last pose's products, if they come
+        probe.wait_for_products(_seconds(last_stamp), WAIT_FOR_PRODUCTS)
     return n, sent_for, last_stamp
+
+
+def _seconds(stamp: Any) -> float:
+    return stamp.sec + 1e-9 * stamp.nanosec
 
 
 def _final_check(final: Any, n: int, last_stamp: Any, model: Any,
@@ -535,7 +559,7 @@ def _final_check(final: Any, n: int, last_stamp: Any, model: Any,
         return None, False
     A, b = bench.frames(n)
     error = float(np.abs(final.means - model.product(A, b).means).max())
-    return error, abs(final.frames_stamp - (last_stamp.sec + 1e-9 * last_stamp.nanosec)) < 1e-6
+    return error, abs(final.frames_stamp - _seconds(last_stamp)) < 1e-6
 
 
 def main(argv: list[str] | None = None) -> int:
