@@ -1,6 +1,8 @@
 """Eq. 5 products against a direct, unvectorised computation."""
 from __future__ import annotations
 
+import warnings
+
 import numpy as np
 import pytest
 
@@ -147,3 +149,59 @@ def test_stepper_rejects_bad_input_and_keeps_the_last_frames(rng):
         stepper(1.0, A)
     with pytest.raises(ValueError, match="covariance must be 'eq3' or 'total'"):
         model.stepper(covariance='full')
+
+
+def _rotation_frames(rng, p, d):
+    """Rigid frames ``A = blkdiag(1, R)`` (time unchanged) and offsets with ``b_t = 0``."""
+    A = np.zeros((p, d, d))
+    A[:, 0, 0] = 1.0
+    A[:, 1:, 1:] = np.linalg.qr(rng.standard_normal((p, d - 1, d - 1)))[0]
+    b = rng.standard_normal((p, d))
+    b[:, 0] = 0.0
+    return A, b
+
+
+@pytest.mark.parametrize('case', ['one frame', 'rigid frames', 'one frame given twice'])
+@pytest.mark.parametrize('covariance', ['eq3', 'total'])
+def test_stepper_equals_product_then_gmr_for_special_frames(rng, case, covariance):
+    # P = 1 and twice the same frame make the homogeneous information matrix singular (the
+    # product's mean fits every frame exactly): the stepper's factorisation must not fail.
+    model = _fitted_model(rng, p=1 if case == 'one frame' else 2)
+    if case == 'one frame given twice':
+        model.means_[:, 1], model.covariances_[:, 1] = model.means_[:, 0], model.covariances_[:, 0]
+    stepper = model.stepper(covariance=covariance)
+    for _ in range(3):
+        if case == 'rigid frames':
+            A, b = _rotation_frames(rng, 2, 4)
+        else:
+            A, b = random_invertible(rng, (1,), 4), rng.standard_normal((1, 4))
+            if case == 'one frame given twice':
+                A, b = np.concatenate([A, A]), np.concatenate([b, b])
+        t = rng.normal(0.0, 2.0)
+        mean, cov = stepper(t, A, b)
+        ref_mean, ref_cov = model.product(A, b).condition([0], [t], covariance=covariance)
+        np.testing.assert_allclose(mean, ref_mean[0], rtol=1e-8, atol=1e-10)
+        np.testing.assert_allclose(cov, ref_cov[0], rtol=1e-7, atol=1e-10)
+
+
+@pytest.mark.parametrize('bad, match', [
+    (lambda A, b: (A * np.array([1, 1, 1, 0.0]), b), 'singular'),
+    (lambda A, b: (np.where(np.eye(4, dtype=bool), np.inf, A), b), 'NaN or infinite'),
+    (lambda A, b: (A, np.full_like(b, -np.inf)), 'NaN or infinite'),
+    (lambda A, b: (np.full_like(A, np.nan), b), 'NaN or infinite'),
+])
+def test_bad_frames_raise_only_the_value_error_whatever_the_error_state(rng, bad, match):
+    # The frames are solved before they are checked: neither that solve nor the checks may
+    # warn, or raise FloatingPointError under np.errstate(all='raise'), instead.
+    model, A, b = _model_and_frames(rng)
+    A_bad, b_bad = bad(A, b)
+    stepper = model.stepper()
+    with warnings.catch_warnings():
+        warnings.simplefilter('error')
+        for state in ('warn', 'raise'):
+            with np.errstate(all=state):
+                with pytest.raises(ValueError, match=match):
+                    model.product(A_bad, b_bad)
+                with pytest.raises(ValueError, match=match):
+                    stepper(1.0, A_bad, b_bad)
+                assert np.geterr()['invalid'] == state      # the error state is restored

@@ -2,14 +2,17 @@
 
 At the sizes of a control tick (K = 6 matrices of 4 x 4) numpy's per-call overhead, not the
 arithmetic, is the cost: ``np.linalg.inv`` spends ~2.5 us in Python-side checks before its
-gufunc runs, and ``np.errstate`` costs ~1 us. These helpers call the gufuncs directly.
+gufunc runs, and ``np.errstate`` costs ~0.9 us. These helpers call the gufuncs directly, and
+:func:`solve_into_quiet` silences floating-point errors by setting numpy's error-state context
+variable itself (~0.2 us).
 """
 from __future__ import annotations
 
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ['fast_inv', 'inv_unguarded', 'solve_into', 'symmetrized']
+__all__ = ['cholesky_into', 'fast_inv', 'inv_unguarded', 'solve_into', 'solve_into_quiet',
+           'symmetrized']
 
 
 def symmetrized(a: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -36,8 +39,14 @@ try:  # The gufuncs behind np.linalg.inv and solve, without their Python-side ch
 
     def solve_into(a: NDArray[np.float64], b: NDArray[np.float64],
                    out: NDArray[np.float64]) -> None:
-        """``out[...] = a^-1 b`` for positive definite ``a`` (..., n, n) and ``b`` (..., n, m)."""
+        """``out[...] = a^-1 b`` for invertible ``a`` (..., n, n) and ``b`` (..., n, m); no
+        error-state guard (a singular ``a`` would warn)."""
         _ul.solve(a, b, signature='dd->d', out=out)
+
+    def cholesky_into(a: NDArray[np.float64], out: NDArray[np.float64]) -> None:
+        """``out[...]`` = lower Cholesky factors of ``a`` (..., n, n) positive definite by
+        construction (only the lower triangle of ``a`` is read); no error-state guard."""
+        _ul.cholesky_lo(a, signature='d->d', out=out)
 except (ImportError, AttributeError):  # pragma: no cover - other numpy layouts
     def fast_inv(a: NDArray[np.float64]) -> NDArray[np.float64]:
         try:
@@ -51,3 +60,28 @@ except (ImportError, AttributeError):  # pragma: no cover - other numpy layouts
     def solve_into(a: NDArray[np.float64], b: NDArray[np.float64],
                    out: NDArray[np.float64]) -> None:
         out[...] = np.linalg.solve(a, b)
+
+    def cholesky_into(a: NDArray[np.float64], out: NDArray[np.float64]) -> None:
+        out[...] = np.linalg.cholesky(a)
+
+try:  # numpy >= 2: np.errstate is a context variable holding an "extobj" capsule.
+    from numpy._core.umath import _extobj_contextvar, _make_extobj
+
+    # Built once, from the error state at import: only these three flags are changed.
+    _QUIET = _make_extobj(invalid='ignore', divide='ignore', over='ignore')
+
+    def solve_into_quiet(a: NDArray[np.float64], b: NDArray[np.float64],
+                         out: NDArray[np.float64]) -> None:
+        """:func:`solve_into` for any ``a``: a singular or non-finite one gives NaN/inf in
+        ``out`` without a warning (the caller checks ``out``). Other floating-point settings
+        inside this one call are numpy's defaults."""
+        token = _extobj_contextvar.set(_QUIET)
+        try:
+            solve_into(a, b, out)
+        finally:
+            _extobj_contextvar.reset(token)
+except (ImportError, AttributeError):  # pragma: no cover - numpy 1.x
+    def solve_into_quiet(a: NDArray[np.float64], b: NDArray[np.float64],
+                         out: NDArray[np.float64]) -> None:
+        with np.errstate(invalid='ignore', divide='ignore', over='ignore'):
+            solve_into(a, b, out)

@@ -54,7 +54,14 @@ from ._em import (
     run_em,
     time_bin_labels,
 )
-from ._linalg import fast_inv, inv_unguarded, solve_into, symmetrized
+from ._linalg import (
+    cholesky_into,
+    fast_inv,
+    inv_unguarded,
+    solve_into,
+    solve_into_quiet,
+    symmetrized,
+)
 from ._validation import (
     as_float_array,
     check_choice,
@@ -500,7 +507,7 @@ class TPGMM(_FrameMixtureModel):
                                  f'batched (T, ...); got A {A.shape}, b {b.shape}')
         frame = _frame_matrix(A, b, guard=validate)                       # A^-1 [b | I]
         if validate:
-            _check_frames(A, b, frame)
+            _check_frames(A, b, frame, frame[..., 1:])
         chol_inv, centres = self._product_factors()
         info = _augmented_information(chol_inv, centres, frame)           # ([T,] K, D+1, D+1)
         cov = inv_unguarded(info[..., 1:, 1:])     # Lambda is SPD by construction (sum W^T W)
@@ -669,20 +676,25 @@ _FIT_SCALARS = ('best_iteration', 'log_likelihood_product', 'log_likelihood_per_
                 'log_det_frames')
 
 
-def _check_frames(A: NDArray[np.float64], b: NDArray[np.float64],
-                  frame: NDArray[np.float64]) -> None:
+def _check_frames(A: NDArray[np.float64], b: NDArray[np.float64], frame: NDArray[np.float64],
+                  a_inv: NDArray[np.float64]) -> None:
     """Finite frames whose ``A`` (..., D, D) all have a condition number <= MAX_CONDITION.
 
-    ``frame`` is ``[A^-1 b | A^-1]``. Hot path, two reductions: ``sum ||A||_F^2 x sum
-    ||[A^-1 b | A^-1]||_F^2`` bounds every frame's squared Frobenius condition number from
-    above and is NaN or inf for a non-finite ``A`` or ``b``. Only when it fails are the
-    frames checked one by one, for the error message (or a pass).
+    ``frame`` holds ``A^-1 b`` and ``A^-1`` (columns in any order, and possibly constant
+    entries of at most 1 besides: they only make the bound below stricter), ``a_inv`` is
+    ``A^-1`` (its columns in any order). Hot path, two reductions: ``sum ||A||_F^2 x
+    sum ||frame||_F^2`` bounds every frame's squared Frobenius condition number from above
+    and is NaN or inf for a non-finite ``A`` or ``b`` (or a singular ``A``, whose solve
+    gives NaN/inf). Only when it fails are the frames checked one by one, for the error
+    message (or a pass).
     """
-    if np.vdot(A, A) * np.vdot(frame, frame) <= _MAX_COND_SQ:
+    # Python floats: inf * 0 or inf * nan gives nan quietly (numpy scalars would warn).
+    if float(np.vdot(A, A)) * float(np.vdot(frame, frame)) <= _MAX_COND_SQ:
         return
     if not (np.isfinite(A).all() and np.isfinite(b).all()):
         raise ValueError('frames contain NaN or infinite values')
-    check_condition(A, frame[..., 1:])
+    with np.errstate(invalid='ignore', over='ignore', divide='ignore'):   # only the error
+        check_condition(A, a_inv)
 
 
 def _normalise_in_place(log_prob: NDArray[np.float64]) -> float:
@@ -879,8 +891,9 @@ class ReproductionStepper:
 
     The control loop's fast path: everything that depends on the model only is computed
     once, at construction, and every work array is preallocated, so a tick is a fixed
-    sequence of about 25 small numpy calls and no Python loop over components or frames.
-    Made by :meth:`TPGMM.stepper`; equal to ``model.reproduce([t], A, b)`` for one step.
+    sequence of 20 small numpy calls (23 validated) and no Python loop over components or
+    frames. Made by :meth:`TPGMM.stepper`; equal to ``model.reproduce([t], A, b)`` for one
+    step.
 
     Parameters
     ----------
@@ -894,51 +907,60 @@ class ReproductionStepper:
 
     Notes
     -----
-    ``stepper(t, A, b)`` sets the frames (the products, in information form: one
-    ``(K, D+1, P D) @ (K, P D, D+1)`` product) and conditions on ``t``; ``stepper(t)``
-    conditions the last frames' products on a new time. The conditioning works on the
-    information matrix directly: ``J_oo^-1 [J_ot | I]`` by one batched solve gives the
-    components' regression and conditional covariances, a 2 x 2 Schur complement their
-    time marginals. The returned arrays are the stepper's output buffers, overwritten by
-    the next call (copy them to keep them); use one stepper per thread.
+    Coordinates are ordered ``[x_o, t, h]`` (outputs, time, homogeneous ``h = -1``), and
+    the frames' blocks ``[L^-1 A^-1 | L^-1 (Z^mu + A^-1 b)]`` of each component are stacked,
+    scaled by ``1/sqrt(2)``, into ``S``: the component's log-density is ``-|S [x; -1]|^2``
+    plus a constant, and ``J = S^T S`` is its information matrix, halved. ``stepper(t, A,
+    b)`` sets the frames: one batched solve ``A^-1 [I | b]``, two matrix products for ``S``
+    and ``J``, one Cholesky factorisation of ``[[J, E], [E^T, X I]]`` with ``E = [I; 0; 0]``
+    and ``X`` huge, whose rows give ``L_oo^-T`` (``J_oo = L_oo L_oo^T``), the regression
+    ``J_oo^-1 J_o[t, h]`` and ``J_oo^-1`` in one more product, and the time marginals
+    ``-(l_tt t - l_ht)^2 + log l_tt``; then it conditions on ``t``. ``stepper(t)`` conditions
+    the last frames' products on a new time. The returned arrays are the stepper's output
+    buffers, overwritten by the next call (copy them to keep them); use one stepper per
+    thread.
     """
 
     def __init__(self, model: TPGMM, *, covariance: Literal['eq3', 'total'] = 'eq3',
                  validate: bool = True) -> None:
         check_choice(covariance, 'covariance', GMR_COVARIANCES)
         k, p, d = model.dims
-        chol_inv, centres = model._product_factors()
         self.n_components, self.n_frames, self.n_dims = k, p, d
         self.covariance, self.validate = covariance, bool(validate)
-        self._chol_inv, self._centres = chol_inv.copy(), centres.copy()
         self._log_pi = np.log(model.priors_)
         do = d - 1
-        self._frame = np.empty((p, d, d + 1))                               # [A^-1 b | A^-1]
-        self._frame_rhs = np.zeros((p, d, d + 1))                           # [b | I]
-        self._frame_rhs[..., 1:] = np.eye(d)
-        self._frame_rhs_b = self._frame_rhs[..., 0]
-        self._blocks = np.empty((k, p, d, d + 1))
-        stacked = self._blocks.reshape(k, p * d, d + 1)
-        self._stacked, self._stacked_t = stacked, stacked.transpose(0, 2, 1)
-        self._info = info = np.empty((k, d + 1, d + 1))      # index order: [homogeneous, t, x]
-        self._rhs = np.zeros((k, do, 2 + do))
-        self._rhs[:, :, 2:] = np.eye(do)
-        self._reg = np.empty((k, do, 2 + do))                 # J_oo^-1 [J_of | I] = [Y | C]
-        self._reg_y, self._reg_flat = self._reg[:, :, :2], self._reg.reshape(k, -1)
-        self._rhs_f = self._rhs[:, :, :2]
-        self._schur = np.empty((k, 2, 2))
-        self._views = (info[:, :2, :2], info[:, :2, 2:], info[:, 2:, :2], info[:, 2:, 2:])
-        self._a, self._bp = self._schur[:, 1, 1], self._schur[:, 0, 1]
-        # Time marginals N(t | mu_t, 1 / a): log h_i = q0_i - a_i (t - mu_t,i)^2 / 2 + const.
-        self._mu_t, self._half_a, self._q0 = np.empty(k), np.empty(k), np.empty(k)
-        self._u, self._q = np.empty(k), np.empty(k)
-        self._h = np.empty((2, k))                            # h and h^2
-        self._sums = np.empty((2, do * (2 + do)))
-        sums3 = self._sums.reshape(2, do, 2 + do)
-        self._mean_coef = sums3[0, :, :2]
-        self._h_cov, self._h2_cov = sums3[0, :, 2:], sums3[1, :, 2:]
+        order = [*range(1, d), 0]                                # [x_o, t] of [t, x_o]
+        self._rhs = np.zeros((p, d, d + 1))                      # [I | b], columns [o, t, h]
+        self._rhs[:, :, :d] = np.eye(d)[:, order]
+        self._rhs_b = self._rhs[:, :, d]
+        self._frames = np.zeros((p, d + 1, d + 1))               # [A^-1 [I | b]; e_h^T]
+        self._frames[:, d, d] = 1.0
+        self._frames_solved, self._a_inv = self._frames[:, :d], self._frames[:, :d, :d]
+        self._frames_flat = self._frames.reshape(p * (d + 1), d + 1)
+        self._s_factor = _stacking_matrix(*model._product_factors())
+        self._stacked = np.empty((k, p * d + 1, d + 1))          # S
+        self._stacked_t = self._stacked.transpose(0, 2, 1)
+        self._info = np.zeros((k, 2 * d, 2 * d))                 # [[J, E], [E^T, X I]]
+        self._info_j = self._info[:, :d + 1, :d + 1]
+        self._info[:, d + 1:, :do] = np.eye(do)
+        self._info[:, :do, d + 1:] = np.eye(do)
+        self._info[:, d + 1:, d + 1:] = _PAD * np.eye(do)
+        self._chol = np.empty_like(self._info)
+        self._chol_eo = self._chol[:, d + 1:, :do]               # L_oo^-T
+        self._chol_rows_t = self._chol[:, do:, :do].transpose(0, 2, 1)   # [L_to; L_ho; L_eo]^T
+        self._l_tt, self._l_ht = self._chol[:, do, do], self._chol[:, d, do]
+        # [Y | 2 C | 1] per component: Y = J_oo^-1 J_o[t, h] (the regression), 2 C = J_oo^-1
+        # (twice the conditional covariance), and a 1 that makes the weighted sums give sum h.
+        self._reg_ext = np.ones((k, do * (d + 1) + 1))
+        self._reg = self._reg_ext[:, :-1].reshape(k, do, d + 1)
+        self._reg_y = self._reg[:, :, :2]
+        self._q0, self._u, self._q = np.empty(k), np.empty(k), np.empty(k)
+        self._h = np.empty((2, k))                               # h and h^2, unnormalised
         self._h0, self._h1 = self._h[0], self._h[1]
-        self._tv = np.array([1.0, 0.0])
+        self._sums = np.empty((2, do * (d + 1) + 1))
+        sums3 = self._sums[:, :-1].reshape(2, do, d + 1)
+        self._y_sum, self._c_sum, self._c2_sum = sums3[0, :, :2], sums3[0, :, 2:], sums3[1, :, 2:]
+        self._tv = np.empty(2)
         self.mean, self.cov = np.empty(do), np.empty((do, do))
         self._ready = False
 
@@ -953,30 +975,22 @@ class ReproductionStepper:
         """
         A = np.asarray(A, dtype=np.float64)
         b = np.asarray(b, dtype=np.float64)
-        p, d = self.n_frames, self.n_dims
         if self.validate:
+            p, d = self.n_frames, self.n_dims
             if A.shape != (p, d, d) or b.shape != (p, d):
                 raise ValueError(f'frames must be A (P, D, D) = ({p}, {d}, {d}) and b (P, D) = '
                                  f'({p}, {d}); got A {A.shape}, b {b.shape}')
-        np.copyto(self._frame_rhs_b, b)
-        if self.validate:
-            with np.errstate(invalid='ignore', divide='ignore', over='ignore'):
-                solve_into(A, self._frame_rhs, self._frame)
-            _check_frames(A, b, self._frame)
+            np.copyto(self._rhs_b, b)
+            solve_into_quiet(A, self._rhs, self._frames_solved)
+            _check_frames(A, b, self._frames, self._a_inv)
         else:   # validated upstream: no error-state guard (a singular A would warn)
-            solve_into(A, self._frame_rhs, self._frame)
-        views = self._views
-        np.matmul(self._chol_inv, self._frame, out=self._blocks)
-        self._blocks += self._centres
-        np.matmul(self._stacked_t, self._stacked, out=self._info)
-        np.copyto(self._rhs_f, views[2])
-        solve_into(views[3], self._rhs, self._reg)
-        np.matmul(views[1], self._reg_y, out=self._schur)
-        np.subtract(views[0], self._schur, out=self._schur)
-        np.divide(self._bp, self._a, out=self._mu_t)
-        np.multiply(self._a, 0.5, out=self._half_a)
-        np.log(self._a, out=self._q0)
-        self._q0 *= 0.5
+            np.copyto(self._rhs_b, b)
+            solve_into(A, self._rhs, self._frames_solved)
+        np.matmul(self._s_factor, self._frames_flat, out=self._stacked)
+        np.matmul(self._stacked_t, self._stacked, out=self._info_j)
+        cholesky_into(self._info, self._chol)
+        np.matmul(self._chol_eo, self._chol_rows_t, out=self._reg)
+        np.log(self._l_tt, out=self._q0)
         self._q0 += self._log_pi
         self._ready = True
 
@@ -996,23 +1010,57 @@ class ReproductionStepper:
         t = float(t)
         if self.validate and not math.isfinite(t):
             raise ValueError(f't must be finite, got {t}')
-        u, q, h0 = self._u, self._q, self._h0
-        np.subtract(t, self._mu_t, out=u)
+        u, q = self._u, self._q
+        np.multiply(self._l_tt, t, out=u)
+        u -= self._l_ht
         u *= u
-        u *= self._half_a
-        np.subtract(self._q0, u, out=q)
-        q -= q.max()
-        np.exp(q, out=h0)
-        h0 /= h0.sum()
-        np.multiply(h0, h0, out=self._h1)
-        np.matmul(self._h, self._reg_flat, out=self._sums)      # sum_i h_i [Y | C]_i, and h^2
-        self._tv[1] = -t                                          # component means: Y_i [1, -t]
-        np.matmul(self._mean_coef, self._tv, out=self.mean)
-        if self.covariance == 'eq3':
-            np.copyto(self.cov, self._h2_cov)
+        np.subtract(self._q0, u, out=q)          # log pi_i + log N(t | time marginal) + const
+        total = self._weights(q)
+        if not _SAFE_SUM[0] <= total <= _SAFE_SUM[1]:    # far from every component
+            q -= q.max()
+            total = self._weights(q)
+        self._tv[0], self._tv[1] = -t / total, 1.0 / total      # component means: Y [-t, 1]
+        np.matmul(self._y_sum, self._tv, out=self.mean)
+        if self.covariance == 'eq3':             # sum_i h_i^2 C_i, h normalised
+            np.multiply(self._c2_sum, 0.5 / (total * total), out=self.cov)
         else:   # law of total covariance: sum h C + sum h m m^T - mean mean^T
             m = np.matmul(self._reg_y, self._tv)                                 # (K, D-1)
-            np.matmul(m.T * h0, m, out=self.cov)
-            self.cov += self._h_cov
+            np.matmul(m.T * self._h0, m, out=self.cov)
+            self.cov *= total
+            self.cov += self._c_sum * (0.5 / total)
             self.cov -= np.multiply.outer(self.mean, self.mean)
         return self.mean, self.cov
+
+    def _weights(self, q: NDArray[np.float64]) -> float:
+        """``h = exp(q)``, ``h^2`` and their weighted sums of ``[Y | 2 C | 1]``; ``sum h``."""
+        np.exp(q, out=self._h0)
+        np.multiply(self._h0, self._h0, out=self._h1)
+        np.matmul(self._h, self._reg_ext, out=self._sums)
+        return float(self._sums[0, -1])
+
+
+# Without shifting q by its maximum, sum_i exp(q_i) in this range keeps every weight that
+# matters a normal float with full precision (and h^2 too); outside it, q is shifted first.
+_SAFE_SUM = (1e-100, 1e100)
+# X of the stepper's padded information matrix: above any eigenvalue of (J^-1)_oo (a
+# covariance in squared data units), so that the factorisation succeeds; its factor is unused.
+_PAD = 1e150
+
+
+def _stacking_matrix(chol_inv: NDArray[np.float64],
+                     centres: NDArray[np.float64]) -> NDArray[np.float64]:
+    """``G`` (K, P D + 1, P (D + 1)) with ``S = G @ F`` for the frames' ``F = [A_j^-1 [I |
+    b_j]; e_h^T]`` (P, D + 1, D + 1) read as (P (D + 1), D + 1).
+
+    Its blocks are ``[L^-1 | L^-1 Z^mu] / sqrt(2)`` on the diagonal, and a last row
+    ``e_h^T`` adds 1 to ``J_hh`` so that the factorisation never meets a zero pivot there
+    (``J`` is singular for P = 1 or twice the same frame; ``J_hh`` itself is never read).
+    """
+    k, p, d = chol_inv.shape[:3]
+    g = np.zeros((k, p * d + 1, p, d + 1))
+    scale = np.sqrt(0.5)
+    for j in range(p):
+        g[:, j * d:(j + 1) * d, j, :d] = scale * chol_inv[:, j]
+        g[:, j * d:(j + 1) * d, j, d] = scale * centres[:, j, :, 0]
+    g[:, p * d, 0, d] = 1.0
+    return g.reshape(k, p * d + 1, p * (d + 1))
