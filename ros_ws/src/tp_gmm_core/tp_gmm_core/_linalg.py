@@ -11,7 +11,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ['cholesky_into', 'fast_inv', 'inv_unguarded', 'solve_into', 'solve_into_quiet',
+__all__ = ['cholesky_into', 'fast_inv', 'solve_into', 'solve_into_quiet',
            'symmetrized']
 
 
@@ -32,11 +32,6 @@ try:  # The gufuncs behind np.linalg.inv and solve, without their Python-side ch
         with np.errstate(invalid='ignore', divide='ignore', over='ignore'):
             return _ul.inv(a, signature='d->d')
 
-    def inv_unguarded(a: NDArray[np.float64]) -> NDArray[np.float64]:
-        """Batched inverse of matrices known to be invertible (e.g. positive definite by
-        construction): no error-state guard, so a singular one would also warn."""
-        return _ul.inv(a, signature='d->d')
-
     def solve_into(a: NDArray[np.float64], b: NDArray[np.float64],
                    out: NDArray[np.float64]) -> None:
         """``out[...] = a^-1 b`` for invertible ``a`` (..., n, n) and ``b`` (..., n, m); no
@@ -53,9 +48,6 @@ except (ImportError, AttributeError):  # pragma: no cover - other numpy layouts
             return np.linalg.inv(a)
         except np.linalg.LinAlgError:
             return np.full_like(a, np.nan)
-
-    def inv_unguarded(a: NDArray[np.float64]) -> NDArray[np.float64]:
-        return np.linalg.inv(a)
 
     def solve_into(a: NDArray[np.float64], b: NDArray[np.float64],
                    out: NDArray[np.float64]) -> None:

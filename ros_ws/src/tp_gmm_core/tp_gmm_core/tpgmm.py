@@ -39,6 +39,7 @@ Implementation notes
 from __future__ import annotations
 
 import math
+import threading
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from typing import Any, Literal
 
@@ -57,7 +58,6 @@ from ._em import (
 from ._linalg import (
     cholesky_into,
     fast_inv,
-    inv_unguarded,
     solve_into,
     solve_into_quiet,
     symmetrized,
@@ -471,6 +471,14 @@ class TPGMM(_FrameMixtureModel):
             factors = self._factors = (chol_inv, _centre_blocks(chol_inv, self.means_))
         return factors
 
+    def _product_kernel(self) -> _ProductKernel:
+        """The :class:`_ProductKernel` of the cached :meth:`_product_factors`."""
+        factors = self._product_factors()
+        cached = getattr(self, '_kernel', None)
+        if cached is None or cached[0] is not factors:
+            cached = self._kernel = (factors, _ProductKernel(*factors))
+        return cached[1]
+
     def product(self, A: ArrayLike, b: ArrayLike, *, validate: bool = True) -> GaussianMixture:
         """The Eq. 5 products for one set of frames, or one per step.
 
@@ -505,15 +513,7 @@ class TPGMM(_FrameMixtureModel):
             if A.shape[-3:] != (p, d, d) or b.shape != A.shape[:-1] or A.ndim not in (3, 4):
                 raise ValueError(f'frames must be A (P, D, D) = ({p}, {d}, {d}) and b (P, D), or '
                                  f'batched (T, ...); got A {A.shape}, b {b.shape}')
-        frame = _frame_matrix(A, b, guard=validate)                       # A^-1 [b | I]
-        if validate:
-            _check_frames(A, b, frame, frame[..., 1:])
-        chol_inv, centres = self._product_factors()
-        info = _augmented_information(chol_inv, centres, frame)           # ([T,] K, D+1, D+1)
-        cov = inv_unguarded(info[..., 1:, 1:])     # Lambda is SPD by construction (sum W^T W)
-        mean = np.matmul(cov, info[..., 1:, :1])[..., 0]
-        cov = cov + _mT(cov)                        # symmetrise away round-off of the inverse
-        cov *= 0.5
+        mean, cov = self._product_kernel()(A, b, validate)
         return GaussianMixture(self.priors_, mean, cov, validate=False)
 
     def stepper(self, *, covariance: Literal['eq3', 'total'] = 'eq3',
@@ -937,7 +937,7 @@ class ReproductionStepper:
         self._frames[:, d, d] = 1.0
         self._frames_solved, self._a_inv = self._frames[:, :d], self._frames[:, :d, :d]
         self._frames_flat = self._frames.reshape(p * (d + 1), d + 1)
-        self._s_factor = _stacking_matrix(*model._product_factors())
+        self._s_factor = _stacking_matrix(*model._product_factors(), np.sqrt(0.5))
         self._stacked = np.empty((k, p * d + 1, d + 1))          # S
         self._stacked_t = self._stacked.transpose(0, 2, 1)
         self._info = np.zeros((k, 2 * d, 2 * d))                 # [[J, E], [E^T, X I]]
@@ -1047,20 +1047,101 @@ _SAFE_SUM = (1e-100, 1e100)
 _PAD = 1e150
 
 
-def _stacking_matrix(chol_inv: NDArray[np.float64],
-                     centres: NDArray[np.float64]) -> NDArray[np.float64]:
+def _stacking_matrix(chol_inv: NDArray[np.float64], centres: NDArray[np.float64],
+                     scale: float) -> NDArray[np.float64]:
     """``G`` (K, P D + 1, P (D + 1)) with ``S = G @ F`` for the frames' ``F = [A_j^-1 [I |
     b_j]; e_h^T]`` (P, D + 1, D + 1) read as (P (D + 1), D + 1).
 
-    Its blocks are ``[L^-1 | L^-1 Z^mu] / sqrt(2)`` on the diagonal, and a last row
+    Its blocks are ``scale [L^-1 | L^-1 Z^mu]`` on the diagonal, and a last row
     ``e_h^T`` adds 1 to ``J_hh`` so that the factorisation never meets a zero pivot there
     (``J`` is singular for P = 1 or twice the same frame; ``J_hh`` itself is never read).
     """
     k, p, d = chol_inv.shape[:3]
     g = np.zeros((k, p * d + 1, p, d + 1))
-    scale = np.sqrt(0.5)
     for j in range(p):
         g[:, j * d:(j + 1) * d, j, :d] = scale * chol_inv[:, j]
         g[:, j * d:(j + 1) * d, j, d] = scale * centres[:, j, :, 0]
     g[:, p * d, 0, d] = 1.0
     return g.reshape(k, p * d + 1, p * (d + 1))
+
+
+class _ProductKernel:
+    """The Eq. 5 products of one model for any frames; the model's constant parts built once.
+
+    The factorisation of :class:`ReproductionStepper` (see its Notes) in the coordinates
+    ``[x, h]`` and without the ``1/sqrt(2)``: ``J = S^T S`` is the information matrix, and
+    the Cholesky factor of ``[[J, E], [E^T, X I]]`` holds ``L_xx^-T``, so that
+    ``Sigma = L_xx^-T L_xx^-1`` (symmetric by construction) and ``mu = Sigma J_xh``.
+    """
+
+    def __init__(self, chol_inv: NDArray[np.float64], centres: NDArray[np.float64]) -> None:
+        k, p, d = chol_inv.shape[:3]
+        self.n_dims = d
+        self.g = _stacking_matrix(chol_inv, centres, 1.0)
+        self.rhs = np.zeros((p, d, d + 1))                       # [I | b]
+        self.rhs[:, :, :d] = np.eye(d)
+        self.frames = np.zeros((p, d + 1, d + 1))                # [A^-1 [I | b]; e_h^T]
+        self.frames[:, d, d] = 1.0
+        self.padded = np.zeros((k, 2 * d + 1, 2 * d + 1))        # [[J, E], [E^T, X I]]
+        self.padded[:, d + 1:, :d] = np.eye(d)
+        self.padded[:, :d, d + 1:] = np.eye(d)
+        self.padded[:, d + 1:, d + 1:] = _PAD * np.eye(d)
+        # One set of frames at a time reuses these work arrays (their views made once: at
+        # this size making them costs more than the arithmetic); a second thread meanwhile,
+        # or a batch, gets its own.
+        self._single = _ProductWork(self, ())
+        self._single_lock = threading.Lock()
+
+    def __call__(self, A: NDArray[np.float64], b: NDArray[np.float64], validate: bool,
+                 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """Means ([T,] K, D) and covariances ([T,] K, D, D) for A ([T,] P, D, D), b."""
+        if A.ndim == 3 and self._single_lock.acquire(blocking=False):
+            try:
+                return self._single.run(A, b, self.g, validate)
+            finally:
+                self._single_lock.release()
+        return _ProductWork(self, A.shape[:-3]).run(A, b, self.g, validate)
+
+
+class _ProductWork:
+    """Work arrays of :class:`_ProductKernel` for ``lead`` sets of frames, with their views."""
+
+    def __init__(self, kernel: _ProductKernel, lead: tuple[int, ...]) -> None:
+        d = kernel.n_dims
+        self.rhs = _filled(kernel.rhs, lead)
+        self.rhs_b = self.rhs[..., d]
+        self.frames = _filled(kernel.frames, lead)
+        self.solved, self.a_inv = self.frames[..., :d, :], self.frames[..., :d, :d]
+        self.frames_flat = self.frames.reshape(*lead, 1, -1, d + 1)
+        self.stacked = np.empty((*lead, *kernel.g.shape[:2], d + 1))   # ([T,] K, P D+1, D+1)
+        self.stacked_t = _mT(self.stacked)
+        self.padded = _filled(kernel.padded, lead)
+        self.info = self.padded[..., :d + 1, :d + 1]
+        self.chol = np.empty_like(self.padded)
+        self.l_ex = self.chol[..., d + 1:, :d]                            # L_xx^-T
+        self.l_ex_t, self.l_hx_t = _mT(self.l_ex), self.chol[..., d, :d, None]
+
+    def run(self, A: NDArray[np.float64], b: NDArray[np.float64], g: NDArray[np.float64],
+            validate: bool) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """New arrays: the means and covariances of the products for frames ``A``, ``b``."""
+        np.copyto(self.rhs_b, b)
+        if validate:
+            solve_into_quiet(A, self.rhs, self.solved)
+            _check_frames(A, b, self.frames, self.a_inv)
+        else:   # validated upstream: no error-state guard (a singular A would warn)
+            solve_into(A, self.rhs, self.solved)
+        np.matmul(g, self.frames_flat, out=self.stacked)
+        np.matmul(self.stacked_t, self.stacked, out=self.info)
+        cholesky_into(self.padded, self.chol)
+        cov = np.matmul(self.l_ex, self.l_ex_t)
+        mean = np.matmul(self.l_ex, self.l_hx_t)[..., 0]
+        return mean, cov
+
+
+def _filled(template: NDArray[np.float64], lead: tuple[int, ...]) -> NDArray[np.float64]:
+    """A new array of shape ``lead + template.shape`` holding copies of ``template``."""
+    if not lead:
+        return template.copy()
+    out = np.empty(lead + template.shape)
+    out[...] = template
+    return out
