@@ -58,6 +58,7 @@ except (ImportError, AttributeError):  # pragma: no cover - other numpy layouts
 
 try:  # numpy >= 2: np.errstate is a context variable holding an "extobj" capsule.
     from numpy._core.umath import _extobj_contextvar, _make_extobj
+    from numpy.linalg._umath_linalg import solve as _solve_gufunc
 
     # Built once, from the error state at import: only these three flags are changed.
     _QUIET = _make_extobj(invalid='ignore', divide='ignore', over='ignore')
@@ -69,7 +70,7 @@ try:  # numpy >= 2: np.errstate is a context variable holding an "extobj" capsul
         inside this one call are numpy's defaults."""
         token = _extobj_contextvar.set(_QUIET)
         try:
-            solve_into(a, b, out)
+            _solve_gufunc(a, b, signature='dd->d', out=out)
         finally:
             _extobj_contextvar.reset(token)
 except (ImportError, AttributeError):  # pragma: no cover - numpy 1.x

@@ -891,9 +891,9 @@ class ReproductionStepper:
 
     The control loop's fast path: everything that depends on the model only is computed
     once, at construction, and every work array is preallocated, so a tick is a fixed
-    sequence of 20 small numpy calls (23 validated) and no Python loop over components or
-    frames. Made by :meth:`TPGMM.stepper`; equal to ``model.reproduce([t], A, b)`` for one
-    step.
+    sequence of 19 small numpy calls (21 validated: 12 to set the frames, 9 for GMR at
+    ``t``) and no Python loop over components or frames. Made by :meth:`TPGMM.stepper`;
+    equal to ``model.reproduce([t], A, b)`` for one step.
 
     Parameters
     ----------
@@ -927,6 +927,7 @@ class ReproductionStepper:
         k, p, d = model.dims
         self.n_components, self.n_frames, self.n_dims = k, p, d
         self.covariance, self.validate = covariance, bool(validate)
+        self._a_shape = (p, d, d)
         self._log_pi = np.log(model.priors_)
         do = d - 1
         order = [*range(1, d), 0]                                # [x_o, t] of [t, x_o]
@@ -976,8 +977,8 @@ class ReproductionStepper:
         A = np.asarray(A, dtype=np.float64)
         b = np.asarray(b, dtype=np.float64)
         if self.validate:
-            p, d = self.n_frames, self.n_dims
-            if A.shape != (p, d, d) or b.shape != (p, d):
+            if A.shape != self._a_shape or b.shape != self._a_shape[:2]:
+                p, d = self.n_frames, self.n_dims
                 raise ValueError(f'frames must be A (P, D, D) = ({p}, {d}, {d}) and b (P, D) = '
                                  f'({p}, {d}); got A {A.shape}, b {b.shape}')
             np.copyto(self._rhs_b, b)
