@@ -964,6 +964,12 @@ class ReproductionStepper:
         self._tv = np.empty(2)
         self.mean, self.cov = np.empty(do), np.empty((do, do))
         self._ready = False
+        self._set_operands = (self._s_factor, self._frames_flat, self._stacked, self._stacked_t,
+                              self._info_j, self._info, self._chol, self._chol_eo,
+                              self._chol_rows_t, self._reg, self._l_tt, self._q0, self._log_pi)
+        self._gmr_operands = (self._l_tt, self._l_ht, self._q0, self._u, self._q, self._h0,
+                              self._h1, self._h, self._reg_ext, self._sums, self._tv,
+                              self._y_sum, self.mean)
 
     def set_frames(self, A: ArrayLike, b: ArrayLike) -> None:
         """Compute the products for frames ``A`` (P, D, D), ``b`` (P, D).
@@ -987,12 +993,15 @@ class ReproductionStepper:
         else:   # validated upstream: no error-state guard (a singular A would warn)
             np.copyto(self._rhs_b, b)
             solve_into(A, self._rhs, self._frames_solved)
-        np.matmul(self._s_factor, self._frames_flat, out=self._stacked)
-        np.matmul(self._stacked_t, self._stacked, out=self._info_j)
-        cholesky_into(self._info, self._chol)
-        np.matmul(self._chol_eo, self._chol_rows_t, out=self._reg)
-        np.log(self._l_tt, out=self._q0)
-        self._q0 += self._log_pi
+        # One tuple of operands: at ~0.3 us a call, attribute look-ups are worth saving.
+        g, frames, stacked, stacked_t, info_j, info, chol, chol_eo, rows_t, reg, l_tt, q0, \
+            log_pi = self._set_operands
+        np.matmul(g, frames, out=stacked)
+        np.matmul(stacked_t, stacked, out=info_j)
+        cholesky_into(info, chol)
+        np.matmul(chol_eo, rows_t, out=reg)
+        np.log(l_tt, out=q0)
+        q0 += log_pi
         self._ready = True
 
     def __call__(self, t: float, A: ArrayLike | None = None, b: ArrayLike | None = None,
@@ -1011,17 +1020,19 @@ class ReproductionStepper:
         t = float(t)
         if self.validate and not math.isfinite(t):
             raise ValueError(f't must be finite, got {t}')
-        u, q = self._u, self._q
-        np.multiply(self._l_tt, t, out=u)
-        u -= self._l_ht
+        l_tt, l_ht, q0, u, q, h0, h1, h, reg_ext, sums, tv, y_sum, mean = self._gmr_operands
+        np.multiply(l_tt, t, out=u)
+        u -= l_ht
         u *= u
-        np.subtract(self._q0, u, out=q)          # log pi_i + log N(t | time marginal) + const
-        total = self._weights(q)
+        np.subtract(q0, u, out=q)                # log pi_i + log N(t | time marginal) + const
+        np.exp(q, out=h0)
+        np.multiply(h0, h0, out=h1)
+        np.matmul(h, reg_ext, out=sums)          # sum_i h_i [Y | 2 C | 1]_i, and with h_i^2
+        total = float(sums[0, -1])
         if not _SAFE_SUM[0] <= total <= _SAFE_SUM[1]:    # far from every component
-            q -= q.max()
-            total = self._weights(q)
-        self._tv[0], self._tv[1] = -t / total, 1.0 / total      # component means: Y [-t, 1]
-        np.matmul(self._y_sum, self._tv, out=self.mean)
+            total = self._weights_shifted()
+        tv[0], tv[1] = -t / total, 1.0 / total   # component means: Y [-t, 1]
+        np.matmul(y_sum, tv, out=mean)
         if self.covariance == 'eq3':             # sum_i h_i^2 C_i, h normalised
             np.multiply(self._c2_sum, 0.5 / (total * total), out=self.cov)
         else:   # law of total covariance: sum h C + sum h m m^T - mean mean^T
@@ -1032,8 +1043,10 @@ class ReproductionStepper:
             self.cov -= np.multiply.outer(self.mean, self.mean)
         return self.mean, self.cov
 
-    def _weights(self, q: NDArray[np.float64]) -> float:
-        """``h = exp(q)``, ``h^2`` and their weighted sums of ``[Y | 2 C | 1]``; ``sum h``."""
+    def _weights_shifted(self) -> float:
+        """The weighted sums of :meth:`__call__` from ``q`` shifted by its maximum; ``sum h``."""
+        q = self._q
+        q -= q.max()
         np.exp(q, out=self._h0)
         np.multiply(self._h0, self._h0, out=self._h1)
         np.matmul(self._h, self._reg_ext, out=self._sums)
