@@ -474,7 +474,7 @@ class TPGMM(_FrameMixtureModel):
     def _product_kernel(self) -> _ProductKernel:
         """The :class:`_ProductKernel` of the cached :meth:`_product_factors`."""
         factors = self._product_factors()
-        cached = getattr(self, '_kernel', None)
+        cached = self.__dict__.get('_kernel')
         if cached is None or cached[0] is not factors:
             cached = self._kernel = (factors, _ProductKernel(*factors))
         return cached[1]
@@ -508,12 +508,13 @@ class TPGMM(_FrameMixtureModel):
         self._check_fitted()
         A = np.asarray(A, dtype=np.float64)
         b = np.asarray(b, dtype=np.float64)
-        if validate:
-            _, p, d = self.means_.shape
-            if A.shape[-3:] != (p, d, d) or b.shape != A.shape[:-1] or A.ndim not in (3, 4):
-                raise ValueError(f'frames must be A (P, D, D) = ({p}, {d}, {d}) and b (P, D), or '
-                                 f'batched (T, ...); got A {A.shape}, b {b.shape}')
-        mean, cov = self._product_kernel()(A, b, validate)
+        kernel = self._product_kernel()
+        if validate and (A.shape[-3:] != kernel.a_shape or b.shape != A.shape[:-1]
+                         or A.ndim not in (3, 4)):
+            _, p, d = kernel.a_shape
+            raise ValueError(f'frames must be A (P, D, D) = ({p}, {d}, {d}) and b (P, D), or '
+                             f'batched (T, ...); got A {A.shape}, b {b.shape}')
+        mean, cov = kernel(A, b, validate)
         return GaussianMixture(self.priors_, mean, cov, validate=False)
 
     def stepper(self, *, covariance: Literal['eq3', 'total'] = 'eq3',
@@ -1090,7 +1091,7 @@ class _ProductKernel:
 
     def __init__(self, chol_inv: NDArray[np.float64], centres: NDArray[np.float64]) -> None:
         k, p, d = chol_inv.shape[:3]
-        self.n_dims = d
+        self.n_dims, self.a_shape = d, (p, d, d)
         self.g = _stacking_matrix(chol_inv, centres, 1.0)
         self.rhs = np.zeros((p, d, d + 1))                       # [I | b]
         self.rhs[:, :, :d] = np.eye(d)
