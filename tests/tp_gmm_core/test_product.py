@@ -1,6 +1,7 @@
 """Eq. 5 products against a direct, unvectorised computation."""
 from __future__ import annotations
 
+import copy
 import warnings
 
 import numpy as np
@@ -205,3 +206,12 @@ def test_bad_frames_raise_only_the_value_error_whatever_the_error_state(rng, bad
                 with pytest.raises(ValueError, match=match):
                     stepper(1.0, A_bad, b_bad)
                 assert np.geterr()['invalid'] == state      # the error state is restored
+
+
+def test_a_model_that_made_products_deep_copies_and_its_copy_gives_the_same(rng):
+    model, A, b = _model_and_frames(rng)
+    before = model.product(A, b)                 # caches the product kernel (work arrays, lock)
+    twin = copy.deepcopy(model)
+    after = twin.product(A, b)
+    np.testing.assert_array_equal(after.means, before.means)
+    np.testing.assert_array_equal(after.covariances, before.covariances)

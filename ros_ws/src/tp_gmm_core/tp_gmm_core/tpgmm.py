@@ -1106,6 +1106,11 @@ class _ProductKernel:
         # or a batch, gets its own.
         self._single = _ProductWork(self, ())
         self._single_lock = threading.Lock()
+        self._factors = (chol_inv, centres)
+
+    def __reduce__(self) -> tuple[type, tuple[NDArray[np.float64], NDArray[np.float64]]]:
+        # A lock does not copy: copy.deepcopy of a model rebuilds its kernel instead.
+        return _ProductKernel, self._factors
 
     def __call__(self, A: NDArray[np.float64], b: NDArray[np.float64], validate: bool,
                  ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
