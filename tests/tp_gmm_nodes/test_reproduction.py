@@ -445,6 +445,11 @@ def test_the_command_is_the_learned_motion_plus_the_blend(dough_model):
                                        mu[after], atol=1e-12)
     # The planned path is the same attractor path (what /tp_gmm/path shows while moving).
     np.testing.assert_allclose(ctl.planned_path(t, frames.current), mu + correction, atol=1e-9)
+    # Given the positions it would retrieve (the visualisation has them), it adds the blend
+    # only: the same path without a second GMR over it.
+    retrieved = retrieval.path(t, frames.current)[0]
+    np.testing.assert_array_equal(ctl.planned_path(t, frames.current, retrieved=retrieved),
+                                  ctl.planned_path(t, frames.current))
 
 
 def test_a_moved_dough_changes_the_learned_motion_but_not_the_start_offset(dough_model):

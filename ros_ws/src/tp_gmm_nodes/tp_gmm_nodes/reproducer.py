@@ -314,9 +314,11 @@ class Reproducer(ConfiguredNode):
                                                      stamp=stamp))
         t = np.linspace(0.0, self._duration(), self.config.path_steps)
         controller = self.controller
+        # GMR over the path once: the orientations shown and the attractor path share it.
         path, quaternions, _ = Retrieval(model, self.config.retrieval_order).poses(t, frames)
         if controller is not None:           # the path the attractor follows, blend included
-            path = controller.planned_path(t, frames)
+            same = controller.retrieval.model is model    # else a movement started meanwhile
+            path = controller.planned_path(t, frames, retrieved=path if same else None)
         tool = ToolOrientation.of(self.config, self.served)
         if tool.source == 'model':
             orientation = quaternions

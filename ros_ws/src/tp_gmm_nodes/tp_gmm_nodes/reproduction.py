@@ -942,10 +942,15 @@ class MovementController:
     def blend(self) -> StartBlend | None:
         return None if self.plan is None else self.plan.blend
 
-    def planned_path(self, t: NDArray[np.float64],
-                     frames: FrameSet) -> NDArray[np.float64]:
-        """The attractor path (T, 3) at movement times ``t`` for ``frames``, blend included."""
-        means, _ = self.retrieval.path(t, frames)
+    def planned_path(self, t: NDArray[np.float64], frames: FrameSet, *,
+                     retrieved: NDArray[np.float64] | None = None) -> NDArray[np.float64]:
+        """The attractor path (T, 3) at movement times ``t`` for ``frames``, blend included.
+
+        ``retrieved`` (T, 3): this movement's model's positions at ``t`` for ``frames``
+        when the caller has them already (the visualisation also shows the orientations),
+        so that GMR over the path runs once.
+        """
+        means = self.retrieval.path(t, frames)[0] if retrieved is None else retrieved
         if self.blend is None:
             return means
         return self.blend.apply(t, means)
