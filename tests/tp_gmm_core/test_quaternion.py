@@ -1,6 +1,8 @@
 """Unit quaternions as S^3: algebra, log/exp maps, transport and Jacobians against closed forms."""
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 
@@ -155,3 +157,42 @@ def test_check_quaternions_normalises_within_tolerance_and_refuses_the_rest():
         with pytest.raises(ValueError, match=match) as err:
             quat.check_quaternions(bad)
         assert '\n' not in str(err.value)
+
+
+def _right_jacobian_series(omega):
+    """``I - a K + b K^2`` with ``a``, ``b`` from their Taylor series (exact for small angles)."""
+    t2 = float(omega @ omega)
+    a = sum((-t2) ** k / math.factorial(2 * k + 2) for k in range(8))
+    b = sum((-t2) ** k / math.factorial(2 * k + 3) for k in range(8))
+    k = np.array([[0.0, -omega[2], omega[1]], [omega[2], 0.0, -omega[0]],
+                  [-omega[1], omega[0], 0.0]])
+    return np.eye(3) - a * k + b * (k @ k)
+
+
+@pytest.mark.parametrize('angle', [1.2e-4, 3e-4, 1e-3, 1e-2, 0.3])
+def test_right_jacobian_is_accurate_just_above_its_series_cutoff(angle):
+    # 1 - cos t loses ~9 digits at t = 1e-4 (4e-13 in J); 2 sin^2(t/2) loses none.
+    rng = np.random.default_rng(7)
+    for _ in range(200):
+        omega = rng.normal(size=3)
+        omega *= angle / np.linalg.norm(omega)
+        np.testing.assert_allclose(quat.right_jacobian(omega), _right_jacobian_series(omega),
+                                   rtol=0, atol=1e-15)
+
+
+def test_the_hot_path_forms_give_the_plain_forms_numbers():
+    rng = np.random.default_rng(8)
+    p, q = rng.normal(size=(2, 3, 5, 4))
+    p /= np.linalg.norm(p, axis=-1, keepdims=True)
+    q /= np.linalg.norm(q, axis=-1, keepdims=True)
+    np.testing.assert_array_equal(quat.relative(p, q), quat.multiply(quat.conjugate(p), q))
+    np.testing.assert_array_equal(quat.relative(p[:, :1], q),
+                                  quat.multiply(quat.conjugate(p[:, :1]), q))
+    for scale in (1e-9, 1e-5, 1e-2, 1.0, 3.0):
+        omega = rng.normal(size=(4, 3)) * scale
+        q_exp, jac = quat.exp_with_jacobian(omega)
+        np.testing.assert_array_equal(q_exp, quat.exp(omega))
+        np.testing.assert_array_equal(jac, quat.right_jacobian(omega))
+        one, jac_one = quat.exp_with_jacobian(omega[0])          # one vector: same numbers
+        np.testing.assert_array_equal(one, q_exp[0])
+        np.testing.assert_array_equal(jac_one, jac[0])

@@ -213,3 +213,74 @@ def test_bad_inputs_raise_one_line_value_errors():
         with pytest.raises(ValueError, match=match) as err:
             call()
         assert '\n' not in str(err.value)
+
+
+def _plain_gmr(weights, means, covs, n, in_idx, x, covariance):
+    """GMR on R^n x S^3 as the module's docstring states it, one component at a time, no
+    shortcuts: the reference for the batched hot path (which must give the same numbers).
+    The Karcher iterations of all times stop together, once every step is below
+    GMR_MEAN_TOL, as the batched ones do."""
+    d = n + 3
+    out_t = [i for i in range(d) if i not in in_idx]
+    out_a = [i for i in range(n + 4) if i not in in_idx]
+    m = n - len(in_idx)
+    hs, ys, conds, mean_qs = [], [], [], []
+    for xt in x:
+        log_h, y, cond = [], [], []
+        for w, mu, c in zip(weights, means, covs):
+            s_ii, s_oi = c[np.ix_(in_idx, in_idx)], c[np.ix_(out_t, in_idx)]
+            gain = s_oi @ np.linalg.inv(s_ii)
+            diff = xt - mu[in_idx]
+            log_h.append(np.log(w) - 0.5 * diff @ np.linalg.solve(s_ii, diff)
+                         - 0.5 * np.log(np.linalg.det(2 * np.pi * s_ii)))
+            shift = gain @ diff
+            y.append(rie.exp_map(mu[out_a], shift, m))
+            jac = np.eye(d - len(in_idx))
+            jac[m:, m:] = quat.right_jacobian(shift[m:])       # to the chart at y_k
+            cond.append((jac, c[np.ix_(out_t, out_t)] - gain @ s_oi.T))
+        h = np.exp(np.array(log_h) - max(log_h))
+        h /= h.sum()
+        y = np.array(y)
+        start = np.sum(h[:, None] * quat.to_hemisphere(y[:, m:], y[np.argmax(h), m:]), axis=0)
+        hs, ys, conds = hs + [h], ys + [y], conds + [cond]
+        mean_qs.append(start / np.linalg.norm(start))
+    for _ in range(rie.MAX_ITER):
+        steps = [h @ quat.log_map(mq, y[:, m:]) for h, y, mq in zip(hs, ys, mean_qs)]
+        mean_qs = [quat.exp_map(mq, step) for mq, step in zip(mean_qs, steps)]
+        if max(np.max(np.abs(step)) for step in steps) < rie.GMR_MEAN_TOL:
+            break
+    means_out, covs_out = [], []
+    for h, y, cond, mean_q in zip(hs, ys, conds, mean_qs):
+        mean = np.r_[h @ y[:, :m], quat.canonical(mean_q)]
+        cov = np.zeros((d - len(in_idx),) * 2)
+        for hk, yk, (jac, ck) in zip(h, y, cond):
+            to_mean = np.eye(len(cov))
+            to_mean[m:, m:] = quat.log_differential(mean[m:], yk[m:])
+            moved = to_mean @ jac @ ck @ jac.T @ to_mean.T
+            e = rie.log_map(mean, yk, m)
+            cov += hk * hk * moved if covariance == 'eq3' else hk * (moved + np.outer(e, e))
+        means_out.append(mean)
+        covs_out.append(cov)
+    return np.array(means_out), np.array(covs_out)
+
+
+@pytest.mark.parametrize('in_idx', [[0], [0, 1], [2], [1, 3]])
+@pytest.mark.parametrize('covariance', ['eq3', 'total'])
+def test_gmr_gives_the_numbers_of_the_plain_formula_on_random_mixtures(in_idx, covariance):
+    rng = np.random.default_rng(11)
+    n, k = 4, 5
+    for _ in range(10):
+        # Orientations up to ~90 deg apart, either sign (a fitted model's spread; over the
+        # whole sphere the Karcher iteration contracts slowly and stops at GMR_MEAN_TOL
+        # wherever rounding puts it, for the reference as well).
+        q = quat.exp_map(quat.exp(rng.normal(size=3)), rng.normal(size=(k, 3)) * 0.5)
+        q[rng.random(k) < 0.5] *= -1
+        means = np.concatenate([rng.normal(size=(k, n)), q], axis=1)
+        covs = random_spd(rng, (k,), n + 3) * rng.uniform(0.01, 1.0)
+        weights = rng.dirichlet(np.ones(k))
+        x = rng.normal(size=(6, len(in_idx)))
+        got = rie.ManifoldGaussianMixture(weights, means, covs, n).condition(
+            in_idx, x, covariance=covariance)
+        want = _plain_gmr(weights, means, covs, n, in_idx, x, covariance)
+        np.testing.assert_allclose(got[0], want[0], rtol=0, atol=1e-12)
+        np.testing.assert_allclose(got[1], want[1], rtol=1e-12, atol=1e-12)

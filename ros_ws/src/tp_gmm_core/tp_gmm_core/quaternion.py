@@ -36,6 +36,7 @@ __all__ = [
     'conjugate',
     'exp',
     'exp_map',
+    'exp_with_jacobian',
     'from_rotation_matrix',
     'left_matrix',
     'log',
@@ -43,6 +44,7 @@ __all__ = [
     'log_map',
     'log_with_jacobian',
     'multiply',
+    'relative',
     'right_jacobian',
     'right_jacobian_inverse',
     'to_hemisphere',
@@ -95,6 +97,8 @@ def _product_tensor() -> NDArray[np.float64]:
 
 _PRODUCT = _product_tensor()
 _PRODUCT_MATRIX = np.ascontiguousarray(_PRODUCT.reshape(4, 16).T)    # (16, 4)
+# conj(p) ⊗ q: the same tensor with the signs of p's vector part folded in (exact).
+_RELATIVE_MATRIX = _PRODUCT_MATRIX * np.repeat([-1.0, -1.0, -1.0, 1.0], 4)[:, None]
 
 
 def multiply(p: ArrayLike, q: ArrayLike) -> NDArray[np.float64]:
@@ -115,6 +119,16 @@ def multiply(p: ArrayLike, q: ArrayLike) -> NDArray[np.float64]:
     out[..., 2] = w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2
     out[..., 3] = w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2
     return out
+
+
+def relative(p: NDArray[np.float64], q: NDArray[np.float64]) -> NDArray[np.float64]:
+    """``conj(p) ⊗ q`` (broadcast): ``q`` seen from ``p``, for few float64 quaternions.
+
+    The hot-path form of ``multiply(conjugate(p), q)`` (the same numbers): the 16 products
+    ``p_j q_k`` and one small matmul with the structure tensor, the conjugation folded in.
+    """
+    outer = p[..., :, None] * q[..., None, :]
+    return outer.reshape(*outer.shape[:-2], 16) @ _RELATIVE_MATRIX
 
 
 def left_matrix(p: ArrayLike) -> NDArray[np.float64]:
@@ -146,27 +160,56 @@ def exp(omega: ArrayLike) -> NDArray[np.float64]:
     """Unit quaternion of the rotation vector ``omega`` (..., 3): ``|omega|`` rad about it."""
     omega = np.asarray(omega, dtype=np.float64)
     t2 = np.einsum('...i,...i->...', omega, omega)
-    half = 0.5 * np.sqrt(t2)
-    small = half < _SMALL
-    # sin(angle / 2) / angle, with its series 1/2 - angle^2 / 48 near 0.
-    scale = np.where(small, 0.5 - t2 / 48.0, np.sin(half) / (2.0 * np.where(small, 1.0, half)))
+    return _exp_parts(omega, t2, np.sqrt(t2))[0]
+
+
+def _exp_parts(omega: NDArray[np.float64], t2: NDArray[np.float64], angle: NDArray[np.float64],
+               ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+    """``exp(omega)`` (..., 4) and ``sin``, ``cos`` of half the angle (few numpy calls)."""
+    half = 0.5 * angle
+    sin_half = np.sin(half)
+    # sin(angle / 2) / angle, with its series 1/2 - angle^2 / 48 below 2 _SMALL.
+    scale = np.asarray(0.5 - t2 / 48.0)                 # an array also for one quaternion
+    np.divide(sin_half, angle, out=scale, where=half >= _SMALL)
     out = np.empty((*omega.shape[:-1], 4))
-    out[..., :3] = omega * scale[..., None]
-    out[..., 3] = np.cos(half)
-    return out
+    np.multiply(omega, scale[..., None], out=out[..., :3])
+    cos_half = np.cos(half, out=out[..., 3])
+    return out, sin_half, cos_half
+
+
+def exp_with_jacobian(omega: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """``exp(omega)`` (..., 4) and ``right_jacobian(omega)`` (..., 3, 3), sharing their work.
+
+    The Jacobian's coefficients from the half-angle sine and cosine the exponential computes:
+    ``1 - cos t = 2 sin^2(t/2)``, ``sin t = 2 sin(t/2) cos(t/2)``. The first has no
+    cancellation: ``1 - cos t`` itself loses ~9 digits at ``t = 1e-4`` (4e-13 in ``J``).
+    """
+    omega = np.asarray(omega, dtype=np.float64)
+    t2 = np.einsum('...i,...i->...', omega, omega)
+    angle = np.sqrt(t2)
+    q, sin_half, cos_half = _exp_parts(omega, t2, angle)
+    small = angle < 1e-4
+    safe = np.where(small, 1.0, angle)
+    safe2 = safe * safe
+    skew = np.where(small, t2 / 24.0 - 0.5, -2.0 * sin_half * sin_half / safe2)
+    c = np.where(small, 1.0 / 6.0 - t2 / 120.0,
+                 (safe - 2.0 * sin_half * cos_half) / (safe2 * safe))
+    return q, _assemble_jacobian(omega, t2, skew[..., None], c)
 
 
 def _log_parts(q: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64],
                                        NDArray[np.float64], NDArray[np.float64]]:
     """Rotation vector, angle, and ``|v|``, ``|w|`` of the representative with ``w >= 0``."""
     q = np.asarray(q, dtype=np.float64)
-    w = q[..., 3]
-    v = np.where((w < 0)[..., None], -q[..., :3], q[..., :3])
-    w = np.abs(w)
+    v = q[..., :3]
+    w = np.abs(q[..., 3])
     n = np.sqrt(np.einsum('...i,...i->...', v, v))
     angle = 2.0 * np.arctan2(n, w)                             # in [0, pi]
-    # angle / n -> 2 / w as n -> 0 (w -> 1 for a unit quaternion).
-    scale = np.where(n > _SMALL, angle / np.where(n > _SMALL, n, 1.0), 2.0 / np.maximum(w, 0.5))
+    # angle / n -> 2 / w as n -> 0 (w -> 1 for a unit quaternion); the sign of q's w goes
+    # into the scale (-q's vector part for w < 0: the shorter rotation vector).
+    scale = np.asarray(2.0 / np.maximum(w, 0.5))        # an array also for one quaternion
+    np.divide(angle, n, out=scale, where=n > _SMALL)
+    np.negative(scale, out=scale, where=q[..., 3] < 0)
     return v * scale[..., None], angle, n, w
 
 
@@ -265,7 +308,8 @@ def from_rotation_matrix(R: ArrayLike) -> NDArray[np.float64]:
     R = np.asarray(R, dtype=np.float64)
     cand = (R.reshape(*R.shape[:-2], 9) @ _SHEPPERD_M + _SHEPPERD_C).reshape(*R.shape[:-2], 4, 4)
     pivot = np.argmax(np.diagonal(cand, axis1=-2, axis2=-1), axis=-1)
-    row = np.take_along_axis(cand, pivot[..., None, None], axis=-2)[..., 0, :]
+    flat = cand.reshape(-1, 4, 4)                 # plain indexing: take_along_axis costs ~8 us
+    row = flat[np.arange(flat.shape[0]), pivot.reshape(-1)].reshape(*R.shape[:-2], 4)
     q = row / np.sqrt(np.einsum('...i,...i->...', row, row))[..., None]
     return canonical(q)
 
@@ -292,31 +336,14 @@ def _assemble_jacobian(omega: NDArray[np.float64], t2: NDArray[np.float64], skew
     return out
 
 
-def _jacobian(omega: ArrayLike, inverse: bool) -> NDArray[np.float64]:
-    """``J_r(omega)`` or its inverse, ``I + s K + c K^2`` with ``K^2 = w w^T - |w|^2 I``."""
-    omega = np.asarray(omega, dtype=np.float64)
-    t2 = np.einsum('...i,...i->...', omega, omega)
-    theta = np.sqrt(t2)
-    small = theta < 1e-4
-    safe = np.where(small, 1.0, theta)
-    if inverse:
-        skew: ArrayLike = 0.5
-        c = np.where(small, 1.0 / 12.0 + t2 / 720.0,
-                     1.0 / (safe * safe) - (1.0 + np.cos(safe)) / (2.0 * safe * np.sin(safe)))
-    else:
-        skew = -np.where(small, 0.5 - t2 / 24.0, (1.0 - np.cos(safe)) / (safe * safe))[..., None]
-        c = np.where(small, 1.0 / 6.0 - t2 / 120.0, (safe - np.sin(safe)) / (safe * safe * safe))
-    return _assemble_jacobian(omega, t2, skew, c)
-
-
 def right_jacobian(omega: ArrayLike) -> NDArray[np.float64]:
     """``J_r(omega)`` (..., 3, 3): ``exp(omega + d) = exp(omega) ⊗ exp(J_r d)`` to first order.
 
     The differential of :func:`exp_map` at ``omega`` in body coordinates at both ends:
     ``I - a K + b K^2`` with ``K = [omega]x``, ``a = (1 - cos t) / t^2``,
-    ``b = (t - sin t) / t^3``, ``t = |omega|``.
+    ``b = (t - sin t) / t^3``, ``t = |omega|`` (see :func:`exp_with_jacobian`).
     """
-    return _jacobian(omega, inverse=False)
+    return exp_with_jacobian(omega)[1]
 
 
 def right_jacobian_inverse(omega: ArrayLike) -> NDArray[np.float64]:
@@ -326,7 +353,14 @@ def right_jacobian_inverse(omega: ArrayLike) -> NDArray[np.float64]:
     ``c = 1 / t^2 - (1 + cos t) / (2 t sin t)``; valid for ``|omega| < 2 pi``, so for the
     tangent vectors :func:`log_map` returns (``|omega| <= pi``).
     """
-    return _jacobian(omega, inverse=True)
+    omega = np.asarray(omega, dtype=np.float64)
+    t2 = np.einsum('...i,...i->...', omega, omega)
+    theta = np.sqrt(t2)
+    small = theta < 1e-4
+    safe = np.where(small, 1.0, theta)
+    c = np.where(small, 1.0 / 12.0 + t2 / 720.0,
+                 1.0 / (safe * safe) - (1.0 + np.cos(safe)) / (2.0 * safe * np.sin(safe)))
+    return _assemble_jacobian(omega, t2, 0.5, c)
 
 
 def log_differential(base: ArrayLike, q: ArrayLike) -> NDArray[np.float64]:

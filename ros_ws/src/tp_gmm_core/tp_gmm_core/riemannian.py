@@ -439,18 +439,22 @@ class _ManifoldRegression:
 
     def __init__(self, mix: ManifoldGaussianMixture, in_key: tuple[int, ...]) -> None:
         n = mix.n_euclidean
-        d = n + 3
-        in_idx = np.array(in_key, dtype=np.intp)
-        out_tan = np.array([i for i in range(d) if i not in in_key], dtype=np.intp)
-        out_amb = np.array([i for i in range(n + 4) if i not in in_key], dtype=np.intp)
         self.in_idx = in_key
         self.n_out = n - len(in_key)                                   # Euclidean outputs
         mu, cov = mix.means, mix.covariances
-        self.mu_in = mu[..., in_idx]                                   # (..., K, Di)
-        self.mu_out = mu[..., out_amb]                                 # (..., K, n_out + 4)
-        s_ii = cov[..., in_idx[:, None], in_idx]
-        s_oi = cov[..., out_tan[:, None], in_idx]
-        s_oo = cov[..., out_tan[:, None], out_tan]
+        if in_key == tuple(range(len(in_key))):    # the leading ones (time): views, no copies
+            i, o = slice(0, len(in_key)), slice(len(in_key), None)
+            self.mu_in, self.mu_out = mu[..., i], mu[..., o]
+            s_ii, s_oi, s_oo = cov[..., i, i], cov[..., o, i], cov[..., o, o]
+        else:
+            in_idx = np.array(in_key, dtype=np.intp)
+            out_tan = np.array([i for i in range(n + 3) if i not in in_key], dtype=np.intp)
+            out_amb = np.array([i for i in range(n + 4) if i not in in_key], dtype=np.intp)
+            self.mu_in = mu[..., in_idx]                               # (..., K, Di)
+            self.mu_out = mu[..., out_amb]                             # (..., K, n_out + 4)
+            s_ii = cov[..., in_idx[:, None], in_idx]
+            s_oi = cov[..., out_tan[:, None], in_idx]
+            s_oo = cov[..., out_tan[:, None], out_tan]
         if len(in_key) == 1:   # time: 1 x 1 blocks, no factorisation (a pose model's tick
             var = s_ii[..., 0]  # conditions new products on every new frame set)
             if not np.all(var > 0):
@@ -492,13 +496,14 @@ class _ManifoldRegression:
         h, shift = self._activations(x)
         # Component k's conditional mean y_k = exp_map(mu_k, shift_k), then their Karcher mean.
         y_e = self.mu_out[..., :m] + shift[..., :m]
-        y_q = quat.multiply(self.mu_out[..., m:], quat.exp(shift[..., m:]))
+        step_q, to_y = quat.exp_with_jacobian(shift[..., m:])
+        y_q = quat.multiply(self.mu_out[..., m:], step_q)
         mean_q = _karcher_mean(y_q, h)
         mean = np.concatenate([np.einsum('tk,tkd->td', h, y_e), mean_q], axis=1)
-        e_q, to_mean = quat.log_with_jacobian(quat.multiply(quat.conjugate(mean_q)[:, None], y_q))
+        e_q, to_mean = quat.log_with_jacobian(quat.relative(mean_q[:, None], y_q))
         # Conditional covariances move from the chart at mu_k to the chart at the mean:
         # J_r(shift) to the chart at y_k, then the log differential J_r^-1(e) to the mean's.
-        rot = to_mean @ quat.right_jacobian(shift[..., m:])
+        rot = to_mean @ to_y
         cond = _sandwich(rot, self.cond_covs, m)
         if covariance == 'eq3':
             cov = np.einsum('tk,tkij->tij', h * h, cond)
@@ -525,12 +530,13 @@ def _karcher_mean(q: NDArray[np.float64], h: NDArray[np.float64]) -> NDArray[np.
     the most weighted one (within a third-order term of the answer), so that one or two
     fixed-point steps reach :data:`GMR_MEAN_TOL`.
     """
-    ref = np.take_along_axis(q, np.argmax(h, axis=1)[:, None, None], axis=1)
-    aligned = np.where(np.sum(q * ref, axis=-1, keepdims=True) < 0, -q, q)
-    mean = np.einsum('tk,tkd->td', h, aligned)
-    mean /= np.sqrt(np.sum(mean * mean, axis=-1, keepdims=True))
+    ref = q[np.arange(q.shape[0]), np.argmax(h, axis=1)]                  # (T, 4)
+    # sum_k h_k s_k q_k with s_k the sign that brings q_k to ref's hemisphere.
+    signed = np.where(np.einsum('tkd,td->tk', q, ref) < 0, -h, h)
+    mean = np.einsum('tk,tkd->td', signed, q)
+    mean /= np.sqrt(np.einsum('td,td->t', mean, mean))[:, None]
     for _ in range(MAX_ITER):
-        logs = quat.log(quat.multiply(quat.conjugate(mean)[:, None], q))
+        logs = quat.log(quat.relative(mean[:, None], q))
         step = np.einsum('tk,tkd->td', h, logs)
         mean = quat.multiply(mean, quat.exp(step))
         if np.max(np.abs(step)) < GMR_MEAN_TOL:
