@@ -199,18 +199,19 @@ def exp_with_jacobian(omega: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np
 
 def _log_parts(q: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64],
                                        NDArray[np.float64], NDArray[np.float64]]:
-    """Rotation vector, angle, and ``|v|``, ``|w|`` of the representative with ``w >= 0``."""
+    """Rotation vector, angle, ``|w|`` and ``angle / |v|`` of the representative with
+    ``w >= 0`` (few numpy calls: every Gauss-Newton step and GMR call takes logs)."""
     q = np.asarray(q, dtype=np.float64)
     v = q[..., :3]
     w = np.abs(q[..., 3])
     n = np.sqrt(np.einsum('...i,...i->...', v, v))
     angle = 2.0 * np.arctan2(n, w)                             # in [0, pi]
-    # angle / n -> 2 / w as n -> 0 (w -> 1 for a unit quaternion); the sign of q's w goes
-    # into the scale (-q's vector part for w < 0: the shorter rotation vector).
-    scale = np.asarray(2.0 / np.maximum(w, 0.5))        # an array also for one quaternion
-    np.divide(angle, n, out=scale, where=n > _SMALL)
-    np.negative(scale, out=scale, where=q[..., 3] < 0)
-    return v * scale[..., None], angle, n, w
+    # angle / n -> 2 / w as n -> 0 (w -> 1 for a unit quaternion).
+    ratio = np.asarray(2.0 / np.maximum(w, 0.5))        # an array also for one quaternion
+    np.divide(angle, n, out=ratio, where=n > _SMALL)
+    omega = v * ratio[..., None]
+    np.negative(omega, out=omega, where=(q[..., 3] < 0)[..., None])   # -q's, the shorter
+    return omega, angle, w, ratio
 
 
 def log(q: ArrayLike) -> NDArray[np.float64]:
@@ -226,15 +227,14 @@ def log_with_jacobian(q: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.flo
 
     With ``t = |omega|``, ``sin(t/2) = |v|`` and ``cos(t/2) = |w|``, so the coefficient
     ``1 / t^2 - (1 + cos t) / (2 t sin t)`` of the inverse Jacobian is
-    ``1 / t^2 - |w| / (2 t |v|)``: no trigonometric call, and finite up to ``t = pi``.
+    ``1 / t^2 - |w| / (2 t |v|) = (1 - |w| (t / |v|) / 2) / t^2``: no trigonometric call,
+    and finite up to ``t = pi``.
     """
-    omega, angle, n, w = _log_parts(q)
-    ok = angle > 1e-4
-    safe_t = np.where(ok, angle, 1.0)
-    safe_n = np.where(ok, n, 1.0)
-    c = np.where(ok, 1.0 / (safe_t * safe_t) - w / (2.0 * safe_t * safe_n),
-                 1.0 / 12.0 + angle * angle / 720.0)
-    return omega, _assemble_jacobian(omega, angle * angle, 0.5, c)
+    omega, angle, w, ratio = _log_parts(q)
+    t2 = angle * angle
+    c = np.asarray(1.0 / 12.0 + t2 / 720.0)                         # its series below 1e-4
+    np.divide(1.0 - 0.5 * w * ratio, t2, out=c, where=angle > 1e-4)
+    return omega, _assemble_jacobian(omega, t2, 0.5, c)
 
 
 def exp_map(base: ArrayLike, omega: ArrayLike) -> NDArray[np.float64]:
