@@ -44,7 +44,8 @@ import numpy as np
 
 from .task_layout import POSE_DIMS, FrameSpec, TaskLayout
 
-__all__ = ['TASKS', 'BenchResult', 'BenchTask', 'busy_processes', 'main', 'pose_of', 'run']
+__all__ = ['TASKS', 'BenchResult', 'BenchTask', 'busy_processes', 'main', 'parse_params',
+           'pose_of', 'run']
 
 
 def _train_model(path: Path) -> None:
@@ -538,6 +539,19 @@ def _final_check(final: Any, n: int, last_stamp: Any, model: Any,
     return error, abs(final.frames_stamp - (last_stamp.sec + 1e-9 * last_stamp.nanosec)) < 1e-6
 
 
+def parse_params(items: list[str]) -> dict[str, Any]:
+    """``NAME=VALUE`` items as reproducer parameters, each value read as YAML, as ROS reads
+    ``-p NAME:=VALUE`` (``0.5`` a double, ``20`` an integer, ``[a, b]`` a list)."""
+    import yaml
+    params = {}
+    for item in items:
+        name, sep, text = item.partition('=')
+        if not sep or not name:
+            raise ValueError(f'--param {item!r}: give NAME=VALUE, e.g. visualisation_rate=0.5')
+        params[name] = yaml.safe_load(text)
+    return params
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
     parser.add_argument('--task', choices=sorted(TASKS), default='dough',
@@ -563,11 +577,11 @@ def main(argv: list[str] | None = None) -> int:
                         help='ROS_DOMAIN_ID (default: a free one, file-locked)')
     args = parser.parse_args(argv)
     try:
-        params = dict(item.split('=', 1) for item in args.param)
+        params = parse_params(args.param)
         result = run(args.rate, args.seconds, task=args.task, load=args.load, nice=args.nice,
                      realtime=args.realtime, moving=args.moving, params=params,
                      domain=args.domain)
-    except (RuntimeError, OSError) as exc:
+    except (RuntimeError, OSError, ValueError) as exc:
         print(exc, file=sys.stderr)
         return 1
     print('\n'.join(result.lines()))
