@@ -204,3 +204,55 @@ def test_products_never_wait_for_a_slow_visualisation(processes, ros_context, mo
     finally:
         client.close()
     assert processes.stop('reproducer') == 0, proc.output()
+
+
+def test_the_planned_path_shows_the_last_frames_once_they_stop_moving(processes, ros_context,
+                                                                        model_file):
+    """The visualisation starts its updates right after a products publication when frames
+    move; when they stop, the path of the last frames still comes (one period later).
+
+    At 1 Hz the first update comes with the first pose and the stream (0.6 s) ends during
+    the period after it: the update that shows the last frames is the one made when no
+    further products come."""
+    from nav_msgs.msg import Path as PathMsg
+
+    from tp_gmm_core import load_model
+    from tp_gmm_nodes.reproduction import (
+        ReproducerConfig,
+        Retrieval,
+        TaskFrames,
+        model_duration,
+    )
+    path, model = model_file
+    proc = processes.start('reproducer', node_command('tp_gmm_nodes.reproducer', params={
+        'model_path': str(path), 'visualisation_rate': 1.0}))
+    client = RosClient(ros_context)
+    paths = client.collect('/tp_gmm/path', PathMsg, LATCHED)
+    status = client.collect('/reproducer/status', String, LATCHED)
+    dough_pub = client.publisher('/dough/pose', PoseStamped)
+    try:
+        assert wait_for(lambda: status.last is not None and 'model loaded' in status.last.data,
+                        30), proc.output()
+        assert wait_for(lambda: dough_pub.get_subscription_count() > 0, 10)
+        n = 60
+        for i in range(n):                 # 100 Hz for 0.6 s, then still
+            dough_pub.publish(_dough_pose(0.55 + 0.004 * i, 0.0, 0.02 * i))
+            time.sleep(0.01)
+        config = ReproducerConfig()
+        frames = TaskFrames()
+        frames.update([0.55 + 0.004 * (n - 1), 0.0, 0.02],
+                      rotation_to_quaternion(yaw_rotation(0.02 * (n - 1))))
+        t = np.linspace(0.0, model_duration(load_model(path)), config.path_steps)
+        want = Retrieval(model, config.retrieval_order).path(t, frames.current)[0]
+
+        def shown():
+            msg = paths.last
+            got = None if msg is None else np.array([[p.pose.position.x, p.pose.position.y,
+                                                      p.pose.position.z] for p in msg.poses])
+            return got is not None and got.shape == want.shape and np.allclose(got, want,
+                                                                                atol=1e-9)
+        assert wait_for(shown, 10), 'the last path is not that of the last frames'
+        assert proc.running
+    finally:
+        client.close()
+    assert processes.stop('reproducer') == 0, proc.output()
