@@ -122,7 +122,7 @@ def multiply(p: ArrayLike, q: ArrayLike) -> NDArray[np.float64]:
 
 
 def relative(p: NDArray[np.float64], q: NDArray[np.float64]) -> NDArray[np.float64]:
-    """``conj(p) ⊗ q`` (broadcast): ``q`` seen from ``p``, for few float64 quaternions.
+    """``conj(p) ⊗ q`` (broadcast): ``q`` seen from ``p``, for float64 arrays (no checks).
 
     The hot-path form of ``multiply(conjugate(p), q)`` (the same numbers): the 16 products
     ``p_j q_k`` and one small matmul with the structure tensor, the conjugation folded in.

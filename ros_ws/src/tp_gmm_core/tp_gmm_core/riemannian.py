@@ -528,7 +528,8 @@ def _karcher_mean(q: NDArray[np.float64], h: NDArray[np.float64]) -> NDArray[np.
 
     Starts from the normalised weighted sum of the quaternions brought to the hemisphere of
     the most weighted one (within a third-order term of the answer), so that one or two
-    fixed-point steps reach :data:`GMR_MEAN_TOL`.
+    fixed-point steps reach :data:`GMR_MEAN_TOL`. The steps of all times stop together,
+    once every one is below it.
     """
     ref = q[np.arange(q.shape[0]), np.argmax(h, axis=1)]                  # (T, 4)
     # sum_k h_k s_k q_k with s_k the sign that brings q_k to ref's hemisphere.
