@@ -299,6 +299,15 @@ class Reproducer(ConfiguredNode):
                                         f'{type(exc).__name__}: {exc}')
             if self._closing.wait(period):
                 return
+            if self._visual_due.is_set():
+                # Frames moved meanwhile: start right after the next products instead, in the
+                # gap before the next frame set. An update holds the GIL ~3 ms (a pose
+                # model); started at any moment it delayed the products of ~3 % of frame
+                # sets (p99 at 100 poses/s 5.6-6.0 ms, 3.2-3.8 ms without it). Frames that
+                # stopped moving are shown one period later.
+                self._visual_due.clear()
+                self._visual_due.wait(period)
+                self._visual_due.set()
 
     def _visualise(self) -> None:
         model, frames, products = self.model, self.frames.current, self.products
@@ -314,9 +323,11 @@ class Reproducer(ConfiguredNode):
                                                      stamp=stamp))
         t = np.linspace(0.0, self._duration(), self.config.path_steps)
         controller = self.controller
+        # GMR over the path once: the orientations shown and the attractor path share it.
         path, quaternions, _ = Retrieval(model, self.config.retrieval_order).poses(t, frames)
         if controller is not None:           # the path the attractor follows, blend included
-            path = controller.planned_path(t, frames)
+            same = controller.retrieval.model is model    # else a movement started meanwhile
+            path = controller.planned_path(t, frames, retrieved=path if same else None)
         tool = ToolOrientation.of(self.config, self.served)
         if tool.source == 'model':
             orientation = quaternions
