@@ -37,10 +37,13 @@ def test_sigint_during_training_stops_the_nodes_without_a_traceback(tmp_path, ro
     reader.start()
     try:
         assert started.wait(120), ''.join(lines)
-        # Signalled once the trainer is up (a node signalled while Python still imports it
-        # ends by that signal: nothing is open yet, but it is no clean stop to test here).
+        # Signalled once the trainer has begun the training the demo asked for (signalled
+        # earlier, while Python still imports it, a node ends by that signal: nothing is
+        # open yet, but it is no clean stop to test here; signalled at 'ready', the ~5 s
+        # training could be over before the signal on a loaded host).
         log = tmp_path / 'results' / 'demo_logs' / 'trainer.log'
-        assert wait_for(lambda: log.exists() and 'ready' in log.read_text(), 120), ''.join(lines)
+        assert wait_for(lambda: log.exists() and '[trainer]: training ' in log.read_text(),
+                        120), ''.join(lines)
         proc.send_signal(signal.SIGINT)
         code = proc.wait(120)
     finally:
