@@ -50,7 +50,7 @@ from tp_gmm_core.tasks import Dough
 from .launching import ProcessGroup, node_command, ros_environment
 from .node_operator import NodeOperator, StepFailed
 
-__all__ = ['Pipeline', 'Situation', 'StepFailed', 'main', 'parse_args']
+__all__ = ['Pipeline', 'Situation', 'StepFailed', 'main', 'measured_rows', 'parse_args']
 
 # Demonstrated doughs (inside the area x 0.50-0.66, y -0.10-0.12, yaw -35..60 deg).
 TRAIN_DOUGHS = [Dough(0.55, -0.10, math.radians(20)), Dough(0.62, 0.08, math.radians(-35)),
@@ -289,17 +289,15 @@ class Pipeline(NodeOperator):
         with self.tool_lock:
             self.tool.clear()
             self.commands.clear()
+        start = time.time()      # the clock of the DDS source timestamps
         self.recording_tool = True
         try:
             result = action()
         finally:
             self.recording_tool = False
         with self.tool_lock:
-            tool = np.array(self.tool, dtype=float).reshape(-1, 5)
-            commands = np.array(self.commands, dtype=float).reshape(-1, 4)
-        if len(tool) >= 2:
-            commands[:, 0] = np.interp(commands[:, 0], tool[:, 0], tool[:, 1])
-        return result, tool[:, 1:], commands
+            samples, commands = measured_rows(self.tool, self.commands, start=start)
+        return result, samples, commands
 
     # ---------------------------------------------------------------- steps
     def teach(self) -> list[Any]:
@@ -471,6 +469,22 @@ class Outcome:
     demos: list[Any] = field(default_factory=list)
     reproductions: list[Any] = field(default_factory=list)
     metrics: list[Any] = field(default_factory=list)
+
+
+def measured_rows(tool: Any, commands: Any, *, start: float) -> tuple[np.ndarray, np.ndarray]:
+    """The tool samples ``[stamp, x, y, z]`` and the commands ``[time, x, y, z]`` published
+    at or after ``start`` (wall clock, s), commands timed on the driver's clock.
+
+    ``tool`` rows are ``(published, stamp, x, y, z)``, ``commands`` rows ``(published, x, y,
+    z)``. Rows published before ``start`` are dropped: a busy operator takes queued messages
+    late, and the tool poses of before a reset would otherwise open the measurement.
+    """
+    tool = np.array(tool, dtype=float).reshape(-1, 5)
+    commands = np.array(commands, dtype=float).reshape(-1, 4)
+    tool, commands = tool[tool[:, 0] >= start], commands[commands[:, 0] >= start]
+    if len(tool) >= 2:
+        commands[:, 0] = np.interp(commands[:, 0], tool[:, 0], tool[:, 1])
+    return tool[:, 1:], commands
 
 
 def run(args: argparse.Namespace) -> int:
