@@ -167,6 +167,23 @@ def test_model_from_the_topic_and_rejected_models(processes, ros_context, model_
         client.close()
 
 
+def _reproducer_fed_by_hand(processes, ros_context, params, env=None):
+    """A reproducer with its model loaded, a client, and a dough-pose publisher it hears."""
+    proc = processes.start('reproducer', node_command('tp_gmm_nodes.reproducer', params=params),
+                           env=env)
+    client = RosClient(ros_context)
+    status = client.collect('/reproducer/status', String, LATCHED)
+    dough_pub = client.publisher('/dough/pose', PoseStamped)
+    try:
+        assert wait_for(lambda: status.last is not None and 'model loaded' in status.last.data,
+                        30), proc.output()
+        assert wait_for(lambda: dough_pub.get_subscription_count() > 0, 10)
+    except BaseException:
+        client.close()
+        raise
+    return proc, client, dough_pub
+
+
 def test_products_never_wait_for_a_slow_visualisation(processes, ros_context, model_file):
     """Every dough pose is answered while each visualisation update takes a second.
 
@@ -178,17 +195,11 @@ def test_products_never_wait_for_a_slow_visualisation(processes, ros_context, mo
 
     from tp_gmm_nodes.reproducer import TEST_VISUALISATION_DELAY
     path, model = model_file
-    proc = processes.start('reproducer', node_command('tp_gmm_nodes.reproducer', params={
-        'model_path': str(path)}), env={TEST_VISUALISATION_DELAY: '1.0'})
-    client = RosClient(ros_context)
+    proc, client, dough_pub = _reproducer_fed_by_hand(
+        processes, ros_context, {'model_path': str(path)}, env={TEST_VISUALISATION_DELAY: '1.0'})
     products = client.collect('/tp_gmm/products', Float64MultiArray, LATCHED)
     markers = client.collect('/tp_gmm/markers', MarkerArray, LATCHED)
-    status = client.collect('/reproducer/status', String, LATCHED)
-    dough_pub = client.publisher('/dough/pose', PoseStamped)
     try:
-        assert wait_for(lambda: status.last is not None and 'model loaded' in status.last.data,
-                        30), proc.output()
-        assert wait_for(lambda: dough_pub.get_subscription_count() > 0, 10)
         n = 12
         for i in range(n):                 # 0.1 s apart: far more than a products computation
             dough_pub.publish(_dough_pose(0.6 + 0.01 * i, 0.0, 0.05 * i))
@@ -224,16 +235,10 @@ def test_the_planned_path_shows_the_last_frames_once_they_stop_moving(processes,
         model_duration,
     )
     path, model = model_file
-    proc = processes.start('reproducer', node_command('tp_gmm_nodes.reproducer', params={
-        'model_path': str(path), 'visualisation_rate': 1.0}))
-    client = RosClient(ros_context)
+    proc, client, dough_pub = _reproducer_fed_by_hand(
+        processes, ros_context, {'model_path': str(path), 'visualisation_rate': 1.0})
     paths = client.collect('/tp_gmm/path', PathMsg, LATCHED)
-    status = client.collect('/reproducer/status', String, LATCHED)
-    dough_pub = client.publisher('/dough/pose', PoseStamped)
     try:
-        assert wait_for(lambda: status.last is not None and 'model loaded' in status.last.data,
-                        30), proc.output()
-        assert wait_for(lambda: dough_pub.get_subscription_count() > 0, 10)
         n = 60
         for i in range(n):                 # 100 Hz for 0.6 s, then still
             dough_pub.publish(_dough_pose(0.55 + 0.004 * i, 0.0, 0.02 * i))
