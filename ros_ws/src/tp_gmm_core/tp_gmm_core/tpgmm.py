@@ -942,11 +942,8 @@ class ReproductionStepper:
         self._s_factor = _stacking_matrix(*model._product_factors(), np.sqrt(0.5))
         self._stacked = np.empty((k, p * d + 1, d + 1))          # S
         self._stacked_t = self._stacked.transpose(0, 2, 1)
-        self._info = np.zeros((k, 2 * d, 2 * d))                 # [[J, E], [E^T, X I]]
+        self._info = _padded_information(k, d + 1, do)           # [[J, E], [E^T, X I]]
         self._info_j = self._info[:, :d + 1, :d + 1]
-        self._info[:, d + 1:, :do] = np.eye(do)
-        self._info[:, :do, d + 1:] = np.eye(do)
-        self._info[:, d + 1:, d + 1:] = _PAD * np.eye(do)
         self._chol = np.empty_like(self._info)
         self._chol_eo = self._chol[:, d + 1:, :do]               # L_oo^-T
         self._chol_rows_t = self._chol[:, do:, :do].transpose(0, 2, 1)   # [L_to; L_ho; L_eo]^T
@@ -988,11 +985,11 @@ class ReproductionStepper:
                 p, d = self.n_frames, self.n_dims
                 raise ValueError(f'frames must be A (P, D, D) = ({p}, {d}, {d}) and b (P, D) = '
                                  f'({p}, {d}); got A {A.shape}, b {b.shape}')
-            np.copyto(self._rhs_b, b)
+        np.copyto(self._rhs_b, b)
+        if self.validate:
             solve_into_quiet(A, self._rhs, self._frames_solved)
             _check_frames(A, b, self._frames, self._a_inv)
         else:   # validated upstream: no error-state guard (a singular A would warn)
-            np.copyto(self._rhs_b, b)
             solve_into(A, self._rhs, self._frames_solved)
         # One tuple of operands: at ~0.3 us a call, attribute look-ups are worth saving.
         g, frames, stacked, stacked_t, info_j, info, chol, chol_eo, rows_t, reg, l_tt, q0, \
@@ -1062,6 +1059,17 @@ _SAFE_SUM = (1e-100, 1e100)
 _PAD = 1e150
 
 
+def _padded_information(k: int, n_j: int, n_x: int) -> NDArray[np.float64]:
+    """``[[J, E], [E^T, X I]]`` (k, n_j + n_x, n_j + n_x) with ``J`` (n_j, n_j) zero, to be
+    filled, ``E = [I; 0]`` (n_j, n_x) and ``X = _PAD``: the Cholesky factor of this matrix
+    holds ``L_xx^-T`` for the leading ``n_x`` coordinates of ``J`` (their covariance)."""
+    out = np.zeros((k, n_j + n_x, n_j + n_x))
+    out[:, n_j:, :n_x] = np.eye(n_x)
+    out[:, :n_x, n_j:] = np.eye(n_x)
+    out[:, n_j:, n_j:] = _PAD * np.eye(n_x)
+    return out
+
+
 def _stacking_matrix(chol_inv: NDArray[np.float64], centres: NDArray[np.float64],
                      scale: float) -> NDArray[np.float64]:
     """``G`` (K, P D + 1, P (D + 1)) with ``S = G @ F`` for the frames' ``F = [A_j^-1 [I |
@@ -1097,10 +1105,7 @@ class _ProductKernel:
         self.rhs[:, :, :d] = np.eye(d)
         self.frames = np.zeros((p, d + 1, d + 1))                # [A^-1 [I | b]; e_h^T]
         self.frames[:, d, d] = 1.0
-        self.padded = np.zeros((k, 2 * d + 1, 2 * d + 1))        # [[J, E], [E^T, X I]]
-        self.padded[:, d + 1:, :d] = np.eye(d)
-        self.padded[:, :d, d + 1:] = np.eye(d)
-        self.padded[:, d + 1:, d + 1:] = _PAD * np.eye(d)
+        self.padded = _padded_information(k, d + 1, d)           # [[J, E], [E^T, X I]]
         # One set of frames at a time reuses these work arrays (their views made once: at
         # this size making them costs more than the arithmetic); a second thread meanwhile,
         # or a batch, gets its own.
