@@ -495,8 +495,8 @@ def frame_products(model: Any, frames: FrameSet) -> Any:
     memo = frames.products
     if memo is None:
         return model.product(frames.A, frames.b, validate=False)
-    kept = memo.get(id(model))
-    if kept is not None and kept[0] is model:     # the model is kept too: its id stays its own
+    kept = memo.get(id(model))      # the model is kept with its products: its id stays its own
+    if kept is not None:
         return kept[1]
     mix = model.product(frames.A, frames.b, validate=False)
     memo[id(model)] = (model, mix)
