@@ -50,6 +50,10 @@ __all__ = ['TASKS', 'BenchResult', 'BenchTask', 'busy_processes', 'main', 'parse
 # Longest wait (s) for the products of a given pose (the warm-up's, the last one's): events
 # with a deadline fit for a loaded host, not a fixed sleep.
 WAIT_FOR_PRODUCTS = 30.0
+# Products that arrive later than this (s) after the last pose was sent are not counted in the
+# latency figures: they measure how long a starved measuring process takes to drain its queue,
+# not the reproducer (the figures before the wait above counted the same 1 s).
+RECORD_GRACE = 1.0
 
 
 def _train_model(path: Path) -> None:
@@ -542,10 +546,12 @@ def _stream(probe: _Probe, bench: BenchTask, rate: float,
         delay = start + (i + 1) * period - time.monotonic()
         if delay > 0:
             time.sleep(delay)
-    sent_for = time.monotonic() - start
+    end = time.monotonic()
     if last_stamp is not None:   # the final check needs the last pose's products, if they come
         probe.wait_for_products(_seconds(last_stamp), WAIT_FOR_PRODUCTS)
-    return n, sent_for, last_stamp
+    with probe.lock:    # the run's figures: products that came within RECORD_GRACE of its end
+        probe.records[:] = [r for r in probe.records if r[0] <= end + RECORD_GRACE]
+    return n, end - start, last_stamp
 
 
 def _seconds(stamp: Any) -> float:
