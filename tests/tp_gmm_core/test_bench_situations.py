@@ -43,7 +43,9 @@ def test_writes_the_k_sweep_figure_and_every_number(bench):
         assert all(k in (3, 6, 9) for k in rec['n_components']) or rec['selection'] == 'K=6'
     assert set(metrics['goals']) == {'tpgmm_ge_multi-streams cv blend',
                                      'tpgmm_ge_multi-streams K=6 blend', 'score_ge_0.9_nominal',
-                                     'start_error_le_1cm', 'rmse_nominal_reported'}
+                                     'start_error_le_1cm', 'rmse_nominal_reported',
+                                     'cv_rule_best_vs_one_se'}
+    assert cfg['variability_scale'] == 1.0
     assert metrics['goals']['start_error_le_1cm']['holds'] is True
 
 
@@ -56,3 +58,14 @@ def test_prints_the_sweep_the_variant_tables_and_the_goals(bench):
 
 def test_bad_options_are_refused(capsys):
     assert_usage_errors(main, [['--family-seeds', '0'], ['--sweep-k', 'a,b']], capsys, 'expects')
+    assert_usage_errors(main, [['--variability-scale', '-1'], ['--variability-scale', 'nan']],
+                        capsys, '--variability-scale must be >= 0')
+
+
+def test_the_variability_scale_makes_noisier_demonstrations():
+    from tp_gmm_core.bench_situations import _situations
+    calm, noisy = _situations(0, 2, 1), _situations(0, 2, 1, variability_scale=3.0)
+    assert noisy['task'].variability == pytest.approx(3 * calm['task'].variability)
+    assert noisy['doughs'] == calm['doughs']
+    X_calm, X_noisy = calm['data'][0], noisy['data'][0]
+    assert not np.allclose(X_calm[:, 1:].std(axis=0), X_noisy[:, 1:].std(axis=0))

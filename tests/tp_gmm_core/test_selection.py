@@ -63,17 +63,24 @@ def _known_k_demonstrations(seed, n_demos=5, n=120):
 
 
 def test_cross_validation_finds_the_right_number_of_components():
-    chosen = []
+    """The one-standard-error rule finds the K of a known mixture; the lowest mean score (the
+    default, chosen for reproductions in new situations) never takes fewer."""
+    chosen, lowest = [], []
     for seed in range(6):
         X, A, b, lengths = _known_k_demonstrations(seed)
         best, scores = select_n_components(X, A, b, lengths=lengths, candidates=range(1, 8),
-                                           init='kmeans', random_state=0, n_init=3)
+                                           init='kmeans', random_state=0, n_init=3,
+                                           cv_rule='one-se')
         assert best.selection_.criterion == 'cv'
         assert best.n_components == best.selection_.n_components
         # too few components fit badly
         assert scores[1] > 3 * scores[3] and scores[2] > 2 * scores[3]
         chosen.append(best.n_components)
+        lowest.append(select_n_components(X, A, b, lengths=lengths, candidates=range(1, 8),
+                                          init='kmeans', random_state=0,
+                                          n_init=3)[0].n_components)
     assert chosen.count(3) >= 5, chosen
+    assert min(lowest) >= 3, lowest
 
 
 def test_cross_validation_reproduces_each_left_out_demonstration_from_its_start(dough_data):
@@ -91,13 +98,17 @@ def test_cross_validation_reproduces_each_left_out_demonstration_from_its_start(
     assert not np.allclose(other, errors)
 
 
-def test_one_standard_error_rule_and_skipped_candidates(dough_data):
+def test_cv_keeps_the_lowest_mean_score_or_applies_the_one_standard_error_rule(dough_data):
     X, A, b, lengths = dough_data
     best, scores = select_n_components(X, A, b, lengths=lengths, candidates=[2, 4, 6, 8])
-    sel = best.selection_
-    k_min = min(scores, key=scores.get)
-    assert best.n_components == min(k for k in scores if scores[k] <= scores[k_min]
-                                    + sel.standard_errors[k_min])
+    assert best.n_components == min(scores, key=scores.get)
+    assert best.selection_.rule == 'lowest mean leave-one-out RMSE'
+    one_se, scores_se = select_n_components(X, A, b, lengths=lengths, candidates=[2, 4, 6, 8],
+                                            cv_rule='one-se')
+    sel = one_se.selection_
+    k_min = min(scores_se, key=scores_se.get)
+    assert one_se.n_components == min(k for k in scores_se if scores_se[k] <= scores_se[k_min]
+                                      + sel.standard_errors[k_min])
     assert 'one standard error' in sel.rule
     # A K that empties a component on some fold is skipped, not fatal.
     X2 = X.copy()
@@ -122,6 +133,8 @@ def test_bad_selection_arguments_are_refused(dough_data):
     X, A, b, lengths = dough_data
     with pytest.raises(ValueError, match="criterion must be 'cv' or 'bic'"):
         select_n_components(X, A, b, lengths=lengths, criterion='aic')
+    with pytest.raises(ValueError, match="cv_rule must be 'best' or 'one-se'"):
+        select_n_components(X, A, b, lengths=lengths, cv_rule='1se')
     with pytest.raises(ValueError, match='at least 2 demonstrations'):
         select_n_components(X, A, b, candidates=[2])
     with pytest.raises(ValueError, match='either through estimator or as keywords'):
@@ -135,7 +148,7 @@ def test_patience_stops_after_the_minimum_without_changing_the_choice():
                                            patience=None, **options)
     early, scores = select_n_components(X, A, b, lengths=lengths, candidates=range(1, 9),
                                         patience=2, **options)
-    assert early.n_components == full.n_components == 3
+    assert early.n_components == full.n_components == min(all_scores, key=all_scores.get)
     assert len(scores) < len(all_scores) and 'stopped after' in early.selection_.rule
     assert all(scores[k] == all_scores[k] for k in scores)
 
@@ -159,3 +172,31 @@ def test_progress_reports_each_candidate_and_can_cancel(dough_data):
 
     with pytest.raises(Cancelled, match='K=2'):
         select_n_components(X, A, b, lengths=lengths, candidates=[2, 4], progress=cancel)
+
+
+def test_noisy_demonstrations_still_get_enough_components_to_roll_in_new_situations():
+    """Regression: with the one-standard-error rule, demonstrations three times as variable as
+    the family's (a teacher on a loaded host) got K = 5 and rolled 0.40 x the nominal motion in
+    extrapolation; the lowest mean score keeps K = 6 and rolls like the nominal motion."""
+    import dataclasses
+
+    from tp_gmm_core import tasks
+    from tp_gmm_core._bench import dough_frames
+    from tp_gmm_core.metrics import elongation_score
+    task_ss, demo_ss, new_ss = np.random.SeedSequence([0, 10]).spawn(3)
+    task = tasks.DOUGH_TASK_FAMILY.sample(np.random.default_rng(task_ss))
+    task = dataclasses.replace(task, variability=3 * task.variability)
+    size = {'minor': task.minor, 'major': task.major, 'thickness': task.thickness}
+    rng = np.random.default_rng(demo_ss)
+    doughs = tasks.demonstration_doughs(rng, 4, **size)
+    X, A, b, lengths = tasks.dataset_from_demos([task.demo(d, rng) for d in doughs])
+    best, _ = select_n_components(X, A, b, lengths=lengths, candidates=range(2, 11),
+                                  reproduce_options={'order': 'gmr-product'})
+    ratios = []
+    for dough in tasks.extrapolation_doughs(doughs, 5, np.random.default_rng(new_ss),
+                                            distance=(0.15, 0.40), **size):
+        nominal = task.nominal(dough)
+        mu, _ = best.reproduce(nominal.t, *dough_frames(dough), order='gmr-product',
+                               start=nominal.x[0])
+        ratios.append(elongation_score(mu, dough) / elongation_score(nominal.x, dough))
+    assert np.mean(ratios) > 0.8, (best.n_components, ratios)

@@ -385,3 +385,14 @@ def test_config_files_hold_the_defaults():
     for name, value in defaults.items():
         assert type(_yaml_params('trainer')[name]) is type(value), name
     assert re.search(r'bag_dir', (CONFIG_DIR / 'trainer.yaml').read_text())
+
+
+def test_the_cv_summary_names_the_runner_up_or_the_rule_that_kept_a_smaller_k():
+    from tp_gmm_core.selection import Selection
+    from tp_gmm_nodes.training import selection_summary
+    scores, ses = {4: 0.050, 6: 0.031, 8: 0.033}, {4: 0.004, 6: 0.002, 8: 0.003}
+    best = selection_summary(Selection('cv', 6, scores, ses), [4, 6, 8])
+    assert best == ('K=6 chosen by cv among 4, 6, 8 (leave-one-out RMSE 0.031 +- 0.002 m; '
+                    'next best K=8: 0.033 +- 0.003 m)')
+    one_se = selection_summary(Selection('cv', 4, {**scores, 4: 0.032}, ses), [4, 6, 8])
+    assert 'best K=6: 0.031 +- 0.002 m, within one standard error' in one_se

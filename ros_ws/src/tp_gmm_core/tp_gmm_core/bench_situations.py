@@ -17,16 +17,21 @@ Two parts:
 * **K sweep**: the four models (TP-GMM and the three baselines, default options) for K in
   :data:`SWEEP_K`: elongation and RMSE in extrapolation against K (``fig6_k_sweep.png``).
 * **Variants** (:data:`VARIANTS`): TP-GMM with K fixed at the paper's 6, chosen by BIC, or
-  by leave-one-demonstration-out cross-validation; retrieval order product-then-GMR (the
-  paper) or GMR-then-product; start as retrieved or blended from the robot's pose; and
+  by leave-one-demonstration-out cross-validation (the lowest mean score; and, for the
+  recommended order, the one-standard-error rule, ``cv-1se``); retrieval order
+  product-then-GMR (the paper) or GMR-then-product; start as retrieved or blended from the
+  robot's pose; and
   multi-streams GMR with K = 6 and by cross-validation as the reference.
 
 The goals of issue 10 are checked at the end, with paired differences over the same
-situations (mean +- standard error).
+situations (mean +- standard error), and the two cross-validation rules are compared.
+``--variability-scale`` multiplies the teacher variability of every task: noisier
+demonstrations, as a teacher on a loaded host records them (``make demo``).
 """
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import sys
 import time
 from collections.abc import Callable, Sequence
@@ -78,8 +83,9 @@ class Variant:
     ----------
     name : str
     model : {'TP-GMM', 'multi-streams GMR'}
-    selection : {'K=6', 'bic', 'cv'}
-        K fixed at the paper's 6, or chosen by :func:`~tp_gmm_core.select_n_components`.
+    selection : {'K=6', 'bic', 'cv', 'cv-1se'}
+        K fixed at the paper's 6, or chosen by :func:`~tp_gmm_core.select_n_components`
+        (``'cv-1se'``: ``criterion='cv', cv_rule='one-se'``).
     order : {'product-gmr', 'gmr-product'}
         Retrieval order of TP-GMM (multi-streams is always GMR-then-product).
     start : {'retrieved', 'blend'}
@@ -103,11 +109,19 @@ def _variants() -> list[Variant]:
             for start in ('retrieved', 'blend'):
                 out.append(Variant(f'TP-GMM {selection} {order} {start}', 'TP-GMM',
                                    selection, order, start))
+    out.append(Variant(ONE_SE, 'TP-GMM', 'cv-1se', RECOMMENDED_ORDER, 'blend'))
     for selection in ('K=6', 'cv'):
         for start in ('retrieved', 'blend'):
             out.append(Variant(f'multi-streams {selection} {start}', 'multi-streams GMR',
                                selection, 'gmr-product', start))
     return out
+
+
+ONE_SE = f'TP-GMM cv-1se {RECOMMENDED_ORDER} blend'
+"""The served TP-GMM but with K by the one-standard-error rule (``cv_rule='one-se'``)."""
+_SELECTIONS = {'bic': {'criterion': 'bic'}, 'cv': {'criterion': 'cv', 'cv_rule': 'best'},
+               'cv-1se': {'criterion': 'cv', 'cv_rule': 'one-se'}}
+"""``select_n_components`` keywords of each selection but the fixed K = 6."""
 
 
 VARIANTS = _variants()
@@ -118,9 +132,11 @@ REFERENCE = 'multi-streams cv blend'
 
 
 # ---------------------------------------------------------------------------- situations
-def _situations(seed: int, n_demos: int, n_new: int) -> dict[str, Any]:
+def _situations(seed: int, n_demos: int, n_new: int,
+                variability_scale: float = 1.0) -> dict[str, Any]:
     task_ss, demo_ss, new_ss = np.random.SeedSequence([seed, 10]).spawn(3)
     task = DOUGH_TASK_FAMILY.sample(np.random.default_rng(task_ss))
+    task = dataclasses.replace(task, variability=task.variability * variability_scale)
     size = {'minor': task.minor, 'major': task.major, 'thickness': task.thickness}
     rng = np.random.default_rng(demo_ss)
     doughs = demonstration_doughs(rng, n_demos, **size)
@@ -161,7 +177,8 @@ def _fit(variant: Variant, data: tuple, candidates: Sequence[int], cache: dict) 
     """The variant's model (fits shared between variants that differ only in how they
     reproduce)."""
     X, A, b, lengths = data
-    cv_order = variant.order if variant.selection == 'cv' and variant.model == 'TP-GMM' else None
+    cv_order = (variant.order if variant.selection.startswith('cv') and variant.model == 'TP-GMM'
+                else None)
     key = (variant.model, variant.selection, cv_order)
     if key not in cache:
         make = (lambda k: TPGMM(k)) if variant.model == 'TP-GMM' else (lambda k: MultiStreamGMR(k))
@@ -169,15 +186,16 @@ def _fit(variant: Variant, data: tuple, candidates: Sequence[int], cache: dict) 
             cache[key] = make(6).fit(X, A, b, lengths=lengths)
         else:
             cache[key], _ = select_n_components(
-                X, A, b, lengths=lengths, candidates=candidates, criterion=variant.selection,
-                estimator=make,
+                X, A, b, lengths=lengths, candidates=candidates, estimator=make,
+                **_SELECTIONS[variant.selection],
                 reproduce_options=variant.reproduce_options() if cv_order else None)
     return cache[key]
 
 
 def _run_seed(seed: int, *, n_demos: int, n_new: int, sweep_ks: Sequence[int],
-              candidates: Sequence[int], variants: Sequence[Variant]) -> dict[str, Any]:
-    sit = _situations(seed, n_demos, n_new)
+              candidates: Sequence[int], variants: Sequence[Variant],
+              variability_scale: float) -> dict[str, Any]:
+    sit = _situations(seed, n_demos, n_new, variability_scale)
     task, data = sit['task'], sit['data']
     out: dict[str, Any] = {'seed': seed, 'task': task, 'situations': sit,
                            'sweep': {}, 'variants': {},
@@ -205,21 +223,25 @@ def run_benchmark(*, seeds: Sequence[int], n_demos: int = 4, n_new: int = 5,
                   sweep_ks: Sequence[int] = SWEEP_K,
                   candidates: Sequence[int] = DEFAULT_CANDIDATES,
                   variants: Sequence[Variant] = tuple(VARIANTS),
+                  variability_scale: float = 1.0,
                   progress: Callable[[str], None] | None = None
                   ) -> tuple[dict[str, Any], list[dict[str, Any]]]:
-    """Run both parts; returns (the metrics as written to ``situations.json``, per-seed runs)."""
-    runs = _bench.run_seeds(seeds, partial(_run_seed, n_demos=n_demos, n_new=n_new,
-                                           sweep_ks=sweep_ks, candidates=candidates,
-                                           variants=variants), progress, _describe)
-    return _collect(runs, n_demos=n_demos, n_new=n_new, sweep_ks=sweep_ks, candidates=candidates,
-                    variants=variants), runs
+    """Run both parts; returns (the metrics as written to ``situations.json``, per-seed runs).
+
+    ``variability_scale`` multiplies each task's teacher variability (1: the family's).
+    """
+    config = {'n_demos': n_demos, 'n_new': n_new, 'sweep_ks': sweep_ks,
+              'candidates': candidates, 'variants': variants,
+              'variability_scale': variability_scale}
+    runs = _bench.run_seeds(seeds, partial(_run_seed, **config), progress, _describe)
+    return _collect(runs, **config), runs
 
 
 def _describe(run: dict[str, Any]) -> str:
     """The progress line's account of a seed: its task and the chosen K."""
     t = run['task']
     ks = {v: r['n_components'] for v, r in run['variants'].items()
-          if v in (AUTOMATIC, f'TP-GMM bic {RECOMMENDED_ORDER} blend')}
+          if v in (AUTOMATIC, ONE_SE, f'TP-GMM bic {RECOMMENDED_ORDER} blend')}
     return f'{t.n_strokes} stroke(s), {t.duration:.1f} s; chosen K {ks}; '
 
 
@@ -249,6 +271,7 @@ def _collect(runs: list[dict[str, Any]], **config: Any) -> dict[str, Any]:
                    'extrapolation_distance_m': list(EXTRAPOLATION_DISTANCE),
                    'sweep_k': list(config['sweep_ks']),
                    'cv_and_bic_candidates': list(config['candidates']),
+                   'variability_scale': config['variability_scale'],
                    'rolling_window_fraction_of_duration': list(_ROLLING),
                    'tasks': [vars(r['task']) for r in runs]},
         'units': {'elongation': 'm', 'elongation_ratio': 'score / nominal motion score',
@@ -298,7 +321,24 @@ def check_goals(runs: list[dict[str, Any]], automatic: str = AUTOMATIC,
         'text': ("RMSE against the nominal motion in extrapolation: "
                  f"{tp['rmse_nominal']['mean']:.3f} m +- {tp['rmse_nominal']['se']:.3f} (s.e.), "
                  f"sd {tp['rmse_nominal']['sd']:.3f}")}
+    if all(ONE_SE in r['variants'] for r in runs):
+        goals['cv_rule_best_vs_one_se'] = _compare_cv_rules(runs, automatic)
     return goals
+
+
+def _compare_cv_rules(runs: list[dict[str, Any]], automatic: str) -> dict[str, Any]:
+    """The default rule (lowest mean score) against the one-standard-error rule: RMSE against
+    the nominal motion (paired) and the worst situation's elongation ratio."""
+    d = paired_difference(_values(runs, ONE_SE, 'extrap', 'rmse_nominal'),
+                          _values(runs, automatic, 'extrap', 'rmse_nominal'))
+    worst = {name: min(_values(runs, name, 'extrap', 'elongation_ratio'))
+             for name in (automatic, ONE_SE)}
+    return {
+        'holds': bool(worst[automatic] >= worst[ONE_SE]), 'paired_rmse_difference': d,
+        'worst_elongation_ratio': worst,
+        'text': (f"K rule, extrapolation: worst elongation ratio x{worst[automatic]:.3f} "
+                 f"(lowest mean CV score) vs x{worst[ONE_SE]:.3f} (one standard error); RMSE "
+                 f"one-se - best {1e3 * d['mean']:+.1f} +- {1e3 * d['se']:.1f} mm (s.e.)")}
 
 
 # ---------------------------------------------------------------------------------- text
@@ -404,6 +444,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument('--candidates',
                         default=f'{DEFAULT_CANDIDATES[0]}..{DEFAULT_CANDIDATES[-1]}',
                         help='candidate K of cv and bic selection, e.g. 2..20 or 4,6,8')
+    parser.add_argument('--variability-scale', type=float, default=1.0,
+                        help="multiply every task's teacher variability (noisier "
+                             'demonstrations; default 1)')
 
 
 def parse_ks(text: str, parser: argparse.ArgumentParser, option: str) -> list[int]:
@@ -423,9 +466,12 @@ def parse_ks(text: str, parser: argparse.ArgumentParser, option: str) -> list[in
 def run_from_args(args: argparse.Namespace, parser: argparse.ArgumentParser, out: Path,
                   figures: bool) -> dict[str, Any]:
     _bench.require_positive(parser, args, ('family_seeds', 'family_new'))
+    if not args.variability_scale >= 0:     # NaN too
+        parser.error(f'--variability-scale must be >= 0, got {args.variability_scale}')
     metrics, _ = run_benchmark(seeds=range(args.family_seeds), n_new=args.family_new,
                                sweep_ks=parse_ks(args.sweep_k, parser, '--sweep-k'),
                                candidates=parse_ks(args.candidates, parser, '--candidates'),
+                               variability_scale=args.variability_scale,
                                progress=_bench.to_stderr)
     print_report(metrics)
     written = write_results(metrics, out, figures=figures)

@@ -5,10 +5,14 @@ Two criteria:
 * ``'cv'`` (default): leave-one-demonstration-out cross-validation. For every candidate K and
   every demonstration, the model is fitted on the other M - 1 demonstrations and reproduces
   the left-out one in its own frames, starting where it started; the score is the RMSE of
-  that reproduction against the demonstration. The smallest K whose mean score lies within
-  one standard error of the best mean is kept (the one-standard-error rule: a simpler model
-  that is not measurably worse). This measures what users need, the movement in a situation
-  the model has not seen, and works for every model type.
+  that reproduction against the demonstration. The K with the lowest mean score is kept
+  (``cv_rule='best'``, the default). ``cv_rule='one-se'`` keeps the smallest K whose mean
+  lies within one standard error of the best (the one-standard-error rule: a simpler model
+  that is not measurably worse on the held-out demonstrations); with noisy demonstrations
+  the standard error is large, the rule picks too few components, and the reproductions in
+  new situations roll too little (``make bench-paper`` measures both rules, see the README).
+  This measures what users need, the movement in a situation the model has not seen, and
+  works for every model type.
 * ``'bic'``: the Bayesian information criterion of a fit on all the data (TP-GMM only:
   ``K - 1 + K P (D + D (D + 1) / 2)`` free parameters). It measures how well the model
   explains the datapoints, not how it reproduces in new situations: on the dough task it
@@ -32,12 +36,16 @@ from .exceptions import EmptyComponentError
 from .metrics import rmse
 from .tpgmm import TPGMM
 
-__all__ = ['CRITERIA', 'DEFAULT_CANDIDATES', 'DEFAULT_CRITERION', 'DEFAULT_PATIENCE', 'Selection',
-           'cross_validate', 'select_n_components']
+__all__ = ['CRITERIA', 'CV_RULES', 'DEFAULT_CANDIDATES', 'DEFAULT_CRITERION', 'DEFAULT_CV_RULE',
+           'DEFAULT_PATIENCE', 'Selection', 'cross_validate', 'select_n_components']
 
 CRITERIA = ('cv', 'bic')
 DEFAULT_CRITERION = 'cv'
 """Chosen by measurement on the dough task family (``make bench-paper``; README)."""
+CV_RULES = ('best', 'one-se')
+DEFAULT_CV_RULE = 'best'
+"""Measured on the dough task family (``make bench-paper``): the one-standard-error rule rolled
+far less in the worst new situations, most with noisy demonstrations (README)."""
 DEFAULT_CANDIDATES = tuple(range(2, 21))
 """K = 2 ... 20: a movement of several strokes needs two components or more per stroke."""
 DEFAULT_PATIENCE = 4
@@ -92,6 +100,12 @@ def _check_criterion(criterion: str) -> str:
     if criterion not in CRITERIA:
         raise ValueError(f"criterion must be 'cv' or 'bic', got {criterion!r}")
     return criterion
+
+
+def _check_cv_rule(cv_rule: str) -> str:
+    if cv_rule not in CV_RULES:
+        raise ValueError(f"cv_rule must be 'best' or 'one-se', got {cv_rule!r}")
+    return cv_rule
 
 
 def _candidates(candidates: Iterable[int], n: int) -> list[int]:
@@ -152,7 +166,7 @@ def _fit_or_skip(estimator: Estimator, k: int, X, A, b, lengths, skipped: dict[i
 
 def _select_by_cv(estimator: Estimator, ks: list[int], X, A, b, lengths,
                   reproduce_options: Mapping[str, Any] | None, patience: int | None,
-                  progress: Progress | None) -> Selection:
+                  cv_rule: str, progress: Progress | None) -> Selection:
     scores: dict[int, float] = {}
     ses: dict[int, float] = {}
     skipped: dict[int, str] = {}
@@ -179,9 +193,12 @@ def _select_by_cv(estimator: Estimator, ks: list[int], X, A, b, lengths,
         raise ValueError('no candidate K could be fitted on every fold: '
                          + '; '.join(f'K={k}: {why}' for k, why in skipped.items()))
     best = min(finite, key=lambda k: scores[k])
-    chosen = min(k for k in finite if scores[k] <= scores[best] + ses[best])
-    rule = (f'smallest K within one standard error of the best mean leave-one-out RMSE '
-            f'(best K={best}: {scores[best]:.4f} +- {ses[best]:.4f} m)')
+    if cv_rule == 'one-se':
+        chosen = min(k for k in finite if scores[k] <= scores[best] + ses[best])
+        rule = (f'smallest K within one standard error of the best mean leave-one-out RMSE '
+                f'(best K={best}: {scores[best]:.4f} +- {ses[best]:.4f} m)')
+    else:
+        chosen, rule = best, 'lowest mean leave-one-out RMSE'
     if len(scores) < len(ks):
         rule += f'; stopped after K={max(scores)}: no better mean for {patience} candidates'
 
@@ -220,6 +237,7 @@ def select_n_components(X: ArrayLike, A: ArrayLike, b: ArrayLike, *,
                         estimator: Estimator | None = None,
                         reproduce_options: Mapping[str, Any] | None = None,
                         patience: int | None = DEFAULT_PATIENCE,
+                        cv_rule: Literal['best', 'one-se'] = DEFAULT_CV_RULE,
                         progress: Progress | None = None,
                         **tpgmm_options: Any) -> tuple[Any, dict[int, float]]:
     """Fit a model for each K in ``candidates`` and keep the one the criterion prefers.
@@ -243,6 +261,9 @@ def select_n_components(X: ArrayLike, A: ArrayLike, b: ArrayLike, *,
         ``'cv'`` only: stop trying larger K once this many candidates in a row (in increasing
         order) did not improve the best mean score (``None``: try every candidate). The score
         against K falls, then flattens or rises; this saves the fits past the minimum.
+    cv_rule : {'best', 'one-se'}
+        ``'cv'`` only: keep the K with the lowest mean score (default), or the smallest K
+        within one standard error of it (see the module notes).
     progress : callable, optional
         ``progress(line)`` with one line of text after each K (its score); an exception it
         raises stops the selection and propagates (e.g. to cancel a training).
@@ -259,6 +280,7 @@ def select_n_components(X: ArrayLike, A: ArrayLike, b: ArrayLike, *,
         K -> score of every K tried (mean CV RMSE in m, or BIC; ``inf`` where it failed).
     """
     _check_criterion(criterion)
+    _check_cv_rule(cv_rule)
     if estimator is not None and tpgmm_options:
         raise ValueError('give model options either through estimator or as keywords, not both')
     make: Estimator = estimator if estimator is not None else (lambda k: TPGMM(k, **tpgmm_options))
@@ -275,7 +297,7 @@ def select_n_components(X: ArrayLike, A: ArrayLike, b: ArrayLike, *,
         if patience is not None:
             check_positive_int(patience, 'patience')
         sel = _select_by_cv(make, ks, X_arr, A_arr, b_arr, lengths_arr,
-                            reproduce_options, patience, progress)
+                            reproduce_options, patience, cv_rule, progress)
         _report(progress, f'chose K={sel.n_components}: {sel.rule}')
         best = make(sel.n_components).fit(X_arr, A_arr, b_arr, lengths=lengths_arr)
     best.selection_ = sel

@@ -139,8 +139,8 @@ class TrainingConfig(DemoOptions):
         'k_candidates.', ge=0, runtime=True)
     selection_criterion: str = parameter(
         DEFAULT_CRITERION, "How K is chosen when n_components is 0: 'cv' (leave-one-"
-        'demonstration-out cross-validation: the smallest K within one standard error of the '
-        "best RMSE; every model type) or 'bic' (TPGMM only). With learn_orientation K is "
+        'demonstration-out cross-validation: the K with the lowest mean RMSE of the left-out '
+        "reproductions; every model type) or 'bic' (TPGMM only). With learn_orientation K is "
         'chosen by BIC (cross-validation scores positions only).', choices=CRITERIA,
         runtime=True)
     k_candidates: list[int] = parameter(
@@ -361,9 +361,12 @@ def selection_summary(selection: Selection, candidates: Sequence[int]) -> str:
         se = selection.standard_errors
         parts = [f'leave-one-out RMSE {scores[k]:.3f} +- {se[k]:.3f} m']
         best = min(finite, key=lambda kk: finite[kk])
-        if best != k:
+        if best != k:                   # a selection by the one-standard-error rule
             parts.append(f'best K={best}: {finite[best]:.3f} +- {se[best]:.3f} m, within '
                          'one standard error')
+        elif len(finite) > 1:
+            runner = min((kk for kk in finite if kk != k), key=lambda kk: finite[kk])
+            parts.append(f'next best K={runner}: {finite[runner]:.3f} +- {se[runner]:.3f} m')
     tried = sorted(scores)
     if tried != sorted(candidates):
         parts.append(f'tried {_span(tried)}, then stopped: no better score for '
