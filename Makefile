@@ -96,7 +96,7 @@ bench-core: $(STAMP)
 	$(VENV)/bin/tp-gmm-bench-core
 
 bench-paper: $(STAMP)
-	$(VENV)/bin/tp-gmm-bench-paper
+	$(VENV)/bin/tp-gmm-bench-paper $(BENCH_ARGS)
 
 bench-place: $(STAMP)
 	$(VENV)/bin/tp-gmm-bench-place

@@ -327,18 +327,20 @@ def check_goals(runs: list[dict[str, Any]], automatic: str = AUTOMATIC,
 
 
 def _compare_cv_rules(runs: list[dict[str, Any]], automatic: str) -> dict[str, Any]:
-    """The default rule (lowest mean score) against the one-standard-error rule: RMSE against
-    the nominal motion (paired) and the worst situation's elongation ratio."""
+    """The default rule (lowest mean score) against the one-standard-error rule: it holds when
+    the default reproduces the nominal motions at least as closely (paired RMSE over the same
+    situations); the worst situation's elongation ratio of each is reported beside it."""
     d = paired_difference(_values(runs, ONE_SE, 'extrap', 'rmse_nominal'),
                           _values(runs, automatic, 'extrap', 'rmse_nominal'))
     worst = {name: min(_values(runs, name, 'extrap', 'elongation_ratio'))
              for name in (automatic, ONE_SE)}
     return {
-        'holds': bool(worst[automatic] >= worst[ONE_SE]), 'paired_rmse_difference': d,
+        'holds': bool(d['mean'] >= 0), 'paired_rmse_difference': d,
         'worst_elongation_ratio': worst,
         'text': (f"K rule, extrapolation: worst elongation ratio x{worst[automatic]:.3f} "
                  f"(lowest mean CV score) vs x{worst[ONE_SE]:.3f} (one standard error); RMSE "
-                 f"one-se - best {1e3 * d['mean']:+.1f} +- {1e3 * d['se']:.1f} mm (s.e.)")}
+                 f"one-se - best {1e3 * d['mean']:+.1f} +- {1e3 * d['se']:.1f} mm (s.e., "
+                 f"best as close or closer in {d['a_ge_b']}/{d['n']})")}
 
 
 # ---------------------------------------------------------------------------------- text
