@@ -106,6 +106,8 @@ def test_cv_selection_order_and_start_from_the_command_line(tmp_path, dough_data
     fit = _fit(tmp_path, dough_data, '--select', '3,5')
     assert 'selecting K by cv' in fit.stderr and 'K=  3  CV RMSE=' in fit.stderr
     assert 'lowest mean leave-one-out RMSE' in fit.stderr
+    one_se = _fit(tmp_path, dough_data, '--select', '3,5', '--cv-rule', 'one-se')
+    assert 'smallest K within one standard error' in one_se.stderr
     model = TPGMM.load(tmp_path / 'model.npz')
     assert model.selection_['criterion'] == 'cv' and model.n_components in (3, 5)
 

@@ -32,7 +32,7 @@ from pathlib import Path
 import numpy as np
 
 from .retrieval import RETRIEVAL_ORDERS
-from .selection import CRITERIA, DEFAULT_CRITERION
+from .selection import CRITERIA, CV_RULES, DEFAULT_CRITERION, DEFAULT_CV_RULE
 from .start import DEFAULT_START_DURATION
 
 __all__ = ['main']
@@ -91,6 +91,7 @@ def _cmd_fit(args: argparse.Namespace) -> int:
         print(f'selecting K by {args.criterion} over {args.select}', file=sys.stderr)
         model, scores = select_n_components(data['X'], data['A'], data['b'], lengths=lengths,
                                             candidates=args.select, criterion=args.criterion,
+                                            cv_rule=args.cv_rule,
                                             reproduce_options={'order': args.order}, **options)
         label = 'BIC' if args.criterion == 'bic' else 'CV RMSE'
         for k, v in scores.items():
@@ -220,6 +221,10 @@ def build_parser() -> argparse.ArgumentParser:
     fit.add_argument('--criterion', choices=list(CRITERIA), default=DEFAULT_CRITERION,
                      help='how --select chooses K: leave-one-demonstration-out cross-validation '
                           f'(cv) or BIC (default {DEFAULT_CRITERION})')
+    fit.add_argument('--cv-rule', choices=list(CV_RULES), default=DEFAULT_CV_RULE,
+                     help='which K cross-validation keeps: the lowest mean score (best) or the '
+                          'smallest within one standard error of it (one-se; default '
+                          f'{DEFAULT_CV_RULE})')
     fit.add_argument('--order', choices=list(RETRIEVAL_ORDERS), default='product-gmr',
                      help='retrieval order the cross-validation reproduces with '
                           '(default product-gmr)')
