@@ -57,15 +57,10 @@ def _qos_of_publishers(infos: list[Any], depth: int) -> tuple[QoSProfile, list[A
     return qos, offered, latched
 
 
-class DemoRecorder(ConfiguredNode):
+class DemoRecorder(ConfiguredNode, name='demo_recorder', config=RecorderConfig):
     """Wires parameters, raw subscriptions, the start/stop services and timers to a Recorder."""
 
-    NAME = 'demo_recorder'
-    CONFIG = RecorderConfig
-
-    def __init__(self, **kwargs: Any) -> None:
-        super().__init__(**kwargs)
-        c: RecorderConfig = self.config
+    def wire(self, c: RecorderConfig) -> None:
         self.topic_names = [self.resolve_topic_name(t) for t in c.topics]
         self._raw_subs: dict[str, Any] = {}
         self._refused: set[str] = set()

@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import sys
 import time
-from typing import Any
 
 import numpy as np
 from geometry_msgs.msg import PoseStamped, Vector3Stamped
@@ -39,16 +38,12 @@ from .node_runtime import ConfiguredNode, run_node
 __all__ = ['DoughDetector', 'main']
 
 
-class DoughDetector(ConfiguredNode):
+class DoughDetector(ConfiguredNode, name='dough_detector', config=DoughDetectorConfig):
     """Wires the camera topics, parameters and dough topics to
     :class:`dough_vision.DoughTracker`."""
 
-    NAME = 'dough_detector'
-    CONFIG = DoughDetectorConfig
-
-    def __init__(self, **kwargs: Any) -> None:
-        super().__init__(**kwargs)
-        self.tracker = DoughTracker.from_config(self.config)
+    def wire(self, config: DoughDetectorConfig) -> None:
+        self.tracker = DoughTracker.from_config(config)
         self.pose_pub = self.create_publisher(PoseStamped, '/dough/pose', qos.RELIABLE)
         self.size_pub = self.create_publisher(Vector3Stamped, '/dough/size', qos.RELIABLE)
         self.status_pub = self.create_publisher(String, '/dough/status', qos.LATCHED)

@@ -5,8 +5,10 @@
   validated instance, and applies run-time changes: a start-up-only parameter is refused
   with the reason, a runtime one is accepted only if the whole new configuration is valid
   and the node's ``apply`` hook takes it.
-* :class:`ConfiguredNode` is an rclpy ``Node`` with such a binding (``NAME``, ``CONFIG``;
-  ``self.config`` is the current configuration) and the two hooks :func:`run_node` calls.
+* :class:`ConfiguredNode` is an rclpy ``Node`` with such a binding (``NAME``, ``CONFIG``,
+  given as class keywords; ``self.config`` is the current configuration), the hook
+  :meth:`~ConfiguredNode.wire` that builds the node from it, and the two hooks
+  :func:`run_node` calls.
 * :func:`run_node` is every node's ``main``: ``--help`` from the declarations; a bad
   parameter ends the node with exit code 2 and one line naming it; SIGINT and SIGTERM stop
   it with exit code 0 whatever it is doing, and cleanup (closing a bag, joining a thread)
@@ -105,19 +107,39 @@ class ParameterBinding:
 class ConfiguredNode(Node):
     """An rclpy node whose parameters are the class ``CONFIG`` (see :class:`ParameterBinding`).
 
-    Subclasses set ``NAME`` (the node name) and ``CONFIG``; ``self.config`` is the current,
-    validated configuration. :meth:`apply` takes run-time changes (refuse with
-    ``ValueError``), :meth:`close` releases what the node holds when it stops, and
-    ``exit_code`` is what the process returns after a clean stop.
+    A subclass gives the node name and its configuration class as class keywords,
+    ``class Trainer(ConfiguredNode, name='trainer', config=TrainingConfig)`` (they become
+    ``NAME`` and ``CONFIG``), and creates its publishers, subscriptions, services and timers
+    in :meth:`wire`, which gets the validated start-up configuration; ``self.config`` is the
+    current one. :meth:`apply` takes run-time changes (refuse with ``ValueError``),
+    :meth:`close` releases what the node holds when it stops, and ``exit_code`` is what the
+    process returns after a clean stop.
     """
 
     NAME: ClassVar[str]
     CONFIG: ClassVar[type[NodeConfig]]
 
+    def __init_subclass__(cls, *, name: str | None = None,
+                          config: type[NodeConfig] | None = None, **kwargs: Any) -> None:
+        super().__init_subclass__(**kwargs)
+        if name is not None:
+            cls.NAME = name
+        if config is not None:
+            if not (isinstance(config, type) and issubclass(config, NodeConfig)):
+                raise TypeError(f'{cls.__name__}: config must be a NodeConfig subclass, '
+                                f'got {config!r}')
+            cls.CONFIG = config
+
     def __init__(self, **kwargs: Any) -> None:
         super().__init__(self.NAME, **kwargs)
         self.exit_code = 0
         self._binding = ParameterBinding(self, self.CONFIG, apply=self.apply)
+        self.wire(self.config)
+
+    def wire(self, config: Any) -> None:
+        """Create the node's publishers, subscriptions, services and timers from its start-up
+        configuration (``__init__`` calls it once, after the parameters are declared; default:
+        nothing). A ``ParameterError`` raised here ends the node like a bad parameter."""
 
     @property
     def config(self) -> Any:

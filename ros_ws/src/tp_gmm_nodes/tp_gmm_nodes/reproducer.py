@@ -67,16 +67,11 @@ TEST_VISUALISATION_DELAY = 'TP_GMM_TEST_VISUALISATION_DELAY'
 """Test-only hook: seconds every visualisation update sleeps (a slow visualisation)."""
 
 
-class Reproducer(ConfiguredNode):
+class Reproducer(ConfiguredNode, name='reproducer', config=ReproducerConfig):
     """Wires the reproduction logic to topics, services and a control timer; visualises in a
     thread of its own."""
 
-    NAME = 'reproducer'
-    CONFIG = ReproducerConfig
-
-    def __init__(self, **kwargs: Any) -> None:
-        super().__init__(**kwargs)
-        c: ReproducerConfig = self.config
+    def wire(self, c: ReproducerConfig) -> None:
         self.frames = TaskFrames(position_threshold=c.position_threshold,
                                  angle_threshold=math.radians(c.angle_threshold_deg),
                                  frames=c.frames)

@@ -21,7 +21,6 @@ import threading
 import time
 import traceback
 from pathlib import Path
-from typing import Any
 
 from rclpy.callback_groups import ReentrantCallbackGroup
 from rclpy.executors import MultiThreadedExecutor
@@ -50,15 +49,11 @@ def model_message(data: bytes) -> UInt8MultiArray:
     return msg
 
 
-class Trainer(ConfiguredNode):
+class Trainer(ConfiguredNode, name='trainer', config=TrainingConfig):
     """Wires parameters, the ``~/train`` service and the model publisher to
     :func:`training.train`."""
 
-    NAME = 'trainer'
-    CONFIG = TrainingConfig
-
-    def __init__(self, **kwargs: Any) -> None:
-        super().__init__(**kwargs)
+    def wire(self, config: TrainingConfig) -> None:
         self.model_pub = self.create_publisher(UInt8MultiArray, MODEL_TOPIC, qos.LATCHED)
         self._busy = threading.Lock()
         self._stop = threading.Event()

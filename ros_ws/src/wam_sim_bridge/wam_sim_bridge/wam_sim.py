@@ -15,7 +15,6 @@ import sys
 import threading
 import time
 import traceback
-from typing import Any
 
 import numpy as np
 import rclpy
@@ -72,15 +71,10 @@ def _stamp(t: float) -> Time:
     return Time(sec=sec, nanosec=min(int(round((t - sec) * 1e9)), 999_999_999))
 
 
-class WamSimNode(ConfiguredNode):
+class WamSimNode(ConfiguredNode, name='wam_sim', config=WamSimConfig):
     """Node ``wam_sim`` (see the module doc and the package README)."""
 
-    NAME = 'wam_sim'
-    CONFIG = WamSimConfig
-
-    def __init__(self, **kwargs: Any) -> None:
-        super().__init__(**kwargs)
-        c: WamSimConfig = self.config
+    def wire(self, c: WamSimConfig) -> None:
         self.frame_id = c.frame_id
         self.camera_frame_id = c.camera_frame_id
         self.real_time = c.real_time
