@@ -553,22 +553,20 @@ def _simulate(pipeline: Pipeline, outcome: Outcome) -> None:
     for situation in SITUATIONS:
         _reproduce(pipeline, situation, outcome)
     if command == 'all' and outcome.demos:
-        # The figure shows the demonstrations as the bags hold them (what the trainer used).
-        try:
-            outcome.demos = _demo_runs_from_bags(pipeline.root / pipeline.bag_dir)
-        except StepFailed as exc:    # a failed step; the figure keeps the live measurements
-            outcome.failed.append(str(exc))
-            _log(f'  FAILED {exc}')
+        # The figure shows the demonstrations as the bags hold them (what the trainer used);
+        # if reading them back fails (a failed step), it keeps the live measurements.
+        recorded = pipeline.attempt(_demo_runs_from_bags, pipeline.root / pipeline.bag_dir,
+                                    failed=outcome.failed)
+        if recorded is not None:
+            outcome.demos = recorded
 
 
 def _reproduce(pipeline: Pipeline, situation: Situation, outcome: Outcome) -> None:
     """One reproduction, measured and evaluated (a failure is recorded, the others go on)."""
     from .demo_report import evaluate
-    try:
-        repro = pipeline.reproduce(situation)
-    except StepFailed as exc:
-        outcome.failed.append(f'{situation.name}: {exc}')
-        _log(f'  FAILED {situation.name}: {exc}')
+    repro = pipeline.attempt(pipeline.reproduce, situation, failed=outcome.failed,
+                             label=situation.name)
+    if repro is None:
         return
     outcome.reproductions.append(repro)
     demo = None

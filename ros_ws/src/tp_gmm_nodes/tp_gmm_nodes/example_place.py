@@ -501,11 +501,9 @@ def _steps(example: PlaceExample, args: argparse.Namespace, outcome: Outcome) ->
     _log(f'step 3: {len(cases)} reproductions in new situations, the frames moving')
     for case in cases:
         outcome.step = f'reproducing {case.name}'
-        try:
-            rep = example.reproduce(case)
-        except StepFailed as exc:
-            outcome.failed.append(f'{outcome.step}: {exc}')
-            _log(f'  FAILED {exc}')
+        rep = example.attempt(example.reproduce, case, failed=outcome.failed,
+                              label=outcome.step, log_label=False)
+        if rep is None:
             continue
         outcome.reproductions.append(rep)
         outcome.metrics.append(evaluate(rep))

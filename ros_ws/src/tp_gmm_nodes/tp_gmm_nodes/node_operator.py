@@ -2,18 +2,22 @@
 
 :class:`NodeOperator` holds a :class:`~tp_gmm_nodes.launching.ProcessGroup`, a client node
 and the domain lock, and gives the steps their common tools: wait for a condition while
-checking that every node still runs, call a ``Trigger`` service, stop everything. A step
-that does not succeed raises :class:`StepFailed` saying which and why.
+checking that every node still runs, call a ``Trigger`` service, run a step whose failure
+is recorded while the run goes on, stop everything. A step that does not succeed raises
+:class:`StepFailed` saying which and why.
 """
 from __future__ import annotations
 
 import time
 from collections.abc import Callable
-from typing import Any
+from typing import Any, TypeVar
 
 from .launching import acquire_domain
 
 __all__ = ['NodeOperator', 'StepFailed']
+
+
+_Result = TypeVar('_Result')
 
 
 class StepFailed(RuntimeError):
@@ -84,6 +88,22 @@ class NodeOperator:
         if not res.success:
             raise StepFailed(f'{service} refused: {res.message}')
         return res.message
+
+    def attempt(self, step: Callable[..., _Result], *args: Any, failed: list[str],
+                label: str = '', log_label: bool = True) -> _Result | None:
+        """``step(*args)``, or None if it raised :class:`StepFailed` (the run goes on).
+
+        The failure is appended to ``failed`` as ``'<label>: <why>'`` (``'<why>'`` without a
+        label) and logged as ``'  FAILED <label>: <why>'`` (``'  FAILED <why>'`` unless
+        ``log_label``).
+        """
+        try:
+            return step(*args)
+        except StepFailed as exc:
+            failure = f'{label}: {exc}' if label else str(exc)
+            failed.append(failure)
+            self.log(f'  FAILED {failure if log_label else exc}')
+            return None
 
     def stop_nodes(self) -> bool:
         """Close the client, stop every node (SIGINT), release the domain; False if a node
