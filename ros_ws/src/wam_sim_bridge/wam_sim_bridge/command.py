@@ -32,7 +32,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from tp_gmm_core.frames import normalize_quaternion
 
-from ._checks import check_numbers
+from ._checks import CheckedNumbers
 from .kinematics import yaw_of_quaternion
 from .wam_model import SHOULDER_HEIGHT
 
@@ -58,7 +58,7 @@ class CommandError(ValueError):
 
 
 @dataclass(frozen=True)
-class CommandLimits:
+class CommandLimits(CheckedNumbers):
     """Safety bounds of the driver.
 
     Parameters
@@ -106,8 +106,7 @@ class CommandLimits:
                              f'got {lo} and {hi}')
         object.__setattr__(self, 'workspace_min', tuple(lo.tolist()))
         object.__setattr__(self, 'workspace_max', tuple(hi.tolist()))
-        check_numbers(self, ('max_reach', 'wrist_height', 'stiffness_min', 'stiffness_max',
-                             'stiffness_reject', 'max_speed', 'symmetry_tol'), positive=True)
+        super().__post_init__()
         if not (self.stiffness_min <= self.stiffness_max <= self.stiffness_reject):
             raise ValueError(
                 'stiffness bounds need stiffness_min <= stiffness_max <= stiffness_reject, '

@@ -27,7 +27,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from ._checks import check_numbers
+from ._checks import CheckedNumbers
 from .kinematics import pin_down_rotation, rotation_error
 from .scene import RobotState
 from .wam_model import EFFORT_LIMITS, HOME_JOINTS, N_JOINTS
@@ -89,7 +89,7 @@ class ImpedanceTarget:
 
 
 @dataclass(frozen=True)
-class ControllerGains:
+class ControllerGains(CheckedNumbers, positive=False):
     """Gains of :class:`ImpedanceController`.
 
     Parameters
@@ -120,8 +120,7 @@ class ControllerGains:
     max_force: float = 100.0
 
     def __post_init__(self) -> None:
-        check_numbers(self, ('orientation_stiffness', 'damping_ratio', 'null_stiffness',
-                             'null_damping', 'max_force'), positive=False)
+        super().__post_init__()
         for name in ('rest_posture', 'effort_limits'):
             v = np.asarray(getattr(self, name), dtype=np.float64)
             if v.shape != (N_JOINTS,) or not np.all(np.isfinite(v)):

@@ -21,7 +21,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from tp_gmm_core.tasks import PIN_RADIUS, Demonstration, Dough, dough_rolling_demo
 
-from ._checks import check_numbers
+from ._checks import CheckedNumbers
 from .kinematics import pin_down_rotation, rotation_error, wrap_pin_yaw
 
 __all__ = ['SimulatedTeacher', 'TeacherGains']
@@ -35,7 +35,7 @@ def _min_jerk(s: NDArray[np.float64]) -> NDArray[np.float64]:
 
 
 @dataclass(frozen=True)
-class TeacherGains:
+class TeacherGains(CheckedNumbers, positive=False, what='teacher '):
     """Impedance of the teacher's hands.
 
     Parameters
@@ -60,11 +60,6 @@ class TeacherGains:
     orientation_damping: float = 1.5
     press_force: float = 4.0
     max_force: float = 60.0
-
-    def __post_init__(self) -> None:
-        check_numbers(self, ('stiffness', 'damping', 'orientation_stiffness',
-                             'orientation_damping', 'press_force', 'max_force'),
-                      positive=False, what='teacher ')
 
 
 class SimulatedTeacher:

@@ -31,7 +31,7 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
-from ._checks import check_numbers
+from ._checks import CheckedNumbers
 
 __all__ = [
     'DH_A',
@@ -121,7 +121,7 @@ _PIN = (150 / 255, 60 / 255, 40 / 255, 1.0)
 
 
 @dataclass(frozen=True)
-class ToolGeometry:
+class ToolGeometry(CheckedNumbers, what='tool '):
     """The rolling pin on the flange.
 
     Parameters
@@ -145,8 +145,7 @@ class ToolGeometry:
     mass: float = 0.70
 
     def __post_init__(self) -> None:
-        check_numbers(self, ('pin_radius', 'pin_length', 'handle_length', 'offset', 'mass'),
-                      positive=True, what='tool ')
+        super().__post_init__()
         if self.offset <= self.pin_radius:
             raise ValueError(f'tool offset ({self.offset} m) must exceed the pin radius '
                              f'({self.pin_radius} m): the pin would cut the flange')
