@@ -17,6 +17,7 @@ from wam_sim_bridge.command import (
     parse_impedance_command,
 )
 from wam_sim_bridge.kinematics import pin_down_rotation
+from wam_sim_bridge.wam_model import ToolGeometry
 
 GOOD_POS = (0.55, 0.05, 0.15)
 GOOD_Q = tuple(matrix_to_quaternion(pin_down_rotation(0.4)))
@@ -99,6 +100,12 @@ def test_limits_are_parameters():
         CommandLimits(workspace_min=(1, 0, 0), workspace_max=(0, 1, 1))
     with pytest.raises(ValueError):
         CommandLimits(stiffness_min=100.0, stiffness_max=10.0)
+
+
+def test_the_default_wrist_height_is_the_default_tools():
+    # The reach check of a pin-down tool adds it to the tool point: a stale copy of the
+    # tool's figure would check the wrong wrist position.
+    assert CommandLimits().wrist_height == ToolGeometry().wrist_height
 
 
 @settings(max_examples=300, deadline=None)

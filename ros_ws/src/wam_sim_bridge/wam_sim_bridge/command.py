@@ -34,7 +34,7 @@ from tp_gmm_core.frames import normalize_quaternion
 
 from ._checks import CheckedNumbers
 from .kinematics import yaw_of_quaternion
-from .wam_model import SHOULDER_HEIGHT
+from .wam_model import SHOULDER_HEIGHT, ToolGeometry
 
 __all__ = [
     'IMPEDANCE_LABEL',
@@ -69,7 +69,8 @@ class CommandLimits(CheckedNumbers):
         Largest distance from the shoulder centre to the wrist centre (m); the wrist centre
         of a pin-down tool is ``wrist_height`` above the tool point.
     wrist_height : float
-        Flange-to-pin offset plus the 0.06 m wrist-to-flange distance (m).
+        Flange-to-pin offset plus the 0.06 m wrist-to-flange distance (m); by default the
+        default tool's (:attr:`~wam_sim_bridge.wam_model.ToolGeometry.wrist_height`).
     stiffness_min, stiffness_max : float
         Eigenvalues of ``K`` are clipped into this range (N/m).
     stiffness_reject : float
@@ -84,7 +85,7 @@ class CommandLimits(CheckedNumbers):
     workspace_min: tuple[float, float, float] = (0.20, -0.60, 0.02)
     workspace_max: tuple[float, float, float] = (0.85, 0.60, 0.80)
     max_reach: float = 0.84
-    wrist_height: float = 0.16
+    wrist_height: float = ToolGeometry().wrist_height
     stiffness_min: float = 10.0
     stiffness_max: float = 2000.0
     stiffness_reject: float = 1.0e5
