@@ -59,11 +59,19 @@ TRAIN_DOUGHS = [Dough(0.55, -0.10, math.radians(20)), Dough(0.62, 0.08, math.rad
 
 @dataclass(frozen=True)
 class Situation:
+    """A dough pose of step 4, the skill reproduced for it."""
+
     name: str
+    """Its name in the log, the metrics and the figures."""
     kind: str
+    """``'demonstrated'`` (a demonstrated pose), ``'interpolation'`` or ``'extrapolation'``
+    (inside or outside the demonstrated poses), ``'moving'`` (moved during the movement)."""
     dough: Dough
+    """The dough when the movement starts (``wam_base``)."""
     moved_to: Dough | None = None
-    move_at: float | None = None       # s after the start of the movement
+    """Where the dough is moved during the movement (None: it stays)."""
+    move_at: float | None = None
+    """When it is moved (s after the start of the movement)."""
 
 
 SITUATIONS = [

@@ -60,25 +60,52 @@ class Run:
 
 @dataclass
 class RunMetrics:
+    """The figures of one run (:func:`evaluate`, see the module docstring). The path figures
+    count from the move on for a dough moved during the movement; a figure that needs what
+    the run lacks (a demonstration, a plan, commands, a detection) is None."""
+
     name: str
+    """The run's name."""
     kind: str
+    """The run's kind (see :class:`Run`)."""
     dough: dict[str, float]
+    """The true (final) dough: ``x``, ``y`` (m, ``wam_base``) and ``yaw_deg``."""
     duration_s: float
+    """Time from the first to the last measured sample (s)."""
     samples: int
+    """Measured tool positions."""
     elongation_m: float
+    """The paper's elongation score of the measured path on the dough (m)."""
     rolled_minor_m: float
+    """Distance rolled along the dough's minor axis: the steps along it between consecutive
+    samples on the dough's surface (m)."""
     rolled_major_m: float
+    """Distance rolled along the dough's major axis, the same way (m)."""
     rolling_distance_to_centre_mean_m: float
+    """Mean horizontal distance of the tool point to the dough centre while rolling (m)."""
     rolling_distance_to_centre_max_m: float
+    """Largest horizontal distance of the tool point to the dough centre while rolling (m)."""
     max_penetration_m: float
+    """Largest depth of the tool point over the dough below the rolling height, the dough's
+    thickness plus the pin's radius (m)."""
     rmse_vs_demonstration_m: float | None = None
+    """RMSE against the demonstration for the same dough, on one time grid (m)."""
     tracking_rmse_m: float | None = None
+    """RMSE of the measured path against the reproducer's planned path, at the same phase (m);
+    None for a moved dough."""
     detection_position_error_m: float | None = None
+    """Horizontal distance of the detected dough to the true one, where it was when the
+    movement started (m)."""
     detection_angle_error_deg: float | None = None
+    """Yaw difference of the detected dough to that true one, folded into [0, 90] (deg)."""
     start_error_m: float | None = None
+    """Distance from the measured tool position to the first commanded attractor (m)."""
     max_attractor_speed_m_s: float | None = None
+    """The attractor's largest speed over ``SPEED_WINDOW`` s of driver time (m/s)."""
     node_attractor_speed_m_s: float | None = None
+    """The reproducer's own largest attractor step, from its log (m/s)."""
     notes: list[str] = field(default_factory=list)
+    """The run's notes."""
 
 
 def _resample(t: NDArray[np.float64], x: NDArray[np.float64],

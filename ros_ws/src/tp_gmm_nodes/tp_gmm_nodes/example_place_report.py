@@ -235,29 +235,31 @@ def nominal_motion(situation: PlaceSituation, t: NDArray[np.float64], duration: 
 # ----------------------------------------------------------------------------------- metrics
 @dataclass
 class Reproduction:
-    """What the operator measured of one case.
-
-    ``t`` (C,) is the movement time of each impedance command (s): :func:`movement_times`,
-    scaled to end at ``duration`` (where the reproducer's last command is: it clamps its
-    movement time to the duration), by ``rebuilt_end / duration``, ``rebuilt_end`` being the
-    unscaled end (the commands' publication times are not quite the reproducer's ticks, GIL
-    and scheduler delays in between); ``sent_for`` the clock time from the first to the last
-    command (s); ``x`` (C, 3) and ``q`` (C, 4) the commanded attractor and orientation;
-    ``tool_start`` (3,) where the driver's tool was at the start; ``moved_at`` the movement
-    time of each move (s); ``products_after_move`` the products messages received after each
-    move; ``duration`` the model's movement duration (s).
-    """
+    """What the operator measured of one case."""
 
     case: PlaceCase
+    """The case reproduced."""
     t: NDArray[np.float64]
+    """Movement time of each impedance command, shape (C,) (s): :func:`movement_times`
+    scaled by ``duration / rebuilt_end`` to end at ``duration``, where the reproducer's last
+    command is (it clamps its movement time to the duration); the commands' publication
+    times are not quite the reproducer's ticks (GIL and scheduler delays in between)."""
     x: NDArray[np.float64]
+    """Commanded attractor of each command, shape (C, 3) (m)."""
     q: NDArray[np.float64]
+    """Commanded orientation of each command ``(x, y, z, w)``, shape (C, 4)."""
     tool_start: NDArray[np.float64]
+    """Where the driver's tool was at the start, shape (3,) (m)."""
     duration: float
+    """The model's movement duration (s)."""
     sent_for: float
+    """Clock time from the first to the last command (s)."""
     rebuilt_end: float
+    """The last command's movement time before the scaling (s)."""
     moved_at: list[float] = field(default_factory=list)
+    """Movement time of each move of the frames (s)."""
     products_after_move: list[int] = field(default_factory=list)
+    """Products messages received after each move (until the next one)."""
 
 
 @dataclass

@@ -170,17 +170,20 @@ def segment(image: ArrayLike, config: DetectorConfig = DetectorConfig()) -> Segm
 
 @dataclass(frozen=True)
 class DoughDetection:
-    """A measured dough frame in ``wam_base``.
-
-    ``position`` (3,) is the centre of the top surface, ``yaw`` the minor axis direction
-    folded into (-pi/2, pi/2], ``minor``/``major`` the full axis lengths (m).
-    """
+    """A measured dough frame in ``wam_base``: origin at the centre of the top surface, x
+    along the minor axis, z up (:attr:`rotation`, :attr:`quaternion`)."""
 
     position: NDArray[np.float64]
+    """Centre of the dough's top surface, shape (3,) (m)."""
     yaw: float
+    """Direction of the minor axis from the base x axis, folded into (-pi/2, pi/2] (rad)."""
     minor: float
+    """Full length of the minor axis (m)."""
     major: float
+    """Full length of the major axis (m)."""
     thickness: float
+    """Height of the top surface above the worktop (m): the configured ``dough_thickness``,
+    the plane the outline's camera rays are intersected with (one camera cannot measure it)."""
     residual: float = 0.0
     """RMS distance (m) of the visible outline to the ellipse."""
     visible_fraction: float = 1.0
