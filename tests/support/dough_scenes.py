@@ -18,6 +18,7 @@ import cv2
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from tp_gmm_core.frames import yaw_rotation
 from tp_gmm_core.tasks import Dough
 from tp_gmm_nodes.dough_vision import PinholeCamera
 from wam_sim_bridge.scene import DOUGH_COLOR, PIN_COLOR, WORKTOP_COLOR
@@ -107,11 +108,26 @@ def camera_from_gl(view_matrix: Sequence[float], projection_matrix: Sequence[flo
 # --------------------------------------------------------------------------------------------
 
 @dataclass(frozen=True)
-class Pin:
-    """A rolling pin (cylinder) lying across the scene: axis centre, axis direction, size (m)."""
+class _Solid:
+    """An occluder of the synthetic scene, drawn as the convex hull of its ``surface()``.
+
+    Its centre is ``(x, y, z)`` in ``wam_base`` (m), its own x axis turned ``yaw`` (rad) from
+    the base x axis about the vertical; a subclass declares ``z`` and ``yaw`` (in the order
+    of its arguments) and gives the surface points in its own frame to :meth:`_placed`.
+    """
 
     x: float
     y: float
+
+    def _placed(self, local: NDArray[np.float64]) -> NDArray[np.float64]:
+        """Points (N, 3) of the solid's frame in ``wam_base``."""
+        return local @ yaw_rotation(self.yaw).T + [self.x, self.y, self.z]
+
+
+@dataclass(frozen=True)
+class Pin(_Solid):
+    """A rolling pin (cylinder) lying across the scene, its axis along its own x axis."""
+
     yaw: float
     """Direction of the pin's axis from the base x axis (rad)."""
     length: float = 0.45
@@ -121,30 +137,24 @@ class Pin:
 
     def surface(self, n: int = 24) -> NDArray[np.float64]:
         a = np.linspace(0, 2 * np.pi, n, endpoint=False)
-        ax = np.array([math.cos(self.yaw), math.sin(self.yaw), 0.0])
-        side = np.array([-math.sin(self.yaw), math.cos(self.yaw), 0.0])
-        ring = self.radius * (np.cos(a)[:, None] * side + np.sin(a)[:, None] * np.array([0, 0,
-                                                                                         1.0]))
-        c = np.array([self.x, self.y, self.z])
-        return np.concatenate([c + ring + ax * self.length / 2, c + ring - ax * self.length / 2])
+        ring = self.radius * np.c_[np.zeros(n), np.cos(a), np.sin(a)]
+        end = np.array([self.length / 2, 0.0, 0.0])
+        return self._placed(np.concatenate([ring + end, ring - end]))
 
 
 @dataclass(frozen=True)
-class Box:
-    """A grey box (robot link, clutter): centre, yaw, full sizes (m)."""
+class Box(_Solid):
+    """A grey box (robot link, clutter)."""
 
-    x: float
-    y: float
     z: float
     yaw: float = 0.0
     size: tuple[float, float, float] = (0.1, 0.1, 0.1)
+    """Full sizes along its own axes (m)."""
 
     def surface(self) -> NDArray[np.float64]:
         s = np.array(self.size) / 2
         corners = np.array([[i, j, k] for i in (-1, 1) for j in (-1, 1) for k in (-1, 1)]) * s
-        c, sn = math.cos(self.yaw), math.sin(self.yaw)
-        R = np.array([[c, -sn, 0], [sn, c, 0], [0, 0, 1]])
-        return corners @ R.T + [self.x, self.y, self.z]
+        return self._placed(corners)
 
 
 def _dough_rings(dough: Dough, n: int = 360) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
