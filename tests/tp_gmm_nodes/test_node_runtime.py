@@ -14,7 +14,10 @@ class _RateConfig(NodeConfig):
 
 
 class _RateNode(ConfiguredNode, name='rate_node', config=_RateConfig):
+    wired: list[_RateConfig] = []
+
     def wire(self, config: _RateConfig) -> None:
+        self.wired.append(config)
         self.wired_with = config
         self.timer = self.create_timer(1.0 / config.rate, lambda: None)
 
@@ -44,5 +47,7 @@ def test_wire_gets_the_validated_start_up_configuration(ros_context):
 
 @pytest.mark.ros
 def test_a_bad_start_up_parameter_fails_before_wire(ros_context):
+    _RateNode.wired.clear()
     with pytest.raises(ParameterError, match='rate'):
         _RateNode(context=ros_context, parameter_overrides=[Parameter('rate', value=-1.0)])
+    assert _RateNode.wired == []
