@@ -32,9 +32,9 @@ from numpy.typing import ArrayLike, NDArray
 
 from tp_gmm_core.frames import normalize_quaternion
 
-from ._checks import check_numbers
+from ._checks import CheckedNumbers
 from .kinematics import yaw_of_quaternion
-from .wam_model import SHOULDER_HEIGHT
+from .wam_model import SHOULDER_HEIGHT, ToolGeometry
 
 __all__ = [
     'IMPEDANCE_LABEL',
@@ -58,7 +58,7 @@ class CommandError(ValueError):
 
 
 @dataclass(frozen=True)
-class CommandLimits:
+class CommandLimits(CheckedNumbers):
     """Safety bounds of the driver.
 
     Parameters
@@ -69,7 +69,8 @@ class CommandLimits:
         Largest distance from the shoulder centre to the wrist centre (m); the wrist centre
         of a pin-down tool is ``wrist_height`` above the tool point.
     wrist_height : float
-        Flange-to-pin offset plus the 0.06 m wrist-to-flange distance (m).
+        Flange-to-pin offset plus the 0.06 m wrist-to-flange distance (m); by default the
+        default tool's (:attr:`~wam_sim_bridge.wam_model.ToolGeometry.wrist_height`).
     stiffness_min, stiffness_max : float
         Eigenvalues of ``K`` are clipped into this range (N/m).
     stiffness_reject : float
@@ -84,7 +85,7 @@ class CommandLimits:
     workspace_min: tuple[float, float, float] = (0.20, -0.60, 0.02)
     workspace_max: tuple[float, float, float] = (0.85, 0.60, 0.80)
     max_reach: float = 0.84
-    wrist_height: float = 0.16
+    wrist_height: float = ToolGeometry().wrist_height
     stiffness_min: float = 10.0
     stiffness_max: float = 2000.0
     stiffness_reject: float = 1.0e5
@@ -106,8 +107,7 @@ class CommandLimits:
                              f'got {lo} and {hi}')
         object.__setattr__(self, 'workspace_min', tuple(lo.tolist()))
         object.__setattr__(self, 'workspace_max', tuple(hi.tolist()))
-        check_numbers(self, ('max_reach', 'wrist_height', 'stiffness_min', 'stiffness_max',
-                             'stiffness_reject', 'max_speed', 'symmetry_tol'), positive=True)
+        super().__post_init__()
         if not (self.stiffness_min <= self.stiffness_max <= self.stiffness_reject):
             raise ValueError(
                 'stiffness bounds need stiffness_min <= stiffness_max <= stiffness_reject, '
