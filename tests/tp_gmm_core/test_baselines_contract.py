@@ -2,6 +2,7 @@
 model files."""
 from __future__ import annotations
 
+import inspect
 import json
 
 import numpy as np
@@ -45,7 +46,35 @@ def test_options_are_keyword_only_and_fit_returns_self(cls, dough_data):
     assert model.fit(X, A, b, lengths=lengths) is model
     assert model.n_features_in_ == 4 and model.n_frames_ == 2
     assert model.dim_names_ == ['t', 'x', 'y', 'z']
-    assert model.dims == (6, 2, 4)
+    assert model.dims == (6, 2, 4) and model.n_components_ == 6
+
+
+COMMON_OPTIONS = {'reg_covar': 1e-6, 'max_iter': 200, 'tol': 1e-4, 'init': 'time', 'n_init': 1,
+                  'random_state': None}
+OWN_OPTIONS = {
+    TPGMM: {'e_step': 'product', 'chunk_size': 8192, 'warm_start': False, 'priors_init': None,
+            'means_init': None, 'covariances_init': None, 'verbose': 0},
+    PoseTPGMM: {'e_step': 'product', 'covariance_type': 'full', 'chunk_size': 4096,
+                'verbose': 0},
+    GPRTrajectoryModels: {'hyperparameters': 'median', 'length_scale': None,
+                          'signal_variance': None, 'noise_variance': None},
+    MultiStreamGMR: {},
+    ParametricGMM: {'reg_task': 1e-3},
+}
+
+
+@pytest.mark.parametrize('cls', list(OWN_OPTIONS), ids=lambda c: c.__name__)
+def test_every_model_has_its_explicit_signature_and_stores_options_as_given(cls):
+    """The options (declared once, as fields) give scikit-learn's explicit signature."""
+    params = inspect.signature(cls).parameters
+    first = params['n_components']
+    assert first.kind is inspect.Parameter.POSITIONAL_OR_KEYWORD and first.default == 6
+    keyword = {name: p.default for name, p in params.items() if name != 'n_components'}
+    assert keyword == {**COMMON_OPTIONS, **OWN_OPTIONS[cls]}
+    assert all(params[name].kind is inspect.Parameter.KEYWORD_ONLY for name in keyword)
+    model = cls(3, tol='not checked yet')
+    assert (model.n_components, model.tol, model.max_iter) == (3, 'not checked yet', 200)
+    assert model != cls(3, tol='not checked yet')   # models compare by identity
 
 
 def test_reproduce_returns_finite_means_and_spd_covariances(fitted):
@@ -134,7 +163,7 @@ def test_model_file_round_trip_and_generic_loading(fitted, tmp_path):
     assert header['model_type'] == type(fitted).model_type
     assert (header['n_components'], header['n_frames'], header['n_dims']) == (6, 2, 4)
     loaded = load_model(path)
-    assert type(loaded) is type(fitted)
+    assert type(loaded) is type(fitted) and loaded.dims == fitted.dims == (6, 2, 4)
     assert loaded.training_metadata_ == {'bags': ['a']} and loaded.dim_names_ == fitted.dim_names_
     t = np.linspace(0, 8, 40)
     for dough in (Dough(0.58, 0.02, 0.3), Dough(0.9, -0.4, 1.4)):

@@ -83,7 +83,8 @@ def test_the_likelihoods_of_both_e_steps_are_stored_and_comparable(dough_data):
         model = TPGMM(6, e_step=e_step, reg_covar=1e-4).fit(X, A, b, lengths=lengths)
         assert model.log_likelihood_product_ == pytest.approx(model.score(X, A, b), abs=1e-10)
         unblurred = TPGMM(6, e_step='per_frame', reg_covar=0.0)
-        for name in ('priors_', 'means_', 'covariances_', 'dim_names_'):
+        for name in ('priors_', 'means_', 'covariances_', 'dim_names_', 'n_components_',
+                     'n_frames_', 'n_features_in_'):
             setattr(unblurred, name, getattr(model, name))
         assert model.log_likelihood_per_frame_ == pytest.approx(
             unblurred.objective(X, A, b), abs=1e-10)

@@ -18,7 +18,7 @@ def _fitted_model(rng, k=4, p=3, d=4) -> TPGMM:
     model.priors_ = rng.dirichlet(np.ones(k))
     model.means_ = rng.standard_normal((k, p, d))
     model.covariances_ = random_spd(rng, (k, p), d)
-    model.n_features_in_, model.n_frames_ = d, p
+    model.n_components_, model.n_features_in_, model.n_frames_ = k, d, p
     model.dim_names_ = ['t'] + [f'x{i}' for i in range(1, d)]
     model._factors = None
     return model

@@ -9,8 +9,9 @@ from __future__ import annotations
 
 import os
 from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field, fields
 from pathlib import Path
-from typing import Any, ClassVar, TypeVar
+from typing import Any, ClassVar, Literal, TypeVar
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -28,13 +29,22 @@ from ._validation import (
 from .frames import validate_frames
 from .start import DEFAULT_START_DURATION, StartBlend
 
-__all__ = ['TaskParameterizedModel', 'default_dim_names']
+__all__ = ['TaskParameterizedModel', 'default_dim_names', 'model_options']
 
 _Model = TypeVar('_Model', bound='TaskParameterizedModel')
+_Class = TypeVar('_Class', bound=type)
 
 
-_COMMON_OPTIONS = ('reg_covar', 'max_iter', 'tol', 'init', 'n_init', 'random_state')
-"""Options of every model besides ``n_components`` (:meth:`TaskParameterizedModel.__init__`)."""
+def model_options(cls: _Class) -> _Class:
+    """Class decorator of every model: its annotated class attributes are its options.
+
+    Each option is declared once, with its type and default, as a field of a
+    :func:`dataclasses.dataclass`; the generated ``__init__`` has scikit-learn's explicit
+    signature (the options of the bases first, every option but ``n_components``
+    keyword-only) and stores the options as given (checked by ``fit``). A model compares by
+    identity and has its own ``repr``, so the dataclass makes neither.
+    """
+    return dataclass(eq=False, repr=False, kw_only=True)(cls)
 
 
 def default_dim_names(n_dims: int) -> list[str]:
@@ -44,12 +54,13 @@ def default_dim_names(n_dims: int) -> list[str]:
     return ['t'] + [f'x{i}' for i in range(1, n_dims)]
 
 
+@model_options
 class TaskParameterizedModel:
     """Base class of TP-GMM and the baselines (not used directly).
 
     It holds what every model shares, as scikit-learn's ``BaseMixture`` does: the options
-    common to all (set by :meth:`__init__`, checked by :meth:`_check_options`), the input
-    checks, the reproduce contract and the model file's common fields.
+    common to all (declared here, checked by :meth:`_check_options`), the input checks, the
+    reproduce contract and the model file's common fields.
     """
 
     model_type: ClassVar[str] = ''
@@ -59,20 +70,15 @@ class TaskParameterizedModel:
     """The class's own options (besides the common ones) that its model files store."""
     _repr_options: ClassVar[tuple[str, ...]] = ('init',)
     """The options ``repr`` shows after ``n_components``."""
-    dim_names_: list[str]
-    training_metadata_: dict[str, Any]
 
-    def __init__(self, n_components: int, *, reg_covar: float, max_iter: int, tol: float,
-                 init: str, n_init: int,
-                 random_state: int | np.random.Generator | None) -> None:
-        # Options only, stored as given (scikit-learn's convention); checked by fit.
-        self.n_components = n_components
-        self.reg_covar = reg_covar
-        self.max_iter = max_iter
-        self.tol = tol
-        self.init = init
-        self.n_init = n_init
-        self.random_state = random_state
+    # The options every model has, with the defaults of all of them (documented by each model).
+    n_components: int = field(default=6, kw_only=False)   # the one positional option
+    reg_covar: float = 1e-6
+    max_iter: int = 200
+    tol: float = 1e-4
+    init: Literal['time', 'kmeans'] = 'time'
+    n_init: int = 1
+    random_state: int | np.random.Generator | None = None
 
     # ----------------------------------------------------------------- options
     def _check_options(self) -> None:
@@ -140,7 +146,7 @@ class TaskParameterizedModel:
         """``t`` (T,), ``A`` (P, D, D) or (T, P, D, D),
         ``b`` (P, D) or (T, P, D) -> per-step frames."""
         self._check_fitted()
-        _, p, d = self._dims()
+        _, p, d = self.dims
         t_arr = as_float_array(t, 't', ndim=(0, 1)).reshape(-1)
         A_arr, b_arr = validate_frames(A, b, n_dims=d, n_frames=p)
         steps = t_arr.shape[0]
@@ -183,20 +189,18 @@ class TaskParameterizedModel:
 
     @property
     def dims(self) -> tuple[int, int, int]:
-        """``(K, P, D)`` of the fitted model: components, frames, dimensions (time included).
+        """``(K, P, D)`` of the fitted model: components, frames, dimensions (time included),
+        i.e. ``(n_components_, n_frames_, n_features_in_)``.
 
         Raises
         ------
         ValueError
             If the model is not fitted.
         """
-        return self._dims()
+        self._check_fitted()
+        return self.n_components_, self.n_frames_, self.n_features_in_
 
     # --------------------------------------------------------------- subclass API
-    def _dims(self) -> tuple[int, int, int]:
-        """(K, P, D) of the fitted model (subclasses implement it; callers use :attr:`dims`)."""
-        raise NotImplementedError
-
     def _get_state(self) -> tuple[dict[str, Any], dict[str, Any], dict[str, NDArray[np.float64]]]:
         """(params, fit info, arrays) to write to a model file."""
         raise NotImplementedError
@@ -285,6 +289,7 @@ class TaskParameterizedModel:
     def _set_fit_data(self, X: NDArray[np.float64], A: NDArray[np.float64],
                       lengths: NDArray[np.int64], dim_names: Sequence[str]) -> None:
         """Set the fitted attributes that describe the training data (last step of ``fit``)."""
+        self.n_components_ = int(self.n_components)
         self.n_features_in_ = X.shape[1]
         self.n_frames_ = A.shape[1]
         self.n_demonstrations_ = int(lengths.shape[0])
@@ -336,6 +341,7 @@ class TaskParameterizedModel:
         fit_info = header.get('fit', {})
         self.converged_ = bool(fit_info.get('converged', False))
         self.n_iter_ = int(fit_info.get('n_iter', 0))
+        self.n_components_ = int(header['n_components'])
         self.n_features_in_ = int(header['n_dims'])
         self.n_frames_ = int(header['n_frames'])
         self.n_demonstrations_ = int(fit_info.get('n_demonstrations', 0))
@@ -377,3 +383,7 @@ class TaskParameterizedModel:
         """Load a model of this class from a file path or bytes;
         :class:`ValueError` on a bad file."""
         return model_io.load_model(source, expected_type=cls)
+
+
+_COMMON_OPTIONS = tuple(f.name for f in fields(TaskParameterizedModel) if f.name != 'n_components')
+"""The options every model has besides ``n_components`` (stored in every model file)."""

@@ -90,7 +90,7 @@ def model_to_bytes(model: Any, *, training: Mapping[str, Any] | None = None) -> 
     """The model file's bytes (what :func:`save_model` writes and the model topic carries)."""
     from . import __version__
     params, fit_info, arrays = model._get_state()
-    k, p, d = model._dims()
+    k, p, d = model.dims
     header = {
         'format': FORMAT_NAME,
         'format_version': FORMAT_VERSION,

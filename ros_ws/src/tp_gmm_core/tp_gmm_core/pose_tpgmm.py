@@ -31,16 +31,8 @@ from typing import Any, ClassVar, Literal
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from . import _em as em
 from . import quaternion as quat
-from ._em import (
-    EMRun,
-    best_run,
-    check_no_empty_component,
-    kmeans,
-    progress,
-    run_em,
-    time_bin_labels,
-)
 from ._linalg import fast_inv, symmetrized
 from ._validation import (
     as_float_array,
@@ -48,6 +40,7 @@ from ._validation import (
     check_random_state,
     check_spd,
 )
+from .base import model_options
 from .frames import validate_frames
 from .gmm import logsumexp
 from .model_io import register_model_type
@@ -141,6 +134,7 @@ class _PreparedData:
 
 
 @register_model_type
+@model_options
 class PoseTPGMM(_FrameMixtureModel):
     """Task-parameterized GMM on R^4 x S^3 (time, position, orientation), fitted by EM.
 
@@ -186,7 +180,8 @@ class PoseTPGMM(_FrameMixtureModel):
         (quaternion with ``w >= 0``).
     covariances_ : ndarray, shape (K, P, 7, 7)
         ``Z^Sigma`` in the tangent space at ``Z^mu``: ``[t, x, y, z, rx, ry, rz]``.
-    converged_, n_iter_, lower_bound_, log_likelihood_trace_, n_frames_, dim_names_
+    converged_, n_iter_, lower_bound_, log_likelihood_trace_, n_components_, n_frames_,
+    dim_names_
         As for :class:`~tp_gmm_core.TPGMM`; ``n_features_in_`` is 8.
 
     Notes
@@ -204,18 +199,8 @@ class PoseTPGMM(_FrameMixtureModel):
     frame_dims: ClassVar[int] = N_EUCLIDEAN
     """Size of each frame's ``A`` (4: ``[t, x, y, z]``), where a :class:`TPGMM`'s is its D."""
 
-    def __init__(self, n_components: int = 6, *, reg_covar: float = 1e-6, max_iter: int = 200,
-                 tol: float = 1e-4, init: Literal['time', 'kmeans'] = 'time', n_init: int = 1,
-                 random_state: int | np.random.Generator | None = None,
-                 e_step: Literal['product', 'per_frame'] = 'product',
-                 covariance_type: Literal['full', 'time_coupled'] = 'full', chunk_size: int = 4096,
-                 verbose: int = 0) -> None:
-        super().__init__(n_components, reg_covar=reg_covar, max_iter=max_iter, tol=tol,
-                         init=init, n_init=n_init, random_state=random_state)
-        self.e_step = e_step
-        self.covariance_type = covariance_type
-        self.chunk_size = chunk_size
-        self.verbose = verbose
+    chunk_size: int = 4096
+    covariance_type: Literal['full', 'time_coupled'] = 'full'
 
     # ----------------------------------------------------------------- options
     def _check_options(self) -> None:
@@ -273,9 +258,9 @@ class PoseTPGMM(_FrameMixtureModel):
         names = list(DIM_NAMES) if dim_names is None else self._check_dim_names(dim_names, 8)
         data = _PreparedData(X_arr, A_arr, b_arr, self.chunk_size)
         rng = check_random_state(self.random_state)
-        best = best_run(self._em(data, self._m_step(data, self._initial_resp(data, rng), None,
-                                                     iteration=0), callback, restart)
-                        for restart in range(self._n_restarts()))
+        best = em.best_run(self._em(data, self._m_step(data, self._initial_resp(data, rng), None,
+                                                    iteration=0), callback, restart)
+                           for restart in range(self._n_restarts()))
         self.priors_, self.means_, self.covariances_ = best.params
         self._set_em_result(best)
         self._factors = None
@@ -285,7 +270,7 @@ class PoseTPGMM(_FrameMixtureModel):
     def _initial_resp(self, data: _PreparedData, rng: np.random.Generator) -> NDArray[np.float64]:
         k = self.n_components
         if self.init == 'time':
-            labels = time_bin_labels(data.X[:, 0], k)
+            labels = em.time_bin_labels(data.X[:, 0], k)
         else:
             e = N_EUCLIDEAN
             feats = []
@@ -293,26 +278,26 @@ class PoseTPGMM(_FrameMixtureModel):
                 pts = data.local[:, j]
                 centre = weighted_mean(pts, np.ones(data.n), e)
                 feats.append(log_map(centre, pts, e))
-            labels = kmeans(np.concatenate(feats, axis=1), k, rng)
+            labels = em.kmeans(np.concatenate(feats, axis=1), k, rng)
         resp = np.zeros((data.n, k))
         resp[np.arange(data.n), labels] = 1.0
         return resp
 
     def _em(self, data: _PreparedData, params, callback: Callback | None,
-            restart: int) -> EMRun:
+            restart: int) -> em.EMRun:
         """EM from ``params`` (the last iterate is kept; Karcher means start from the last)."""
-        return run_em(params, lambda p: self._e_step(data, p),
-                      lambda log_resp, p, it: self._m_step(data, np.exp(log_resp), p[1],
-                                                           iteration=it),
-                      max_iter=self.max_iter, tol=self.tol,
-                      report=progress(self, 'mean log-likelihood', restart, callback))
+        return em.run_em(params, lambda p: self._e_step(data, p),
+                         lambda log_resp, p, it: self._m_step(data, np.exp(log_resp), p[1],
+                                                              iteration=it),
+                         max_iter=self.max_iter, tol=self.tol,
+                         report=em.progress(self, 'mean log-likelihood', restart, callback))
 
     def _m_step(self, data: _PreparedData, resp: NDArray[np.float64],
                 previous_means: NDArray[np.float64] | None, iteration: int):
         """Priors, Karcher means (K, P, 8), tangent covariances (K, P, 7, 7) from resp (N, K)."""
         nk = resp.sum(axis=0)
-        check_no_empty_component(nk, data.n, iteration, advice='lower n_components (now '
-                                 f'{self.n_components}) or add demonstrations')
+        em.check_no_empty_component(nk, data.n, iteration, advice='lower n_components (now '
+                                    f'{self.n_components}) or add demonstrations')
         k, p, e = resp.shape[1], data.local.shape[1], N_EUCLIDEAN
         means = np.empty((k, p, e + 4))
         covs = np.empty((k, p, e + 3, e + 3))
@@ -470,7 +455,7 @@ class PoseTPGMM(_FrameMixtureModel):
         ``n_params = K - 1 + K P (7 + 28)`` (tangent dimension 7), or ``K - 1 + K P (7 + 19)``
         with ``covariance_type='time_coupled'`` (the 9 position-orientation terms are implied).
         """
-        k, p, _ = self._dims()
+        k, p, _ = self.dims
         n = np.asarray(X).shape[0]
         per_frame = 7 + (28 if self.covariance_type == 'full' else 19)
         n_params = (k - 1) + k * p * per_frame

@@ -72,7 +72,7 @@ from ._validation import (
     check_stored_array,
     cholesky,
 )
-from .base import TaskParameterizedModel
+from .base import TaskParameterizedModel, model_options
 from .frames import MAX_CONDITION, check_condition
 from .gmm import GMR_COVARIANCES, GaussianMixture, logsumexp
 from .model_io import register_model_type
@@ -126,27 +126,22 @@ def _frame_runs(A: NDArray[np.float64], b: NDArray[np.float64],
     return run, np.ascontiguousarray(A[changed]), np.ascontiguousarray(b[changed])
 
 
+@model_options
 class _FrameMixtureModel(TaskParameterizedModel):
     """What :class:`TPGMM` and :class:`~tp_gmm_core.pose_tpgmm.PoseTPGMM` share: K components
     with a Gaussian in each of the P frames (``priors_`` (K,), ``means_`` (K, P, ...),
     ``covariances_`` (K, P, ...)), fitted by EM with one of :data:`E_STEPS` over data
     prepared in chunks of ``chunk_size`` datapoints, and stored as those three arrays."""
 
-    e_step: str
-    chunk_size: int
-    priors_: NDArray[np.float64]
-    means_: NDArray[np.float64]
-    covariances_: NDArray[np.float64]
+    # The options both have (documented by each), after the common ones.
+    e_step: Literal['product', 'per_frame'] = 'product'
+    chunk_size: int = 8192
+    verbose: int = 0
 
     def _check_options(self) -> None:
         super()._check_options()
         check_positive_int(self.chunk_size, 'chunk_size')
         check_choice(self.e_step, 'e_step', E_STEPS)
-
-    def _dims(self) -> tuple[int, int, int]:
-        self._check_fitted()
-        k, p, d = self.means_.shape
-        return k, p, d
 
     def _mixture_state(self) -> tuple[dict[str, Any], dict[str, NDArray[np.float64]]]:
         """The header's ``fit`` entries and the arrays: the mixture's and the EM result's."""
@@ -179,6 +174,7 @@ class _FrameMixtureModel(TaskParameterizedModel):
 
 
 @register_model_type
+@model_options
 class TPGMM(_FrameMixtureModel):
     """Task-parameterized GMM trained by the EM algorithm of the paper's Eq. 6.
 
@@ -253,6 +249,8 @@ class TPGMM(_FrameMixtureModel):
         Mean over the training datapoints of ``sum_j log|det A_j|``: adding it to
         ``log_likelihood_per_frame_`` gives the per-frame log-likelihood in the frames'
         local coordinates (the convention of pbdlib).
+    n_components_ : int
+        K of the fitted model (:attr:`dims` is ``(K, P, D)``).
     n_features_in_ : int
         D, time included.
     n_frames_ : int
@@ -265,22 +263,11 @@ class TPGMM(_FrameMixtureModel):
     _stored_options = ('e_step', 'chunk_size', 'warm_start')
     _repr_options = ('init', 'e_step')
 
-    def __init__(self, n_components: int = 6, *, reg_covar: float = 1e-6, max_iter: int = 200,
-                 tol: float = 1e-4, init: Literal['time', 'kmeans', 'given'] = 'time',
-                 n_init: int = 1, random_state: int | np.random.Generator | None = None,
-                 e_step: Literal['product', 'per_frame'] = 'product', chunk_size: int = 8192,
-                 warm_start: bool = False, priors_init: ArrayLike | None = None,
-                 means_init: ArrayLike | None = None, covariances_init: ArrayLike | None = None,
-                 verbose: int = 0) -> None:
-        super().__init__(n_components, reg_covar=reg_covar, max_iter=max_iter, tol=tol,
-                         init=init, n_init=n_init, random_state=random_state)
-        self.e_step = e_step
-        self.chunk_size = chunk_size
-        self.warm_start = warm_start
-        self.priors_init = priors_init
-        self.means_init = means_init
-        self.covariances_init = covariances_init
-        self.verbose = verbose
+    init: Literal['time', 'kmeans', 'given'] = 'time'
+    warm_start: bool = False
+    priors_init: ArrayLike | None = None
+    means_init: ArrayLike | None = None
+    covariances_init: ArrayLike | None = None
 
     # ----------------------------------------------------------------- options
     def _check_options(self) -> None:
@@ -314,7 +301,7 @@ class TPGMM(_FrameMixtureModel):
         return priors, means, symmetrized(covs)
 
     def _check_warm_start(self, n_frames: int, n_dims: int) -> Params:
-        k, p, d = self._dims()
+        k, p, d = self.dims
         if (k, p, d) != (self.n_components, n_frames, n_dims):
             raise ValueError(f'warm_start: the fitted model has K = {k}, P = {p}, D = {d}; '
                              f'n_components is {self.n_components} and the data has '
@@ -618,7 +605,7 @@ class TPGMM(_FrameMixtureModel):
         return float(np.mean(self.score_samples(X, A, b)))
 
     def _n_parameters(self) -> int:
-        k, p, d = self._dims()
+        k, p, d = self.dims
         return (k - 1) + k * p * (d + d * (d + 1) // 2)
 
     def bic(self, X: ArrayLike, A: ArrayLike, b: ArrayLike) -> float:
@@ -632,7 +619,7 @@ class TPGMM(_FrameMixtureModel):
 
     def _check_fit_inputs_for_score(self, X: ArrayLike, A: ArrayLike, b: ArrayLike):
         X_arr, A_arr, b_arr, lengths = self._check_fit_inputs(X, A, b, None, 1)
-        _, p, d = self._dims()
+        _, p, d = self.dims
         if X_arr.shape[1] != d or A_arr.shape[1] != p:
             raise ValueError(f'data has D = {X_arr.shape[1]}, P = {A_arr.shape[1]}; the model has '
                              f'D = {d}, P = {p}')

@@ -54,7 +54,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from .._linalg import symmetrized
 from .._validation import check_random_state, check_stored_array
-from ..base import TaskParameterizedModel
+from ..base import TaskParameterizedModel, model_options
 from ..frames import validate_frames
 from ..gmm import GaussianMixture
 from ..model_io import register_model_type
@@ -109,6 +109,7 @@ def _neg_log_marginal(log_h: NDArray[np.float64], d2: NDArray[np.float64],
 
 
 @register_model_type
+@model_options
 class GPRTrajectoryModels(TaskParameterizedModel):
     """GPR over a database of per-demonstration GMMs (Alg. 1), then GMR.
 
@@ -149,7 +150,7 @@ class GPRTrajectoryModels(TaskParameterizedModel):
         Of the outputs under the chosen hyperparameters.
     converged_ : bool
         Every per-demonstration EM converged.
-    n_features_in_, n_frames_, n_demonstrations_ : int
+    n_components_, n_features_in_, n_frames_, n_demonstrations_ : int
     dim_names_ : list of str
 
     Notes
@@ -165,18 +166,10 @@ class GPRTrajectoryModels(TaskParameterizedModel):
     def _fitted_sizes(self) -> str:
         return f'{super()._fitted_sizes()} M={self.n_demonstrations_}'
 
-    def __init__(self, n_components: int = 6, *, reg_covar: float = 1e-6, max_iter: int = 200,
-                 tol: float = 1e-4, init: Literal['time', 'kmeans'] = 'time', n_init: int = 1,
-                 random_state: int | np.random.Generator | None = None,
-                 hyperparameters: Literal['median', 'ml'] = 'median',
-                 length_scale: float | None = None, signal_variance: float | None = None,
-                 noise_variance: float | None = None) -> None:
-        super().__init__(n_components, reg_covar=reg_covar, max_iter=max_iter, tol=tol,
-                         init=init, n_init=n_init, random_state=random_state)
-        self.hyperparameters = hyperparameters
-        self.length_scale = length_scale
-        self.signal_variance = signal_variance
-        self.noise_variance = noise_variance
+    hyperparameters: Literal['median', 'ml'] = 'median'
+    length_scale: float | None = None
+    signal_variance: float | None = None
+    noise_variance: float | None = None
 
     def _check_options(self) -> None:
         super()._check_options()
@@ -190,11 +183,6 @@ class GPRTrajectoryModels(TaskParameterizedModel):
                                   or not np.isfinite(v) or v <= 0):
                 raise ValueError(f'{name} must be a positive number or None (maximum marginal '
                                  f'likelihood), got {v!r}')
-
-    def _dims(self) -> tuple[int, int, int]:
-        self._check_fitted()
-        _, k, d = self.demo_means_.shape
-        return k, self.n_frames_, d
 
     # --------------------------------------------------------------------- fit
     def _fit(self, X: NDArray[np.float64], A: NDArray[np.float64], b: NDArray[np.float64],

@@ -17,13 +17,13 @@ defined in that frame.
 from __future__ import annotations
 
 from collections.abc import Mapping
-from typing import Any, Literal
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
 from .._validation import check_random_state, check_stored_array
-from ..base import TaskParameterizedModel
+from ..base import TaskParameterizedModel, model_options
 from ..gmm import GaussianMixture
 from ..model_io import register_model_type
 from ..retrieval import check_time_decoupled, gmr_then_product
@@ -37,6 +37,7 @@ __all__ = ['MultiStreamGMR']
 
 
 @register_model_type
+@model_options
 class MultiStreamGMR(TaskParameterizedModel):
     """Multi-streams approach: P GMMs trained separately, GMR in each frame, Gaussian product.
 
@@ -66,7 +67,7 @@ class MultiStreamGMR(TaskParameterizedModel):
         Every frame's EM converged.
     n_iter_ : int
         Largest number of M-steps over the frames.
-    n_features_in_, n_frames_ : int
+    n_components_, n_features_in_, n_frames_ : int
     dim_names_ : list of str
 
     Notes
@@ -76,17 +77,6 @@ class MultiStreamGMR(TaskParameterizedModel):
     """
 
     model_type = 'MultiStreamGMR'
-
-    def __init__(self, n_components: int = 6, *, reg_covar: float = 1e-6, max_iter: int = 200,
-                 tol: float = 1e-4, init: Literal['time', 'kmeans'] = 'time', n_init: int = 1,
-                 random_state: int | np.random.Generator | None = None) -> None:
-        super().__init__(n_components, reg_covar=reg_covar, max_iter=max_iter, tol=tol,
-                         init=init, n_init=n_init, random_state=random_state)
-
-    def _dims(self) -> tuple[int, int, int]:
-        self._check_fitted()
-        p, k, d = self.means_.shape
-        return k, p, d
 
     def _fit(self, X: NDArray[np.float64], A: NDArray[np.float64], b: NDArray[np.float64],
              lengths: NDArray[np.int64]) -> None:

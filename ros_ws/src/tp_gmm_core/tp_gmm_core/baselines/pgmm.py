@@ -25,7 +25,7 @@ plain M-step leaves undetermined. It is relative (``N_i``) and in standardised `
 from __future__ import annotations
 
 from collections.abc import Mapping
-from typing import Any, Literal
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -33,7 +33,7 @@ from numpy.typing import ArrayLike, NDArray
 from .._em import EMRun, best_run, check_no_empty_component, initial_labels, run_em
 from .._linalg import symmetrized
 from .._validation import check_number, check_random_state, check_spd, check_stored_array
-from ..base import TaskParameterizedModel
+from ..base import TaskParameterizedModel, model_options
 from ..gmm import GaussianMixture
 from ..model_io import register_model_type
 from ..tpgmm import _frame_runs
@@ -48,6 +48,7 @@ __all__ = ['ParametricGMM']
 
 
 @register_model_type
+@model_options
 class ParametricGMM(TaskParameterizedModel):
     """PGMM: centres ``mu_i = Z_i [Q; 1]`` linear in the task parameters, constant covariances.
 
@@ -78,28 +79,18 @@ class ParametricGMM(TaskParameterizedModel):
     lower_bound_ : float
         Final mean log-likelihood per datapoint.
     log_likelihood_trace_ : ndarray, shape (n_iter_ + 1,)
-    n_features_in_, n_frames_ : int
+    n_components_, n_features_in_, n_frames_ : int
     dim_names_ : list of str
     """
 
     model_type = 'ParametricGMM'
     _stored_options = ('reg_task',)
 
-    def __init__(self, n_components: int = 6, *, reg_covar: float = 1e-6, reg_task: float = 1e-3,
-                 max_iter: int = 200, tol: float = 1e-4, init: Literal['time', 'kmeans'] = 'time',
-                 n_init: int = 1, random_state: int | np.random.Generator | None = None) -> None:
-        super().__init__(n_components, reg_covar=reg_covar, max_iter=max_iter, tol=tol,
-                         init=init, n_init=n_init, random_state=random_state)
-        self.reg_task = reg_task
+    reg_task: float = 1e-3
 
     def _check_options(self) -> None:
         super()._check_options()
         check_number(self.reg_task, 'reg_task', strict=True)
-
-    def _dims(self) -> tuple[int, int, int]:
-        self._check_fitted()
-        k, d, _ = self.centres_.shape
-        return k, self.n_frames_, d
 
     # --------------------------------------------------------------------- fit
     def _fit(self, X: NDArray[np.float64], A: NDArray[np.float64], b: NDArray[np.float64],
