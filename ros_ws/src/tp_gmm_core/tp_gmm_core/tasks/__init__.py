@@ -8,6 +8,8 @@
   them (datapoints ``[t, x, y, z, qx, qy, qz, qw]`` for :class:`tp_gmm_core.PoseTPGMM`).
   Its names (``PlaceSituation``, ``approach_place_demo``, ``place_*``, ...) are re-exported
   here too; none of them clashes with a dough name.
+* :mod:`tp_gmm_core.tasks._worktop`: :class:`WorktopFrame`, the frame on the worktop (x, y,
+  yaw about the vertical) that a dough and a :class:`TablePose` both are.
 """
 from __future__ import annotations
 

@@ -33,7 +33,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .. import quaternion as quat
-from ..frames import object_frame, robot_frame, yaw_rotation
+from ..frames import object_frame, robot_frame
+from ._worktop import WorktopFrame
 from .dough import (
     _check_count,
     _check_ranges,
@@ -72,24 +73,15 @@ RETREAT = 0.10        # retreat height after the release (m)
 
 
 @dataclass(frozen=True)
-class TablePose:
-    """A pose on the worktop: the object or the target.
+class TablePose(WorktopFrame):
+    """A pose on the worktop, the object or the target: ``TablePose(x, y, yaw, height)``.
 
-    Parameters
-    ----------
-    x, y : float
-        Position of the frame origin on the worktop, robot base frame (m).
-    yaw : float
-        Rotation about the vertical from the base x axis (rad), any value (no symmetry).
-    height : float
-        Height of the frame origin above the worktop (m): the object's grasp point, or the
-        top of the target where the object's bottom goes.
+    ``yaw`` takes any value (the task has no symmetry).
     """
 
-    x: float
-    y: float
-    yaw: float
     height: float = 0.03
+    """Height of the frame origin above the worktop (m): the object's grasp point, or the top
+    of the target where the object's bottom goes."""
 
     def __post_init__(self) -> None:
         for name in ('x', 'y', 'yaw', 'height'):
@@ -98,14 +90,9 @@ class TablePose:
                 raise ValueError(f'{name} must be finite, got {v!r}')
 
     @property
-    def position(self) -> NDArray[np.float64]:
-        """Frame origin in the base frame, shape (3,)."""
-        return np.array([self.x, self.y, self.height])
-
-    @property
-    def rotation(self) -> NDArray[np.float64]:
-        """Frame axes in the base frame (z up), shape (3, 3)."""
-        return yaw_rotation(self.yaw)
+    def origin_height(self) -> float:
+        """``height`` (m)."""
+        return self.height
 
     @property
     def quaternion(self) -> NDArray[np.float64]:

@@ -25,7 +25,8 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from ..frames import object_frame, robot_frame, yaw_rotation
+from ..frames import object_frame, robot_frame
+from ._worktop import WorktopFrame
 
 __all__ = [
     'DEFAULT_START',
@@ -62,28 +63,21 @@ def normalize_yaw(yaw: float) -> float:
 
 
 @dataclass(frozen=True)
-class Dough:
-    """An elliptical dough on the worktop.
+class Dough(WorktopFrame):
+    """An elliptical dough on the worktop: ``Dough(x, y, yaw, minor, major, thickness)``.
 
-    Parameters
-    ----------
-    x, y : float
-        Centre on the worktop, robot base frame (m).
-    yaw : float
-        Direction of the minor axis (the rolling direction) from the base x axis (rad);
-        stored folded into (-pi/2, pi/2].
-    minor, major : float
-        Full lengths of the ellipse's axes (m).
-    thickness : float
-        Height of the top surface above the worktop (m).
+    ``x, y`` is its centre. Its frame has the origin at the centre of the top surface and the
+    x axis along the minor axis (the rolling direction), at ``yaw`` from the base x axis;
+    an ellipse is symmetric under a half turn, so ``yaw`` is stored folded into
+    (-pi/2, pi/2] (:func:`normalize_yaw`).
     """
 
-    x: float
-    y: float
-    yaw: float
     minor: float = 0.20
+    """Full length of the ellipse's minor axis, the rolling direction (m)."""
     major: float = 0.30
+    """Full length of the ellipse's major axis (m)."""
     thickness: float = 0.02
+    """Height of the top surface above the worktop (m)."""
 
     def __post_init__(self) -> None:
         for name in ('x', 'y', 'yaw', 'minor', 'major', 'thickness'):
@@ -98,14 +92,9 @@ class Dough:
         object.__setattr__(self, 'yaw', normalize_yaw(self.yaw))
 
     @property
-    def position(self) -> NDArray[np.float64]:
-        """Origin of the dough frame: centre of the top surface, shape (3,)."""
-        return np.array([self.x, self.y, self.thickness])
-
-    @property
-    def rotation(self) -> NDArray[np.float64]:
-        """Dough frame axes in the base frame (x along the minor axis, z up), shape (3, 3)."""
-        return yaw_rotation(self.yaw)
+    def origin_height(self) -> float:
+        """The frame origin is on the top surface: ``thickness`` (m)."""
+        return self.thickness
 
     def frame(self, *, with_time: bool = True) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """The dough frame as task parameters ``A = blkdiag(1, R)``, ``b = [0, p]``."""
