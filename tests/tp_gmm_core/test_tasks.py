@@ -6,63 +6,52 @@ import numpy as np
 import pytest
 from scipy.spatial import Delaunay
 
-from tp_gmm_core.tasks import (
-    DEFAULT_START,
-    DEMONSTRATED_AREA,
-    PIN_RADIUS,
-    Dough,
-    SituationArea,
-    dataset_from_demos,
-    demonstration_doughs,
-    dough_rolling_demo,
-    extrapolation_doughs,
-    interpolation_doughs,
-    per_step_frames,
-    task_frames,
-)
+from tp_gmm_core import tasks
 
 
 def test_nominal_demonstration_reaches_the_centre_rolls_along_the_minor_axis_and_lifts():
-    dough = Dough(0.6, 0.1, 0.7)
-    demo = dough_rolling_demo(dough, rng=np.random.default_rng(0), variability=0.0)
+    dough = tasks.Dough(0.6, 0.1, 0.7)
+    demo = tasks.dough_rolling_demo(dough, rng=np.random.default_rng(0), variability=0.0)
     assert demo.data.shape == (401, 4)
-    np.testing.assert_allclose(demo.x[0], DEFAULT_START)
+    np.testing.assert_allclose(demo.x[0], tasks.DEFAULT_START)
     local = dough.to_local(demo.x)
     t = demo.t / demo.t[-1]
     rolling = (t > 0.3) & (t < 0.85)
     np.testing.assert_allclose(local[rolling, 1:],
-                               np.broadcast_to([0.0, PIN_RADIUS], (rolling.sum(), 2)), atol=1e-12)
+                               np.broadcast_to([0.0, tasks.PIN_RADIUS], (rolling.sum(), 2)),
+                               atol=1e-12)
     assert np.ptp(local[rolling, 0]) == pytest.approx(0.75 * dough.minor, rel=1e-3)
-    assert demo.x[-1, 2] == pytest.approx(dough.thickness + PIN_RADIUS + 0.15)
+    assert demo.x[-1, 2] == pytest.approx(dough.thickness + tasks.PIN_RADIUS + 0.15)
 
 
 def test_demonstrations_are_reproducible_for_a_seed_and_vary_between_seeds():
-    dough = Dough(0.5, 0.0, 0.0)
-    a = dough_rolling_demo(dough, rng=np.random.default_rng(3))
-    b = dough_rolling_demo(dough, rng=np.random.default_rng(3))
-    c = dough_rolling_demo(dough, rng=np.random.default_rng(4))
+    dough = tasks.Dough(0.5, 0.0, 0.0)
+    a = tasks.dough_rolling_demo(dough, rng=np.random.default_rng(3))
+    b = tasks.dough_rolling_demo(dough, rng=np.random.default_rng(3))
+    c = tasks.dough_rolling_demo(dough, rng=np.random.default_rng(4))
     np.testing.assert_array_equal(a.x, b.x)
     assert np.abs(a.x - c.x).max() > 0.005
 
 
 def test_dataset_and_frames_follow_the_paper():
-    doughs = [Dough(0.5, 0.0, 0.2), Dough(0.6, 0.1, -0.3)]
-    demos = [dough_rolling_demo(d, rng=np.random.default_rng(i)) for i, d in enumerate(doughs)]
-    X, A, b, lengths = dataset_from_demos(demos)
+    doughs = [tasks.Dough(0.5, 0.0, 0.2), tasks.Dough(0.6, 0.1, -0.3)]
+    demos = [tasks.dough_rolling_demo(d, rng=np.random.default_rng(i))
+             for i, d in enumerate(doughs)]
+    X, A, b, lengths = tasks.dataset_from_demos(demos)
     assert X.shape == (802, 4) and A.shape == (802, 2, 4, 4) and lengths.tolist() == [401, 401]
     np.testing.assert_array_equal(A[:, 0], np.broadcast_to(np.eye(4), (802, 4, 4)))
     np.testing.assert_array_equal(A[500, 1, 1:, 1:], doughs[1].rotation)
     np.testing.assert_array_equal(b[500, 1], [0.0, 0.6, 0.1, doughs[1].thickness])
-    Am, bm = per_step_frames(doughs)
-    np.testing.assert_array_equal(Am[1], task_frames(doughs[1], 1)[0][0])
-    np.testing.assert_array_equal(bm[0], task_frames(doughs[0], 1)[1][0])
+    Am, bm = tasks.per_step_frames(doughs)
+    np.testing.assert_array_equal(Am[1], tasks.task_frames(doughs[1], 1)[0][0])
+    np.testing.assert_array_equal(bm[0], tasks.task_frames(doughs[0], 1)[1][0])
 
 
 @pytest.mark.parametrize('seed', range(5))
 def test_demonstrated_doughs_spread_over_the_area(seed):
-    doughs = demonstration_doughs(np.random.default_rng(seed))
+    doughs = tasks.demonstration_doughs(np.random.default_rng(seed))
     assert len(doughs) == 4
-    area = DEMONSTRATED_AREA
+    area = tasks.DEMONSTRATED_AREA
     for d in doughs:
         assert area.x[0] <= d.x <= area.x[1] and area.y[0] <= d.y <= area.y[1]
         assert area.yaw[0] <= d.yaw <= area.yaw[1]
@@ -71,14 +60,14 @@ def test_demonstrated_doughs_spread_over_the_area(seed):
     pos = np.array([[d.x, d.y] for d in doughs])
     # Around the centre of the area, one per quadrant-ish: they enclose it.
     assert Delaunay(pos).find_simplex([np.mean(area.x), np.mean(area.y)]) >= 0
-    again = demonstration_doughs(np.random.default_rng(seed))
+    again = tasks.demonstration_doughs(np.random.default_rng(seed))
     assert [(d.x, d.y, d.yaw) for d in again] == [(d.x, d.y, d.yaw) for d in doughs]
 
 
 def test_interpolation_doughs_lie_inside_the_demonstrated_range():
     rng = np.random.default_rng(0)
-    demo = demonstration_doughs(rng)
-    new = interpolation_doughs(demo, 50, rng)
+    demo = tasks.demonstration_doughs(rng)
+    new = tasks.interpolation_doughs(demo, 50, rng)
     hull = Delaunay(np.array([[d.x, d.y] for d in demo]))
     assert np.all(hull.find_simplex(np.array([[d.x, d.y] for d in new])) >= 0)
     yaws = [d.yaw for d in demo]
@@ -87,8 +76,8 @@ def test_interpolation_doughs_lie_inside_the_demonstrated_range():
 
 def test_extrapolation_doughs_lie_far_outside_with_unseen_orientations():
     rng = np.random.default_rng(1)
-    demo = demonstration_doughs(rng)
-    new = extrapolation_doughs(demo, 50, rng)
+    demo = tasks.demonstration_doughs(rng)
+    new = tasks.extrapolation_doughs(demo, 50, rng)
     pos = np.array([[d.x, d.y] for d in demo])
     lo, hi = pos.min(0), pos.max(0)
     p = np.array([[d.x, d.y] for d in new])
@@ -108,36 +97,36 @@ def test_extrapolation_doughs_lie_far_outside_with_unseen_orientations():
 def test_situation_samplers_reject_bad_arguments():
     rng = np.random.default_rng(0)
     with pytest.raises(ValueError, match='positive integer'):
-        demonstration_doughs(rng, 0)
+        tasks.demonstration_doughs(rng, 0)
     with pytest.raises(ValueError, match='lo < hi'):
-        SituationArea(x=(0.6, 0.5))
+        tasks.SituationArea(x=(0.6, 0.5))
     with pytest.raises(ValueError, match='inside'):
-        SituationArea(yaw=(-2.0, 0.0))
-    demo = demonstration_doughs(rng)
+        tasks.SituationArea(yaw=(-2.0, 0.0))
+    demo = tasks.demonstration_doughs(rng)
     with pytest.raises(ValueError, match='every orientation'):
-        extrapolation_doughs(demo, 3, rng, yaw_margin=1.5)
+        tasks.extrapolation_doughs(demo, 3, rng, yaw_margin=1.5)
     with pytest.raises(ValueError, match='at least one'):
-        interpolation_doughs([], 3, rng)
+        tasks.interpolation_doughs([], 3, rng)
     with pytest.raises(ValueError, match='at least one'):
-        per_step_frames([])
+        tasks.per_step_frames([])
 
 
 @pytest.mark.parametrize('duration, rate', [(0.0, 50.0), (8.0, -1.0), (np.nan, 50.0)])
 def test_the_teacher_refuses_a_bad_duration_or_rate_with_one_message(duration, rate):
     """Both tasks' demonstrations share the teacher's clock, NaN included."""
-    from tp_gmm_core.tasks import PlaceSituation, TablePose, approach_place_demo
-    situation = PlaceSituation(TablePose(0.5, 0.2, 0.0), TablePose(0.5, -0.2, 0.0))
-    for call in (lambda: dough_rolling_demo(Dough(0.6, 0.0, 0.0), duration=duration, rate=rate),
-                 lambda: approach_place_demo(situation, duration=duration, rate=rate)):
+    situation = tasks.PlaceSituation(tasks.TablePose(0.5, 0.2, 0.0),
+                                     tasks.TablePose(0.5, -0.2, 0.0))
+    dough = tasks.Dough(0.6, 0.0, 0.0)
+    for call in (lambda: tasks.dough_rolling_demo(dough, duration=duration, rate=rate),
+                 lambda: tasks.approach_place_demo(situation, duration=duration, rate=rate)):
         with pytest.raises(ValueError, match='duration and rate must be positive'):
             call()
 
 
 # -------------------------------------------------------------- the task family (issue 10)
 def test_a_task_of_the_family_sets_strokes_stroke_length_start_size_and_duration():
-    from tp_gmm_core.tasks import DoughTask
-    task = DoughTask(n_strokes=3, stroke_fraction=0.5, start=(0.35, 0.1, 0.45), duration=6.0,
-                     minor=0.18, major=0.27, thickness=0.03)
+    task = tasks.DoughTask(n_strokes=3, stroke_fraction=0.5, start=(0.35, 0.1, 0.45), duration=6.0,
+                           minor=0.18, major=0.27, thickness=0.03)
     dough = task.dough(0.6, 0.0, 0.4)
     assert (dough.minor, dough.major, dough.thickness) == (0.18, 0.27, 0.03)
     nominal = task.nominal(dough)
@@ -153,19 +142,19 @@ def test_a_task_of_the_family_sets_strokes_stroke_length_start_size_and_duration
 
 
 def test_family_samples_stay_in_their_ranges_and_refuse_bad_tasks():
-    from tp_gmm_core.tasks import DEFAULT_START, DOUGH_TASK_FAMILY, DoughTask
-    fam = DOUGH_TASK_FAMILY
+    fam = tasks.DOUGH_TASK_FAMILY
     rng = np.random.default_rng(0)
-    tasks = [fam.sample(rng) for _ in range(200)]
-    assert {t.n_strokes for t in tasks} == set(range(fam.n_strokes[0], fam.n_strokes[1] + 1))
-    for t in tasks:
+    sampled = [fam.sample(rng) for _ in range(200)]
+    assert {t.n_strokes for t in sampled} == set(range(fam.n_strokes[0], fam.n_strokes[1] + 1))
+    for t in sampled:
         assert fam.stroke_fraction[0] <= t.stroke_fraction <= fam.stroke_fraction[1]
         assert fam.minor[0] <= t.minor <= fam.minor[1]
         assert fam.aspect[0] <= t.major / t.minor <= fam.aspect[1]
-        assert np.linalg.norm(np.subtract(t.start, DEFAULT_START)) <= fam.start_radius + 1e-12
+        offset = np.linalg.norm(np.subtract(t.start, tasks.DEFAULT_START))
+        assert offset <= fam.start_radius + 1e-12
     with pytest.raises(ValueError, match='n_strokes'):
-        DoughTask(n_strokes=0)
+        tasks.DoughTask(n_strokes=0)
     with pytest.raises(ValueError, match='stroke_fraction'):
-        DoughTask(stroke_fraction=1.5)
+        tasks.DoughTask(stroke_fraction=1.5)
     with pytest.raises(ValueError, match='minor <= major'):
-        DoughTask(minor=0.3, major=0.2)
+        tasks.DoughTask(minor=0.3, major=0.2)
