@@ -190,13 +190,18 @@ def run_benchmark(*, seeds: Sequence[int], n_demos: int = 4, n_components: int =
     Parameters
     ----------
     seeds : sequence of int
-        One set of demonstrations and new situations per seed.
+        One run per seed, which draws the demonstrated doughs, their demonstrations and the
+        new doughs (three independent streams spawned from the seed).
     n_demos, n_components : int
-        M and K (the paper: 4 and 6).
+        M demonstrations and K components of every model (the paper: 4 and 6).
     n_new : int
         Interpolation and extrapolation situations per seed (each).
     timing_steps, timing_repeats : int
         Steps (at most the demonstration length, 401) and passes of the moving-frames timing.
+    candidates : sequence of int
+        The K among which leave-one-demonstration-out cross-validation chooses TP-GMM's K
+        for both retrieval orders (``'auto'`` of every run;
+        :func:`~tp_gmm_core.selection.select_n_components`).
     progress : callable, optional
         Called with a line of text after each seed.
     """

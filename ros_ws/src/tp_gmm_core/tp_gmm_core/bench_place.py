@@ -195,11 +195,14 @@ def run_benchmark(*, seeds: Sequence[int], n_demos: int = 10, n_components: int 
     Parameters
     ----------
     seeds : sequence of int
-        One set of demonstrations and new situations per seed.
+        One run per seed, which draws the demonstrated situations, their demonstrations and
+        the two sets of new situations (three independent streams spawned from the seed).
     n_demos, n_components : int
-        M and K.
+        M demonstrations and K components of every model.
     n_new : int
-        New situations per seed in each of the two new sets.
+        New situations per seed in each of the two new sets, both beyond the demonstrated
+        positions and yaws (``'new'``: a turn from the object's yaw to the target's of at most
+        90 deg, as demonstrated; ``'turns'``: up to 180 deg, turns never demonstrated).
     progress : callable, optional
         Called with a line of text after each seed.
     """

@@ -390,15 +390,11 @@ class ManifoldGaussianMixture:
                   ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """GMR: the other dimensions given Euclidean inputs ``x_in`` (e.g. time).
 
-        Parameters
-        ----------
-        in_idx : sequence of int
-            Input dimensions, among the Euclidean ones (``[0]`` for time).
-        x_in : array_like, shape (T, len(in_idx)), or (T,) for one input
-        covariance : {'eq3', 'total'}
-            ``'eq3'``: ``sum_k h_k^2 C_k`` (the paper's Eq. 3); ``'total'``: law of total
-            covariance, ``sum_k h_k (C_k + e_k e_k^T)`` with ``e_k`` the tangent vector from
-            the mean to component k's conditional mean.
+        ``in_idx``, ``x_in`` and ``covariance`` are those of
+        :meth:`tp_gmm_core.gmm.GaussianMixture.condition`, with the inputs among the Euclidean
+        dimensions (``[0]`` for time). On the manifold, the conditional covariances ``C_k`` are
+        tangent ones, and ``'total'`` is ``sum_k h_k (C_k + e_k e_k^T)`` with ``e_k`` the
+        tangent vector from the returned mean to component k's conditional mean.
 
         Returns
         -------
