@@ -61,6 +61,27 @@ class TaskParameterizedModel:
     It holds what every model shares, as scikit-learn's ``BaseMixture`` does: the options
     common to all (declared here, checked by :meth:`_check_options`), the input checks, the
     reproduce contract and the model file's common fields.
+
+    Parameters
+    ----------
+    n_components : int
+        Components K (of what, each model says; the paper uses 6).
+    reg_covar : float
+        Added to the diagonal of every covariance after each M-step (squared data units;
+        keeps them positive definite).
+    max_iter : int
+        Maximum EM iterations (of each initialisation, and of each EM where a model runs
+        several).
+    tol : float
+        EM stops when an iteration changes its objective, the mean log-likelihood per
+        datapoint, by less than this.
+    init : {'time', 'kmeans'}
+        ``'time'``: K equal time bins (deterministic); ``'kmeans'``: k-means (on which data,
+        each model says).
+    n_init : int
+        Restarts of ``'kmeans'``; the one of highest objective is kept (``'time'`` runs once).
+    random_state : int, numpy Generator or None
+        Seed of the k-means initialisation.
     """
 
     model_type: ClassVar[str] = ''

@@ -117,18 +117,10 @@ class GPRTrajectoryModels(TaskParameterizedModel):
     ----------
     n_components : int
         Components K of every demonstration's GMM (the paper uses 6).
-    reg_covar : float
-        Added to the diagonal of every covariance after each M-step (squared data units).
-    max_iter : int
-        Maximum EM iterations per demonstration.
-    tol : float
-        EM convergence threshold on the mean log-likelihood per datapoint.
-    init : {'time', 'kmeans'}
-        Initialisation of every per-demonstration EM (see the module notes on alignment).
-    n_init : int
-        Restarts per demonstration with ``'kmeans'`` (the best log-likelihood is kept).
-    random_state : int, numpy Generator or None
-        Seed of the k-means initialisation.
+    reg_covar, max_iter, tol, init, n_init, random_state
+        The EM options of :class:`~tp_gmm_core.base.TaskParameterizedModel`, for the EM of
+        every demonstration's GMM on its datapoints (restarts per demonstration; see the
+        module notes on how the components are aligned across demonstrations).
     hyperparameters : {'median', 'ml'}
         Rule for the kernel hyperparameters not given explicitly (see the module notes):
         median heuristic (default) or maximum marginal likelihood.

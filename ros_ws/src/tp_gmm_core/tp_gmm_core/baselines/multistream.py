@@ -41,19 +41,16 @@ __all__ = ['MultiStreamGMR']
 class MultiStreamGMR(TaskParameterizedModel):
     """Multi-streams approach: P GMMs trained separately, GMR in each frame, Gaussian product.
 
+    Frame ``j``'s GMM is fitted on every datapoint seen from frame ``j``; a reproduction
+    conditions each on time, moves the P results with their frames and multiplies them.
+
     Parameters
     ----------
     n_components : int
         Components K of every frame's GMM (the same K in every frame).
-    reg_covar : float
-        Added to the diagonal of every covariance after each M-step (squared data units).
-    max_iter, tol : int, float
-        EM limits of every frame's fit.
-    init : {'time', 'kmeans'}
-        Initialisation of every frame's EM: K equal time bins, or k-means on the frame's data.
-    n_init : int
-        Restarts per frame with ``'kmeans'`` (the best log-likelihood is kept).
-    random_state : int, numpy Generator or None
+    reg_covar, max_iter, tol, init, n_init, random_state
+        The EM options of :class:`~tp_gmm_core.base.TaskParameterizedModel`, for the EM of
+        every frame's GMM on the data seen from that frame (k-means and restarts per frame).
 
     Attributes
     ----------

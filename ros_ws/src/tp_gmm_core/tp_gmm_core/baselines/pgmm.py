@@ -52,21 +52,18 @@ __all__ = ['ParametricGMM']
 class ParametricGMM(TaskParameterizedModel):
     """PGMM: centres ``mu_i = Z_i [Q; 1]`` linear in the task parameters, constant covariances.
 
+    ``Q`` is computed from the frames of every datapoint, so frames that vary within a
+    demonstration are used as they are; EM is Wilson and Bobick's (see the module notes).
+
     Parameters
     ----------
     n_components : int
         Components K (the paper uses 6).
-    reg_covar : float
-        Added to the diagonal of every covariance after each M-step (squared data units).
     reg_task : float
         Relative ridge on the task-parameter columns of ``Z_i`` (see the module notes).
-    max_iter, tol : int, float
-        EM limits; convergence on the mean log-likelihood per datapoint.
-    init : {'time', 'kmeans'}
-        K equal time bins, or k-means on the datapoints (robot frame).
-    n_init : int
-        Restarts with ``'kmeans'`` (the best final log-likelihood is kept).
-    random_state : int, numpy Generator or None
+    reg_covar, max_iter, tol, init, n_init, random_state
+        The EM options of :class:`~tp_gmm_core.base.TaskParameterizedModel` (k-means on the
+        datapoints in the robot frame).
 
     Attributes
     ----------
