@@ -199,6 +199,8 @@ class PoseTPGMM(_FrameMixtureModel):
     frame_dims: ClassVar[int] = N_EUCLIDEAN
     """Size of each frame's ``A`` (4: ``[t, x, y, z]``), where a :class:`TPGMM`'s is its D."""
 
+    # Options (documented above) besides those of _FrameMixtureModel, whose chunk_size
+    # default this class lowers.
     chunk_size: int = 4096
     covariance_type: Literal['full', 'time_coupled'] = 'full'
 

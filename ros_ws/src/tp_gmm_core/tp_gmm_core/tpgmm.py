@@ -263,6 +263,7 @@ class TPGMM(_FrameMixtureModel):
     _stored_options = ('e_step', 'chunk_size', 'warm_start')
     _repr_options = ('init', 'e_step')
 
+    # Options (documented above) besides those of _FrameMixtureModel; init gains 'given'.
     init: Literal['time', 'kmeans', 'given'] = 'time'
     warm_start: bool = False
     priors_init: ArrayLike | None = None

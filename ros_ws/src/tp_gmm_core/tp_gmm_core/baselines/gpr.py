@@ -158,6 +158,7 @@ class GPRTrajectoryModels(TaskParameterizedModel):
     def _fitted_sizes(self) -> str:
         return f'{super()._fitted_sizes()} M={self.n_demonstrations_}'
 
+    # Options (documented above) besides the common ones.
     hyperparameters: Literal['median', 'ml'] = 'median'
     length_scale: float | None = None
     signal_variance: float | None = None

@@ -83,6 +83,7 @@ class ParametricGMM(TaskParameterizedModel):
     model_type = 'ParametricGMM'
     _stored_options = ('reg_task',)
 
+    # Options (documented above) besides the common ones.
     reg_task: float = 1e-3
 
     def _check_options(self) -> None:
