@@ -17,13 +17,13 @@ defined in that frame.
 from __future__ import annotations
 
 from collections.abc import Mapping
-from typing import Any, Literal
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
 from .._validation import check_random_state, check_stored_array
-from ..base import TaskParameterizedModel
+from ..base import TaskParameterizedModel, model_options
 from ..gmm import GaussianMixture
 from ..model_io import register_model_type
 from ..retrieval import check_time_decoupled, gmr_then_product
@@ -37,22 +37,20 @@ __all__ = ['MultiStreamGMR']
 
 
 @register_model_type
+@model_options
 class MultiStreamGMR(TaskParameterizedModel):
     """Multi-streams approach: P GMMs trained separately, GMR in each frame, Gaussian product.
+
+    Frame ``j``'s GMM is fitted on every datapoint seen from frame ``j``; a reproduction
+    conditions each on time, moves the P results with their frames and multiplies them.
 
     Parameters
     ----------
     n_components : int
         Components K of every frame's GMM (the same K in every frame).
-    reg_covar : float
-        Added to the diagonal of every covariance after each M-step (squared data units).
-    max_iter, tol : int, float
-        EM limits of every frame's fit.
-    init : {'time', 'kmeans'}
-        Initialisation of every frame's EM: K equal time bins, or k-means on the frame's data.
-    n_init : int
-        Restarts per frame with ``'kmeans'`` (the best log-likelihood is kept).
-    random_state : int, numpy Generator or None
+    reg_covar, max_iter, tol, init, n_init, random_state
+        The EM options of :class:`~tp_gmm_core.base.TaskParameterizedModel`, for the EM of
+        every frame's GMM on the data seen from that frame (k-means and restarts per frame).
 
     Attributes
     ----------
@@ -66,7 +64,7 @@ class MultiStreamGMR(TaskParameterizedModel):
         Every frame's EM converged.
     n_iter_ : int
         Largest number of M-steps over the frames.
-    n_features_in_, n_frames_ : int
+    n_components_, n_features_in_, n_frames_ : int
     dim_names_ : list of str
 
     Notes
@@ -76,17 +74,6 @@ class MultiStreamGMR(TaskParameterizedModel):
     """
 
     model_type = 'MultiStreamGMR'
-
-    def __init__(self, n_components: int = 6, *, reg_covar: float = 1e-6, max_iter: int = 200,
-                 tol: float = 1e-4, init: Literal['time', 'kmeans'] = 'time', n_init: int = 1,
-                 random_state: int | np.random.Generator | None = None) -> None:
-        super().__init__(n_components, reg_covar=reg_covar, max_iter=max_iter, tol=tol,
-                         init=init, n_init=n_init, random_state=random_state)
-
-    def _dims(self) -> tuple[int, int, int]:
-        self._check_fitted()
-        p, k, d = self.means_.shape
-        return k, p, d
 
     def _fit(self, X: NDArray[np.float64], A: NDArray[np.float64], b: NDArray[np.float64],
              lengths: NDArray[np.int64]) -> None:
