@@ -31,7 +31,7 @@ from typing import Any, Literal
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from ._validation import check_lengths, check_positive_int
+from ._validation import check_choice, check_lengths, check_positive_int
 from .exceptions import EmptyComponentError
 from .metrics import rmse
 from .tpgmm import TPGMM
@@ -94,18 +94,6 @@ class Selection:
         return {'criterion': self.criterion, 'n_components': int(self.n_components),
                 'scores': clean(self.scores), 'standard_errors': clean(self.standard_errors),
                 'rule': self.rule, 'skipped': {str(k): v for k, v in self.skipped.items()}}
-
-
-def _check_criterion(criterion: str) -> str:
-    if criterion not in CRITERIA:
-        raise ValueError(f"criterion must be 'cv' or 'bic', got {criterion!r}")
-    return criterion
-
-
-def _check_cv_rule(cv_rule: str) -> str:
-    if cv_rule not in CV_RULES:
-        raise ValueError(f"cv_rule must be 'best' or 'one-se', got {cv_rule!r}")
-    return cv_rule
 
 
 def _candidates(candidates: Iterable[int], n: int) -> list[int]:
@@ -279,8 +267,8 @@ def select_n_components(X: ArrayLike, A: ArrayLike, b: ArrayLike, *,
     scores : dict
         K -> score of every K tried (mean CV RMSE in m, or BIC; ``inf`` where it failed).
     """
-    _check_criterion(criterion)
-    _check_cv_rule(cv_rule)
+    check_choice(criterion, 'criterion', CRITERIA)
+    check_choice(cv_rule, 'cv_rule', CV_RULES)
     if estimator is not None and tpgmm_options:
         raise ValueError('give model options either through estimator or as keywords, not both')
     make: Estimator = estimator if estimator is not None else (lambda k: TPGMM(k, **tpgmm_options))

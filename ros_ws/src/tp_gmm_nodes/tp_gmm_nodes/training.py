@@ -352,20 +352,19 @@ def selection_summary(selection: Selection, candidates: Sequence[int]) -> str:
     k, scores = selection.n_components, selection.scores
     finite = {kk: v for kk, v in scores.items() if math.isfinite(v)}
     head = f'K={k} chosen by {selection.criterion} among {_span(candidates)}'
+    others = [kk for kk in finite if kk != k]
+    runner = min(others, key=lambda kk: finite[kk]) if others else None
     if selection.criterion == 'bic':
         parts = [f'BIC {scores[k]:.1f}']
-        if len(finite) > 1:
-            runner = min((kk for kk in finite if kk != k), key=lambda kk: finite[kk])
+        if runner is not None:
             parts.append(f'next best K={runner}: {finite[runner]:.1f}')
     else:
         se = selection.standard_errors
         parts = [f'leave-one-out RMSE {scores[k]:.3f} +- {se[k]:.3f} m']
-        best = min(finite, key=lambda kk: finite[kk])
-        if best != k:                   # a selection by the one-standard-error rule
-            parts.append(f'best K={best}: {finite[best]:.3f} +- {se[best]:.3f} m, within '
+        if runner is not None and finite[runner] < scores[k]:   # the one-standard-error rule
+            parts.append(f'best K={runner}: {finite[runner]:.3f} +- {se[runner]:.3f} m, within '
                          'one standard error')
-        elif len(finite) > 1:
-            runner = min((kk for kk in finite if kk != k), key=lambda kk: finite[kk])
+        elif runner is not None:
             parts.append(f'next best K={runner}: {finite[runner]:.3f} +- {se[runner]:.3f} m')
     tried = sorted(scores)
     if tried != sorted(candidates):
