@@ -11,7 +11,11 @@ thread), which is what losing the CPU there does. Before the fix both nodes hung
 left only at their next timer tick.
 
 * ``test_a_late_context_shutdown_still_stops_the_node``: each node, signalled with the shim
-  in place, exits 0 (and the shim says it delayed the shutdown: it was in effect).
+  in place, exits 0 (and the shim says it delayed the shutdown: it was in effect). On a
+  loaded host the main thread can shut the context down before the signal thread gets
+  there (no delay then, the window not opened): the node is started and signalled again,
+  up to ``ATTEMPTS`` times, until the shim has delayed one shutdown; every attempt must
+  exit 0.
 * ``test_a_stop_that_hangs_ends_at_the_deadline``: a node whose ``close`` never returns
   (a join without a timeout; then the same holding the GIL) prints its thread stacks and
   exits non-zero soon after run_node's ``stop_deadline``, instead of never.
@@ -31,6 +35,7 @@ from tp_gmm_nodes.node_runtime import STOP_DEADLINE_EXIT_CODE
 pytestmark = [pytest.mark.ros, pytest.mark.faults]
 
 DELAY = 2.0  # s; longer than the executor takes to look at the context once woken
+ATTEMPTS = 4  # starts of a node until the signal thread reached rcl_shutdown first once
 SHIM_SOURCE = r'''
 #define _GNU_SOURCE
 #include <dlfcn.h>
@@ -84,11 +89,12 @@ def delay_shim(tmp_path_factory):
     return folder / 'delay.so'
 
 
-def _start(processes, module, tmp_path, cmd=None, env=None):
+def _start(processes, module, tmp_path, cmd=None, env=None, attempt=0):
     ready, params = NODES[module]
     params = {k: (str(tmp_path) if v == '{tmp}' else v) for k, v in params.items()}
     cmd = node_command(module, params=params) if cmd is None else cmd(params)
-    proc = processes.start(module.rsplit('.', 1)[1], cmd, cwd=tmp_path, env=env)
+    name = module.rsplit('.', 1)[1] + (f'_{attempt}' if attempt else '')   # a log of its own
+    proc = processes.start(name, cmd, cwd=tmp_path, env=env)
     assert proc.wait_for_output(ready, 120), proc.output()
     return proc
 
@@ -98,17 +104,23 @@ def _start(processes, module, tmp_path, cmd=None, env=None):
                          ids=[m.rsplit('.', 1)[1] for m in NODES] + ['wam_sim-SIGTERM'])
 def test_a_late_context_shutdown_still_stops_the_node(processes, tmp_path, delay_shim,
                                                       module, sig):
-    proc = _start(processes, module, tmp_path,
-                  env={'LD_PRELOAD': str(delay_shim), 'RCL_SHUTDOWN_DELAY': str(DELAY)})
-    proc.signal(sig)
-    try:
-        code = proc.popen.wait(60)
-    except subprocess.TimeoutExpired:
-        code = None
-    out = proc.output()
-    assert code == 0, f'exit code {code} (None: running 60 s after the signal)\n{out[-3000:]}'
-    assert 'rcl_shutdown on the signal thread delayed' in out, out[-3000:]   # shim in effect
-    assert 'Traceback' not in out, out[-3000:]
+    outputs = []
+    for attempt in range(ATTEMPTS):
+        proc = _start(processes, module, tmp_path, attempt=attempt,
+                      env={'LD_PRELOAD': str(delay_shim), 'RCL_SHUTDOWN_DELAY': str(DELAY)})
+        proc.signal(sig)
+        try:
+            code = proc.popen.wait(60)
+        except subprocess.TimeoutExpired:
+            code = None
+        out = proc.output()
+        assert code == 0, f'exit code {code} (None: running 60 s after the signal)\n{out[-3000:]}'
+        assert 'Traceback' not in out, out[-3000:]
+        outputs.append(out)
+        if 'rcl_shutdown on the signal thread delayed' in out:
+            break
+    # the shim in effect: the late shutdown happened in one of the attempts
+    assert 'rcl_shutdown on the signal thread delayed' in outputs[-1], outputs[-1][-3000:]
 
 
 HANGING_CLOSE = '''
