@@ -1,12 +1,18 @@
-"""What every task-parameterized model shares: input checks, the reproduce contract, files.
+"""What every task-parameterized model shares: input checks, what it offers, files.
 
 A model is fitted on datapoints ``X`` (N, D) with time in column 0 and task parameters
-``A`` (N, P, D, D), ``b`` (N, P, D) (one set of P frames per datapoint), and reproduces the
-non-time dimensions given time and new frames. TP-GMM and the three baselines all follow
-it, so the same nodes can train, save, load and serve any of them.
+``A`` (N, P, n, n), ``b`` (N, P, n) (one set of P frames per datapoint, acting on the first
+``n = frame_dims`` dimensions: all D of a Euclidean model, ``[t, x, y, z]`` of a pose model),
+and retrieves the other dimensions given time and new frames. It declares what it offers
+(:attr:`TaskParameterizedModel.capabilities`, :data:`~tp_gmm_core.retrieval.CAPABILITIES`)
+and the retrievals it serves (:attr:`~TaskParameterizedModel.retrievals`,
+:meth:`~TaskParameterizedModel.retriever`): TP-GMM, the pose model and the three baselines
+all follow it, so the same nodes can train, save, load and serve any of them without
+probing their types.
 """
 from __future__ import annotations
 
+import math
 import os
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, fields
@@ -27,7 +33,7 @@ from ._validation import (
     check_random_state,
 )
 from .frames import validate_frames
-from .start import DEFAULT_START_DURATION, StartBlend
+from .retrieval import Retriever, RobotState, make_retriever
 
 __all__ = ['TaskParameterizedModel', 'default_dim_names', 'model_options']
 
@@ -85,6 +91,12 @@ class TaskParameterizedModel:
     """
 
     model_type: ClassVar[str] = ''
+    capabilities: ClassVar[frozenset[str]] = frozenset({'positions'})
+    """What the model offers (:data:`tp_gmm_core.retrieval.CAPABILITIES`): the nodes and the
+    model selection ask this, never the model's type."""
+    retrievals: ClassVar[tuple[str, ...]] = ('lqt', 'model')
+    """The retrieval methods the model serves (:mod:`tp_gmm_core.retrieval`), the default
+    first."""
     _init_choices: ClassVar[tuple[str, ...]] = ('time', 'kmeans')
     """The accepted values of the ``init`` option."""
     _stored_options: ClassVar[tuple[str, ...]] = ()
@@ -167,9 +179,9 @@ class TaskParameterizedModel:
         """``t`` (T,), ``A`` (P, D, D) or (T, P, D, D),
         ``b`` (P, D) or (T, P, D) -> per-step frames."""
         self._check_fitted()
-        _, p, d = self.dims
+        p, d = self.n_frames_, self.frame_dims
         t_arr = as_float_array(t, 't', ndim=(0, 1)).reshape(-1)
-        A_arr, b_arr = validate_frames(A, b, n_dims=d, n_frames=p)
+        A_arr, b_arr = self._validate_reproduce_frames(A, b)
         steps = t_arr.shape[0]
         if A_arr.ndim == 3:
             A_arr = np.broadcast_to(A_arr, (steps, p, d, d))
@@ -183,16 +195,10 @@ class TaskParameterizedModel:
                              f'got {b_arr.shape[0]}')
         return t_arr, A_arr, b_arr
 
-    @staticmethod
-    def _start_blended(t: NDArray[np.float64], means: NDArray[np.float64], start: ArrayLike | None,
-                       start_duration: float | None) -> NDArray[np.float64]:
-        """``means`` (T, D-1) starting at ``start`` (D-1,) at ``t[0]``
-        (see :mod:`tp_gmm_core.start`)."""
-        if start is None:
-            return means
-        s = as_float_array(start, 'start', shape=(means.shape[1],))
-        duration = DEFAULT_START_DURATION if start_duration is None else float(start_duration)
-        return StartBlend.between(s, means[0], t0=float(t[0]), duration=duration).apply(t, means)
+    def _validate_reproduce_frames(self, A: ArrayLike, b: ArrayLike,
+                                   ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """Frames (P, n, n) or (T, P, n, n) for a retrieval of this fitted model."""
+        return validate_frames(A, b, n_dims=self.frame_dims, n_frames=self.n_frames_)
 
     @staticmethod
     def _check_dim_names(dim_names: Sequence[str] | None, n_dims: int) -> list[str]:
@@ -220,6 +226,62 @@ class TaskParameterizedModel:
         """
         self._check_fitted()
         return self.n_components_, self.n_frames_, self.n_features_in_
+
+    @property
+    def frame_dims(self) -> int:
+        """Size ``n`` of each frame's ``A`` (n, n): the dimensions the frames act on (all D)."""
+        self._check_fitted()
+        return self.n_features_in_
+
+    @property
+    def movement_duration(self) -> float:
+        """Duration (s) of the movement: the longest demonstration's, else from the model.
+
+        The trainer stores the longest demonstration's duration as
+        ``training_metadata_['t_max']``; without it a model estimates it
+        (:meth:`_duration_estimate`, e.g. the end of the time span its components cover).
+
+        Raises
+        ------
+        ValueError
+            If neither tells it.
+        """
+        self._check_fitted()
+        t_max = (getattr(self, 'training_metadata_', None) or {}).get('t_max')
+        if (isinstance(t_max, (int, float)) and not isinstance(t_max, bool)
+                and math.isfinite(t_max) and t_max > 0):
+            return float(t_max)
+        estimate = self._duration_estimate()
+        if estimate is None or not math.isfinite(estimate) or estimate <= 0:
+            raise ValueError('cannot tell the movement duration of this model; give a duration')
+        return float(estimate)
+
+    def _duration_estimate(self) -> float | None:
+        """The movement duration from the fitted parameters, if the model can tell (s)."""
+        return getattr(self, 't_max_', None)
+
+    # ---------------------------------------------------------------- retrieval
+    def retriever(self, method: str | None = None, **options: Any) -> Retriever:
+        """A :class:`~tp_gmm_core.retrieval.Retriever` of this fitted model.
+
+        Parameters
+        ----------
+        method : str, optional
+            One of :attr:`retrievals` (default: the first, the one the nodes serve).
+        **options
+            The retriever's keywords (see :mod:`tp_gmm_core.retrieval`).
+
+        Raises
+        ------
+        ValueError
+            If the model is not fitted, does not serve ``method`` or an option is bad.
+        """
+        self._check_fitted()
+        return make_retriever(self, method, **options)
+
+    def _gmr_method(self) -> str:
+        """The model's first GMR retrieval (what :meth:`reproduce` uses)."""
+        return next(m for m in self.retrievals if m != 'lqt')
 
     # --------------------------------------------------------------- subclass API
     def _get_state(self) -> tuple[dict[str, Any], dict[str, Any], dict[str, NDArray[np.float64]]]:
@@ -272,28 +334,47 @@ class TaskParameterizedModel:
         raise NotImplementedError
 
     def reproduce(self, t: ArrayLike, A: ArrayLike, b: ArrayLike, *,
-                  start: ArrayLike | None = None, start_duration: float | None = None
-                  ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        """Retrieve the movement (the non-time dimensions) given time, for constant or moving
-        frames.
+                  start: ArrayLike | None = None, start_duration: float | None = None,
+                  **options: Any) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """Retrieve the movement given time, for constant or moving frames, by GMR.
+
+        The model's GMR retrieval (the paper's; :meth:`retriever` gives the others).
 
         Parameters
         ----------
         t : array_like, shape (T,)
-        A : array_like, shape (P, D, D) or (T, P, D, D)
-        b : array_like, shape (P, D) or (T, P, D)
-            Constant or per-step frames.
-        start, start_duration : optional
-            Start the movement at ``start`` (D-1,), as for :meth:`TPGMM.reproduce`.
+        A : array_like, shape (P, n, n) or (T, P, n, n)
+        b : array_like, shape (P, n) or (T, P, n)
+            Constant or per-step frames (``n`` = :attr:`frame_dims`).
+        start : array_like, shape (d,), optional
+            Where the movement starts at ``t[0]`` (e.g. the robot's measured position): the
+            offset to the retrieved first point is blended out over ``start_duration``
+            seconds (:class:`~tp_gmm_core.start.StartBlend`).
+        start_duration : float, optional
+            Seconds of the start blend (default
+            :data:`~tp_gmm_core.start.DEFAULT_START_DURATION`).
+        **options
+            Keywords of the GMR retriever (e.g. ``covariance``).
 
         Returns
         -------
         means : ndarray, shape (T, D-1)
-        covariances : ndarray, shape (T, D-1, D-1)
+            The retrieved non-time dimensions (a pose model: position and unit quaternion).
+        covariances : ndarray, shape (T, m, m)
+            Their covariances in the tangent space (``m = D - 1`` for Euclidean models, 6 for
+            a pose model: position, then body-frame rotation vector).
         """
-        t_arr, A_arr, b_arr = self._check_reproduce_inputs(t, A, b)
-        means, covs = self._retrieve(t_arr, A_arr, b_arr)
-        return self._start_blended(t_arr, means, start, start_duration), covs
+        return self._reproduce(self._gmr_method(), t, A, b, start, start_duration, options)
+
+    def _reproduce(self, method: str, t: ArrayLike, A: ArrayLike, b: ArrayLike,
+                   start: ArrayLike | None, start_duration: float | None,
+                   options: dict[str, Any]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        if start_duration is not None:
+            options = {**options, 'start_duration': start_duration}
+        retriever = self.retriever(method, **options)
+        state = None if start is None else RobotState(as_float_array(start, 'start', ndim=1))
+        traj = retriever.path(t, A, b, start=state)
+        return traj.means, traj.covariances
 
     def _retrieve(self, t: NDArray[np.float64], A: NDArray[np.float64], b: NDArray[np.float64],
                   ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:

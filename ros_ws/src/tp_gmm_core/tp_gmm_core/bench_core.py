@@ -31,7 +31,6 @@ from collections.abc import Callable, Sequence
 import numpy as np
 from numpy.typing import NDArray
 
-from ._linalg import cholesky_into, solve_into
 from .gmm import logsumexp
 from .tasks import Dough, dataset_from_demos, demonstration_doughs, dough_rolling_demo, task_frames
 from .tpgmm import TPGMM, _PreparedData
@@ -213,15 +212,9 @@ def _bench_reproduction(model: TPGMM) -> None:
          _per_call(lambda: _plain_gmr(model.priors_, mu, cov, t_grid)))
     x, y = np.ones(6), np.empty(6)
     call = _per_call(lambda: np.multiply(x, x, out=y))
-    frames_a, frames_b = moving[0]
-    stepper.set_frames(frames_a, frames_b)
-    solve = _per_call(lambda: solve_into(frames_a, stepper._rhs, stepper._frames_solved))
-    factor = _per_call(lambda: cholesky_into(stepper._info, stepper._chol))
-    print(f'  one numpy call on 6 numbers (np.multiply(x, x, out=y)): {call * 1e6:.2f} us. A '
-          'validated moving-frame step makes 21 numpy calls\n  (12 to set the frames, 9 for '
-          'GMR at t; 19 without validation), a validated product 11; each has two LAPACK\n'
-          f'  calls: the frames\' solve A^-1 [I | b] ({solve * 1e6:.1f} us) and one batched '
-          f'Cholesky factorisation ({factor * 1e6:.1f} us in the step).')
+    print(f'  one numpy call on 6 numbers (np.multiply(x, x, out=y)): {call * 1e6:.2f} us. The '
+          'products are the one Euclidean Eq. 5 kernel\n  (tp_gmm_core.products: whitened '
+          'residuals relative to a centre, a Cholesky factor of the precision), public numpy.')
 
 
 def _bench_em(X, A, b, lengths) -> None:

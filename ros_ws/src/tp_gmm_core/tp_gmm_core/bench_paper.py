@@ -49,7 +49,7 @@ from .metrics import (
     surface_penetration,
     time_per_step,
 )
-from .retrieval import RECOMMENDED_ORDER, RETRIEVAL_ORDERS
+from .retrieval import SERVED_METHOD
 from .selection import DEFAULT_CANDIDATES, select_n_components
 from .tasks import (
     DEMONSTRATED_AREA,
@@ -165,19 +165,24 @@ def _run_seed(seed: int, *, n_demos: int, n_components: int, n_new: int, timing_
             paths = {}
         out['models'][name] = rec
         out['paths'][name] = paths
-    # K chosen by leave-one-demonstration-out cross-validation (issue 10), for both retrieval
-    # orders.
+    # K chosen by leave-one-demonstration-out cross-validation (issue 10), for every TP-GMM
+    # retrieval (each cross-validated with the retrieval it is served with; from the
+    # retrieved start, as the other models of the comparison).
     out['auto'] = {}
-    for order in RETRIEVAL_ORDERS:
+    for method in AUTO_RETRIEVALS:
         auto, _ = select_n_components(X, A, b, lengths=lengths, candidates=candidates,
-                                      reproduce_options={'order': order})
-        out['auto'][order] = {
+                                      retrieval=method)
+        retriever = auto.retriever(method)
+        out['auto'][method] = {
             'n_components': int(auto.n_components),
-            **{f'elongation_{key}': [elongation_score(auto.reproduce(t, *_bench.dough_frames(d),
-                                                                     order=order)[0], d)
-                                     for d in ds]
-               for key, ds in (('interp', interp), ('extrap', extrap))}}
+            **{f'elongation_{key}': [elongation_score(retriever.path(
+                t, *_bench.dough_frames(d)).positions, d)
+                for d in ds] for key, ds in (('interp', interp), ('extrap', extrap))}}
     return out
+
+
+AUTO_RETRIEVALS = ('product-gmr', 'gmr-product', 'lqt')
+"""The TP-GMM retrievals measured with K chosen by cross-validation."""
 
 
 def run_benchmark(*, seeds: Sequence[int], n_demos: int = 4, n_components: int = 6, n_new: int = 5,
@@ -200,7 +205,7 @@ def run_benchmark(*, seeds: Sequence[int], n_demos: int = 4, n_components: int =
         Steps (at most the demonstration length, 401) and passes of the moving-frames timing.
     candidates : sequence of int
         The K among which leave-one-demonstration-out cross-validation chooses TP-GMM's K
-        for both retrieval orders (``'auto'`` of every run;
+        for every retrieval of :data:`AUTO_RETRIEVALS` (``'auto'`` of every run;
         :func:`~tp_gmm_core.selection.select_n_components`).
     progress : callable, optional
         Called with a line of text after each seed.
@@ -498,12 +503,12 @@ def _paired(runs: list[dict[str, Any]], a: str, b: str, key: str) -> dict[str, f
 
 
 def _auto_claim(runs: list[dict[str, Any]]) -> dict[str, Any]:
-    """TP-GMM with K chosen by cross-validation (both orders) against multi-streams at the
-    paper's K."""
+    """TP-GMM with K chosen by cross-validation (every retrieval) against multi-streams at the
+    paper's K; the verdict is the served retrieval's."""
     ms = [v for r in runs for v in r['models']['multi-streams GMR']['elongation_extrap']]
     out: dict[str, Any] = {'by_order': {}}
     texts = []
-    for order in RETRIEVAL_ORDERS:
+    for order in AUTO_RETRIEVALS:
         auto = [v for r in runs for v in r['auto'][order]['elongation_extrap']]
         d = paired_difference(auto, ms)
         ks = [r['auto'][order]['n_components'] for r in runs]
@@ -513,7 +518,7 @@ def _auto_claim(runs: list[dict[str, Any]]) -> dict[str, Any]:
         texts.append(f"{order} (K {min(ks)}-{max(ks)}) {np.mean(auto):.3f} m, {d['mean']:+.3f} +- "
                      f"{d['se']:.3f} ({'beyond' if beyond else 'within'} 2 s.e., >= in "
                      f"{d['a_ge_b']}/{d['n']})")
-    out['holds'] = bool(out['by_order'][RECOMMENDED_ORDER]['holds'])
+    out['holds'] = bool(out['by_order'][SERVED_METHOD]['holds'])
     out['text'] = ('with K chosen by cross-validation, TP-GMM extrapolation elongation minus '
                    'multi-streams (K = 6): ' + '; '.join(texts))
     return out

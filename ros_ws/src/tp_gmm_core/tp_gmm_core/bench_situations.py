@@ -18,9 +18,9 @@ Two parts:
   :data:`SWEEP_K`: elongation and RMSE in extrapolation against K (``fig6_k_sweep.png``).
 * **Variants** (:data:`VARIANTS`): TP-GMM with K fixed at the paper's 6, chosen by BIC, or
   by leave-one-demonstration-out cross-validation (the lowest mean score; and, for the
-  recommended order, the one-standard-error rule, ``cv-1se``); retrieval order
-  product-then-GMR (the paper) or GMR-then-product; start as retrieved or blended from the
-  robot's pose; and
+  served retrieval, the one-standard-error rule, ``cv-1se``); retrieval product-then-GMR (the
+  paper), GMR-then-product or optimal control (``lqt``, :mod:`tp_gmm_core.retrieval`); start
+  as retrieved or from the robot's pose (blended for GMR; the LQT's start state); and
   multi-streams GMR with K = 6 and by cross-validation as the reference.
 
 The goals of issue 10 are checked at the end, with paired differences over the same
@@ -46,7 +46,7 @@ from . import _bench
 from ._stats import format_mean_se, paired_difference, summary
 from .baselines import MultiStreamGMR
 from .metrics import elongation_score, end_error, rmse, rolling_offset, start_error
-from .retrieval import RECOMMENDED_ORDER
+from .retrieval import SERVED_METHOD, RobotState
 from .selection import DEFAULT_CANDIDATES, select_n_components
 from .tasks import (
     DOUGH_TASK_FAMILY,
@@ -86,38 +86,42 @@ class Variant:
     selection : {'K=6', 'bic', 'cv', 'cv-1se'}
         K fixed at the paper's 6, or chosen by :func:`~tp_gmm_core.select_n_components`
         (``'cv-1se'``: ``criterion='cv', cv_rule='one-se'``).
-    order : {'product-gmr', 'gmr-product'}
-        Retrieval order of TP-GMM (multi-streams is always GMR-then-product).
+    retrieval : {'product-gmr', 'gmr-product', 'lqt', 'model'}
+        The retrieval method (:mod:`tp_gmm_core.retrieval`; multi-streams: ``'model'``, its
+        own GMR-then-product).
     start : {'retrieved', 'blend'}
-        Start where GMR starts, or blend from the robot's pose (``reproduce(start=...)``).
+        Start where the retrieval starts, or at the robot's pose (the start blend of GMR, the
+        start state of LQT).
     """
 
     name: str
     model: str
     selection: str
-    order: str = 'product-gmr'
+    retrieval: str = 'product-gmr'
     start: str = 'blend'
 
-    def reproduce_options(self) -> dict[str, Any]:
-        return {'order': self.order} if self.model == 'TP-GMM' else {}
+
+def _variant(model: str, selection: str, retrieval: str, start: str) -> Variant:
+    short = 'TP-GMM' if model == 'TP-GMM' else 'multi-streams'
+    shown = '' if retrieval == 'model' else f' {retrieval}'
+    return Variant(f'{short} {selection}{shown} {start}', model, selection, retrieval, start)
 
 
 def _variants() -> list[Variant]:
     out = []
     for selection in ('K=6', 'bic', 'cv'):
-        for order in ('product-gmr', 'gmr-product'):
+        for retrieval in ('product-gmr', 'gmr-product'):
             for start in ('retrieved', 'blend'):
-                out.append(Variant(f'TP-GMM {selection} {order} {start}', 'TP-GMM',
-                                   selection, order, start))
-    out.append(Variant(ONE_SE, 'TP-GMM', 'cv-1se', RECOMMENDED_ORDER, 'blend'))
+                out.append(_variant('TP-GMM', selection, retrieval, start))
+        out.append(_variant('TP-GMM', selection, 'lqt', 'blend'))
+    out.append(_variant('TP-GMM', 'cv-1se', SERVED_METHOD, 'blend'))
     for selection in ('K=6', 'cv'):
         for start in ('retrieved', 'blend'):
-            out.append(Variant(f'multi-streams {selection} {start}', 'multi-streams GMR',
-                               selection, 'gmr-product', start))
+            out.append(_variant('multi-streams GMR', selection, 'model', start))
     return out
 
 
-ONE_SE = f'TP-GMM cv-1se {RECOMMENDED_ORDER} blend'
+ONE_SE = f'TP-GMM cv-1se {SERVED_METHOD} blend'
 """The served TP-GMM but with K by the one-standard-error rule (``cv_rule='one-se'``)."""
 _SELECTIONS = {'bic': {'criterion': 'bic'}, 'cv': {'criterion': 'cv', 'cv_rule': 'best'},
                'cv-1se': {'criterion': 'cv', 'cv_rule': 'one-se'}}
@@ -125,9 +129,9 @@ _SELECTIONS = {'bic': {'criterion': 'bic'}, 'cv': {'criterion': 'cv', 'cv_rule':
 
 
 VARIANTS = _variants()
-AUTOMATIC = f'TP-GMM cv {RECOMMENDED_ORDER} blend'
-"""The TP-GMM the suite serves by default: K by cross-validation, the recommended retrieval
-order (:data:`~tp_gmm_core.retrieval.RECOMMENDED_ORDER`), start blended from the robot's pose."""
+AUTOMATIC = f'TP-GMM cv {SERVED_METHOD} blend'
+"""The TP-GMM the suite serves by default: K by cross-validation, the served retrieval
+(:data:`~tp_gmm_core.retrieval.SERVED_METHOD`), starting from the robot's pose."""
 REFERENCE = 'multi-streams cv blend'
 
 
@@ -149,15 +153,14 @@ def _situations(seed: int, n_demos: int, n_new: int,
 
 
 def _evaluate(model: Any, task: DoughTask, doughs: Sequence[Dough], *, start: str,
-              options: dict[str, Any]) -> dict[str, list[float]]:
+              retrieval: str | None) -> dict[str, list[float]]:
     """Every metric of every situation, reproduced at the nominal motion's times."""
     rec: dict[str, list[float]] = {m: [] for m in _METRICS}
     for dough in doughs:
         nominal = task.nominal(dough)
-        kw = dict(options)
-        if start == 'blend':
-            kw['start'] = nominal.x[0]
-        mu, _ = model.reproduce(nominal.t, *_bench.dough_frames(dough), **kw)
+        state = RobotState(nominal.x[0]) if start == 'blend' else None
+        mu = model.retriever(retrieval).path(nominal.t, *_bench.dough_frames(dough),
+                                             start=state).positions
         s = nominal.t / nominal.t[-1]
         rolling = (s >= _ROLLING[0]) & (s <= _ROLLING[1])
         score, nominal_score = elongation_score(mu, dough), elongation_score(nominal.x, dough)
@@ -177,9 +180,8 @@ def _fit(variant: Variant, data: tuple, candidates: Sequence[int], cache: dict) 
     """The variant's model (fits shared between variants that differ only in how they
     reproduce)."""
     X, A, b, lengths = data
-    cv_order = (variant.order if variant.selection.startswith('cv') and variant.model == 'TP-GMM'
-                else None)
-    key = (variant.model, variant.selection, cv_order)
+    cv_retrieval = variant.retrieval if variant.selection.startswith('cv') else None
+    key = (variant.model, variant.selection, cv_retrieval)
     if key not in cache:
         make = (lambda k: TPGMM(k)) if variant.model == 'TP-GMM' else (lambda k: MultiStreamGMR(k))
         if variant.selection == 'K=6':
@@ -187,9 +189,13 @@ def _fit(variant: Variant, data: tuple, candidates: Sequence[int], cache: dict) 
         else:
             cache[key], _ = select_n_components(
                 X, A, b, lengths=lengths, candidates=candidates, estimator=make,
-                **_SELECTIONS[variant.selection],
-                reproduce_options=variant.reproduce_options() if cv_order else None)
+                **_SELECTIONS[variant.selection], retrieval=cv_retrieval)
     return cache[key]
+
+
+def _gmr(model: Any) -> str:
+    """The model's first GMR retrieval (the paper's way for every model of the K sweep)."""
+    return next(m for m in model.retrievals if m != 'lqt')
 
 
 def _run_seed(seed: int, *, n_demos: int, n_new: int, sweep_ks: Sequence[int],
@@ -206,14 +212,14 @@ def _run_seed(seed: int, *, n_demos: int, n_new: int, sweep_ks: Sequence[int],
             try:
                 model = make(k).fit(*data[:3], lengths=data[3])
                 out['sweep'][(name, k)] = _evaluate(model, task, sit['extrap'],
-                                                    start='blend', options={})
+                                                    start='blend', retrieval=_gmr(model))
             except ValueError as exc:           # e.g. an emptied component: reported, never hidden
                 out['sweep'][(name, k)] = {'failed': str(exc)}
     cache: dict = {}
     for variant in variants:
         model = _fit(variant, data, candidates, cache)
         rec = {key: _evaluate(model, task, sit[key], start=variant.start,
-                              options=variant.reproduce_options()) for key in ('interp', 'extrap')}
+                              retrieval=variant.retrieval) for key in ('interp', 'extrap')}
         rec['n_components'] = int(model.dims[0])
         out['variants'][variant.name] = rec
     return out
@@ -241,7 +247,7 @@ def _describe(run: dict[str, Any]) -> str:
     """The progress line's account of a seed: its task and the chosen K."""
     t = run['task']
     ks = {v: r['n_components'] for v, r in run['variants'].items()
-          if v in (AUTOMATIC, ONE_SE, f'TP-GMM bic {RECOMMENDED_ORDER} blend')}
+          if v in (AUTOMATIC, ONE_SE, f'TP-GMM bic {SERVED_METHOD} blend')}
     return f'{t.n_strokes} stroke(s), {t.duration:.1f} s; chosen K {ks}; '
 
 
@@ -258,7 +264,8 @@ def _collect(runs: list[dict[str, Any]], **config: Any) -> dict[str, Any]:
     for variant in config['variants']:
         recs = [r['variants'][variant.name] for r in runs]
         variants[variant.name] = {
-            'model': variant.model, 'selection': variant.selection, 'order': variant.order,
+            'model': variant.model, 'selection': variant.selection,
+            'retrieval': variant.retrieval,
             'start': variant.start,
             'n_components': [rec['n_components'] for rec in recs],
             **{key: {m: summary([v for rec in recs for v in rec[key][m]]) for m in _METRICS}

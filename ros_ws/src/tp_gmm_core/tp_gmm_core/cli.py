@@ -31,7 +31,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .retrieval import RETRIEVAL_ORDERS
+from .retrieval import METHODS, RobotState
 from .selection import CRITERIA, CV_RULES, DEFAULT_CRITERION, DEFAULT_CV_RULE
 from .start import DEFAULT_START_DURATION
 
@@ -92,7 +92,7 @@ def _cmd_fit(args: argparse.Namespace) -> int:
         model, scores = select_n_components(data['X'], data['A'], data['b'], lengths=lengths,
                                             candidates=args.select, criterion=args.criterion,
                                             cv_rule=args.cv_rule,
-                                            reproduce_options={'order': args.order}, **options)
+                                            retrieval=args.retrieval, **options)
         label = 'BIC' if args.criterion == 'bic' else 'CV RMSE'
         for k, v in scores.items():
             print(f'  K={k:3d}  {label}={v:.6g}', file=sys.stderr)
@@ -125,15 +125,13 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
             steps = args.steps
         t_end = args.t_end if args.t_end is not None else _default_duration(model)
         t = np.linspace(args.t_start, t_end, steps)
-    kwargs = {}
-    if args.order != 'product-gmr':
-        if model.model_type != 'TPGMM':
-            raise ValueError(f'--order applies to TPGMM models only, this is a {model.model_type}')
-        kwargs['order'] = args.order
-    if args.start is not None:
-        kwargs['start'] = args.start
-        kwargs['start_duration'] = args.start_duration
-    means, covs = model.reproduce(t, A, b, **kwargs)
+    options = {}
+    method = args.retrieval or next(m for m in model.retrievals if m != 'lqt')
+    if method != 'lqt':
+        options['start_duration'] = args.start_duration
+    start = None if args.start is None else RobotState(args.start)
+    traj = model.retriever(method, **options).path(t, A, b, start=start)
+    means, covs = traj.means, traj.covariances
     if args.output:
         out = Path(args.output)
         if out.suffix == '.csv':
@@ -225,9 +223,9 @@ def build_parser() -> argparse.ArgumentParser:
                      help='which K cross-validation keeps: the lowest mean score (best) or the '
                           'smallest within one standard error of it (one-se; default '
                           f'{DEFAULT_CV_RULE})')
-    fit.add_argument('--order', choices=list(RETRIEVAL_ORDERS), default='product-gmr',
-                     help='retrieval order the cross-validation reproduces with '
-                          '(default product-gmr)')
+    fit.add_argument('--retrieval', '--order', choices=list(METHODS), default=None,
+                     help="retrieval the cross-validation reproduces with (default: the model's "
+                          'served one, lqt)')
     fit.add_argument('--init', choices=['time', 'kmeans'], default='time',
                      help='initialisation (default time)')
     fit.add_argument('--e-step', choices=['product', 'per_frame'], default='product',
@@ -252,12 +250,13 @@ def build_parser() -> argparse.ArgumentParser:
     rep.add_argument('--t-start', type=float, default=0.0, help='first time step (default 0)')
     rep.add_argument('--t-end', type=float, default=None,
                      help='last time step (default: end of the model)')
-    rep.add_argument('--order', choices=list(RETRIEVAL_ORDERS), default='product-gmr',
-                     help='TP-GMM retrieval order: Eq. 5 products then GMR (default), '
-                          'or GMR in each frame then the product')
+    rep.add_argument('--retrieval', '--order', choices=list(METHODS), default=None,
+                     help="retrieval: the model's GMR (default: product-gmr for TP-GMM, Eq. 5 "
+                          'products then GMR), gmr-product (GMR in each frame, then the '
+                          'product), lqt (optimal control) or model (a baseline\'s own)')
     rep.add_argument('--start', type=_parse_vector, metavar='X,Y,Z',
                      help='start the movement here (e.g. the robot position); '
-                          'the offset is blended out')
+                          'the offset is blended out (lqt: the start state)')
     rep.add_argument('--start-duration', type=float, default=DEFAULT_START_DURATION,
                      help=f'seconds of the start blend (default {DEFAULT_START_DURATION})')
     rep.set_defaults(func=_cmd_reproduce)

@@ -373,7 +373,8 @@ class _Regression:
 
 def gaussian_product(means: ArrayLike,
                      covariances: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """Product of Gaussians over the second-to-last axis (normalised), in precision form.
+    """Product of Gaussians over the second-to-last axis (normalised): Eq. 5 with identity
+    frames (:func:`tp_gmm_core.products.euclidean_product`).
 
     Parameters
     ----------
@@ -385,13 +386,14 @@ def gaussian_product(means: ArrayLike,
     mean : ndarray, shape (..., D)
     covariance : ndarray, shape (..., D, D)
         ``Sigma = (sum_j Sigma_j^-1)^-1``, ``mu = Sigma sum_j Sigma_j^-1 mu_j``.
+
+    Raises
+    ------
+    ValueError
+        If a covariance is not symmetric positive definite or the product is not finite.
     """
-    means = np.asarray(means, dtype=np.float64)
-    covariances = np.asarray(covariances, dtype=np.float64)
-    precisions = np.linalg.inv(covariances)
-    precisions = symmetrized(precisions)
-    lam = precisions.sum(axis=-3)
-    eta = np.einsum('...pde,...pe->...d', precisions, means)
-    cov = np.linalg.inv(lam)
-    cov = symmetrized(cov)
-    return np.einsum('...de,...e->...d', cov, eta), cov
+    from .products import euclidean_product, precision_factor  # products imports this module
+    mu = as_float_array(means, 'means', ndim=None)
+    factors = precision_factor(covariances)
+    product = euclidean_product(mu, factors)
+    return product.mean, product.covariance

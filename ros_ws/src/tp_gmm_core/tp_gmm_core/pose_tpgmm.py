@@ -33,7 +33,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from . import _em as em
 from . import quaternion as quat
-from ._linalg import fast_inv, symmetrized
+from ._linalg import symmetrized
 from ._validation import (
     as_float_array,
     check_choice,
@@ -44,17 +44,17 @@ from .base import model_options
 from .frames import validate_frames
 from .gmm import logsumexp
 from .model_io import register_model_type
+from .products import PoseProducts
+from .retrieval import frame_runs as _frame_runs
 from .riemannian import (
     ManifoldGaussianMixture,
     check_points,
     log_gaussian,
     log_map,
-    precision_factors,
-    product_from_factors,
     weighted_covariance,
     weighted_mean,
 )
-from .tpgmm import _frame_runs, _FrameMixtureModel
+from .tpgmm import _FrameMixtureModel
 
 __all__ = ['DIM_NAMES', 'N_EUCLIDEAN', 'OUTPUT_NAMES', 'PoseTPGMM', 'covariance_in_base_axes',
            'validate_pose_frames']
@@ -186,14 +186,16 @@ class PoseTPGMM(_FrameMixtureModel):
 
     Notes
     -----
-    Differences from the :class:`~tp_gmm_core.base.TaskParameterizedModel` contract: frames
-    act on the Euclidean part only (``A`` (P, 4, 4) while D = 8); :meth:`reproduce` returns
-    means (T, 7) ``[x, y, z, qx, qy, qz, qw]`` and covariances (T, 6, 6) in the tangent space
-    at the mean; :meth:`product` returns a
+    Within the :class:`~tp_gmm_core.base.TaskParameterizedModel` contract: the frames act on
+    ``[t, x, y, z]`` (:attr:`frame_dims` = 4 while D = 8), retrievals give poses
+    (``'poses'`` in :attr:`capabilities`: means (T, 7) ``[x, y, z, qx, qy, qz, qw]``,
+    covariances (T, 6, 6) in the tangent space at the mean), and :meth:`product` returns a
     :class:`~tp_gmm_core.riemannian.ManifoldGaussianMixture`.
     """
 
     model_type = 'PoseTPGMM'
+    capabilities = frozenset({'products', 'likelihood', 'bic', 'poses'})
+    retrievals = ('lqt', 'product-gmr')
     _stored_options = ('e_step', 'covariance_type', 'chunk_size')
     _repr_options = ('e_step',)
     frame_dims: ClassVar[int] = N_EUCLIDEAN
@@ -221,6 +223,10 @@ class PoseTPGMM(_FrameMixtureModel):
     def _validate_frames(A: NDArray[np.float64], b: NDArray[np.float64],
                          n_dims: int) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         return validate_pose_frames(A, b)
+
+    def _validate_reproduce_frames(self, A: ArrayLike, b: ArrayLike,
+                                   ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        return validate_pose_frames(A, b, n_frames=self.n_frames_)
 
     # --------------------------------------------------------------------- fit
     def fit(self, X: ArrayLike, A: ArrayLike, b: ArrayLike, *, lengths: ArrayLike | None = None,
@@ -265,7 +271,6 @@ class PoseTPGMM(_FrameMixtureModel):
                            for restart in range(self._n_restarts()))
         self.priors_, self.means_, self.covariances_ = best.params
         self._set_em_result(best)
-        self._factors = None
         self._set_fit_data(X_arr, A_arr, lengths_arr, names)
         return self
 
@@ -332,9 +337,7 @@ class PoseTPGMM(_FrameMixtureModel):
                 ll = log_gaussian(data.local[sl][:, None], means, chol_inv, e)       # (n, K, P)
                 out[sl] = log_pi + ll.sum(-1) - data.log_det_a[data.run[sl]].sum(-1)[:, None]
             return out
-        factors = precision_factors(check_spd(covs, 'frame covariances'))
-        prod_means, prod_covs = _products(means, factors, data.A_inv_runs, data.b_runs,
-                                          data.q_runs, data.A_runs)
+        prod_means, prod_covs = PoseProducts(means, covs)(data.A_runs, data.b_runs)
         chol_inv = np.linalg.inv(check_spd(prod_covs, 'product covariances'))   # (S, K, 7, 7)
         for sl in data.chunks():
             r = data.run[sl]
@@ -342,13 +345,9 @@ class PoseTPGMM(_FrameMixtureModel):
         return out
 
     # ------------------------------------------------------------ reproduction
-    def _precision_factors(self) -> NDArray[np.float64]:
-        """``U = L^-1`` (K, P, 7, 7), ``Z^Sigma = L L^T`` (so ``U^T U = Z^Sigma^-1``), cached."""
-        cached = getattr(self, '_factors', None)
-        if cached is None:
-            cached = precision_factors(np.linalg.cholesky(self.covariances_))
-            self._factors = cached
-        return cached
+    def _products_kernel(self) -> PoseProducts:
+        """The pose product kernel of the fitted parameters (:meth:`_derived`)."""
+        return self._derived('products', lambda: PoseProducts(self.means_, self.covariances_))
 
     def product(self, A: ArrayLike, b: ArrayLike, *, validate: bool = True,
                 init: ManifoldGaussianMixture | ArrayLike | None = None,
@@ -389,17 +388,16 @@ class PoseTPGMM(_FrameMixtureModel):
                 raise ValueError(f'init must be the products of this model (means of shape '
                                  f'({k}, 8)), got means of shape {start.shape}')
             start = start if start.ndim == 3 else start[None]
-        q_frames = quat.from_rotation_matrix(A4[..., 1:, 1:])
-        mean, cov = _products(self.means_, self._precision_factors(), fast_inv(A4), b3, q_frames,
-                              A4, init=start)
+        mean, cov = self._products_kernel()(A4, b3, init=start)
         if not batched:
             mean, cov = mean[0], cov[0]
         return ManifoldGaussianMixture(self.priors_, mean, cov, N_EUCLIDEAN, validate=False)
 
     def reproduce(self, t: ArrayLike, A: ArrayLike, b: ArrayLike, *,
-                  covariance: Literal['eq3', 'total'] = 'eq3',
+                  covariance: Literal['eq3', 'total'] = 'eq3', start: ArrayLike | None = None,
+                  start_duration: float | None = None,
                   ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        """GMR on R^3 x S^3 given time, for constant or moving frames.
+        """GMR on R^3 x S^3 given time, for constant or moving frames (the products, then GMR).
 
         Parameters
         ----------
@@ -408,6 +406,11 @@ class PoseTPGMM(_FrameMixtureModel):
         b : array_like, shape (P, 4) or (T, P, 4)
         covariance : {'eq3', 'total'}
             See :meth:`ManifoldGaussianMixture.condition`.
+        start : array_like, shape (3,), optional
+            Where the tool point starts at ``t[0]`` (blended out as for
+            :meth:`TPGMM.reproduce`); :meth:`retriever` takes an orientation too.
+        start_duration : float, optional
+            Seconds of the start blend.
 
         Returns
         -------
@@ -417,24 +420,12 @@ class PoseTPGMM(_FrameMixtureModel):
             Tangent covariance at the mean: position (m^2, base-frame axes) and body-frame
             rotation vector (rad^2, tool axes); see :func:`covariance_in_base_axes`.
         """
-        self._check_fitted()
-        t_arr = as_float_array(t, 't', ndim=(0, 1)).reshape(-1)
-        _, p, _ = self.means_.shape
-        A_arr, b_arr = validate_pose_frames(A, b, n_frames=p)
-        if A_arr.ndim == 3 and b_arr.ndim == 2:
-            products = self.product(A_arr, b_arr, validate=False)
-            return products.condition([0], t_arr, covariance=covariance)
-        steps = t_arr.shape[0]
-        A_arr = np.broadcast_to(A_arr, (steps, p, 4, 4)) if A_arr.ndim == 3 else A_arr
-        b_arr = np.broadcast_to(b_arr, (steps, p, 4)) if b_arr.ndim == 2 else b_arr
-        if A_arr.shape[0] != steps or b_arr.shape[0] != steps:
-            raise ValueError(f'per-step frames must have T = {steps} rows to match t, got '
-                             f'A {A_arr.shape[0]}, b {b_arr.shape[0]}')
-        run, A_runs, b_runs = _frame_runs(A_arr, b_arr)
-        products = self.product(A_runs, b_runs, validate=False)
-        per_step = ManifoldGaussianMixture(self.priors_, products.means[run],
-                                           products.covariances[run], N_EUCLIDEAN, validate=False)
-        return per_step.condition([0], t_arr, covariance=covariance)
+        return self._reproduce('product-gmr', t, A, b, start, start_duration,
+                               {'covariance': covariance})
+
+    def _duration_estimate(self) -> float:
+        """The end of the time span the components cover (centre + 1.5 sd in frame 0)."""
+        return float(np.max(self.means_[:, 0, 0] + 1.5 * np.sqrt(self.covariances_[:, 0, 0, 0])))
 
     # ----------------------------------------------------------------- scoring
     def score_samples(self, X: ArrayLike, A: ArrayLike, b: ArrayLike) -> NDArray[np.float64]:
@@ -495,28 +486,6 @@ def _couple_through_time(covs: NDArray[np.float64]) -> None:
     implied = covs[..., 1:4, 0:1] @ covs[..., 0:1, 4:7] / covs[..., 0:1, 0:1]
     covs[..., 1:4, 4:7] = implied
     covs[..., 4:7, 1:4] = np.swapaxes(implied, -1, -2)
-
-
-def _products(means: NDArray[np.float64], factors: NDArray[np.float64], A_inv: NDArray[np.float64],
-              b: NDArray[np.float64], q_frames: NDArray[np.float64], A: NDArray[np.float64], *,
-              init: NDArray[np.float64] | None = None,
-              ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """Products for S sets of frames: means (S, K, 8), tangent covariances (S, K, 7, 7).
-
-    ``means`` (K, P, 8) and precision factors ``factors`` (K, P, 7, 7) (``U^T U =
-    Sigma^-1``) of the frame Gaussians; frames ``A_inv``, ``A`` (S, P, 4, 4), ``b``
-    (S, P, 4), their quaternions ``q_frames`` (S, P, 4).
-    """
-    e = N_EUCLIDEAN
-    world = np.empty((A.shape[0], *means.shape))                       # (S, K, P, 8)
-    world[..., :e] = np.einsum('spij,kpj->skpi', A, means[..., :e]) + b[:, None]
-    world[..., e:] = quat.multiply(q_frames[:, None], means[None, ..., e:])
-    # A residual in the base frame is J r with J = blkdiag(A, I_3): the factor becomes U J^-1,
-    # i.e. only its Euclidean columns change, to U_E A^-1.
-    moved = np.empty((A.shape[0], *factors.shape))
-    moved[..., e:] = factors[..., e:]
-    np.matmul(factors[..., :e], A_inv[:, None], out=moved[..., :e])
-    return product_from_factors(world, moved, e, init=init)
 
 
 def covariance_in_base_axes(means: ArrayLike, covariances: ArrayLike) -> NDArray[np.float64]:

@@ -34,6 +34,7 @@ from numpy.typing import ArrayLike, NDArray
 from ._validation import check_choice, check_lengths, check_positive_int
 from .exceptions import EmptyComponentError
 from .metrics import rmse
+from .retrieval import RobotState
 from .tpgmm import TPGMM
 
 __all__ = ['CRITERIA', 'CV_RULES', 'DEFAULT_CANDIDATES', 'DEFAULT_CRITERION', 'DEFAULT_CV_RULE',
@@ -109,7 +110,8 @@ def _candidates(candidates: Iterable[int], n: int) -> list[int]:
 
 def cross_validate(estimator: Estimator, X: NDArray[np.float64], A: NDArray[np.float64],
                    b: NDArray[np.float64], lengths: NDArray[np.int64], *,
-                   reproduce_options: Mapping[str, Any] | None = None) -> NDArray[np.float64]:
+                   retrieval: str | None = None,
+                   retrieval_options: Mapping[str, Any] | None = None) -> NDArray[np.float64]:
     """Leave-one-demonstration-out RMSE (m) of ``estimator()`` for each demonstration, shape (M,).
 
     Parameters
@@ -120,9 +122,12 @@ def cross_validate(estimator: Estimator, X: NDArray[np.float64], A: NDArray[np.f
         Datapoints (N, D) and per-datapoint frames (N, P, D, D), (N, P, D).
     lengths : ndarray of int, shape (M,)
         Demonstration lengths, M >= 2.
-    reproduce_options : mapping, optional
-        Keywords of ``reproduce`` (e.g. ``order``); each left-out demonstration is reproduced
-        from its own first position (``start``) at its own times and frames.
+    retrieval : str, optional
+        The retrieval method each left-out demonstration is reproduced with
+        (``model.retriever(retrieval, **retrieval_options)``; default the model's), from its
+        own first position (the start) at its own times and frames.
+    retrieval_options : mapping, optional
+        Keywords of that retriever.
 
     Raises
     ------
@@ -134,13 +139,16 @@ def cross_validate(estimator: Estimator, X: NDArray[np.float64], A: NDArray[np.f
                          "criterion='bic'")
     bounds = np.concatenate(([0], np.cumsum(lengths)))
     errors = np.empty(lengths.shape[0])
-    options = dict(reproduce_options or {})
+    options = dict(retrieval_options or {})
     for m in range(lengths.shape[0]):
         held = slice(bounds[m], bounds[m + 1])
         keep = np.r_[0:bounds[m], bounds[m + 1]:bounds[-1]]
         model = estimator().fit(X[keep], A[keep], b[keep], lengths=np.delete(lengths, m))
-        mu, _ = model.reproduce(X[held, 0], A[held], b[held], start=X[bounds[m], 1:], **options)
-        errors[m] = rmse(mu, X[held, 1:])
+        d = X.shape[1] - 1
+        retriever = model.retriever(retrieval, **options)
+        traj = retriever.path(X[held, 0], A[held], b[held],
+                              start=RobotState(X[bounds[m], 1:1 + d]))
+        errors[m] = rmse(traj.positions, X[held, 1:1 + d])
     return errors
 
 
@@ -153,7 +161,8 @@ def _fit_or_skip(estimator: Estimator, k: int, X, A, b, lengths, skipped: dict[i
 
 
 def _select_by_cv(estimator: Estimator, ks: list[int], X, A, b, lengths,
-                  reproduce_options: Mapping[str, Any] | None, patience: int | None,
+                  retrieval: str | None, retrieval_options: Mapping[str, Any] | None,
+                  patience: int | None,
                   cv_rule: str, progress: Progress | None) -> Selection:
     scores: dict[int, float] = {}
     ses: dict[int, float] = {}
@@ -165,7 +174,7 @@ def _select_by_cv(estimator: Estimator, ks: list[int], X, A, b, lengths,
         since_best += 1
         try:
             err = cross_validate(lambda k=k: estimator(k), X, A, b, lengths,
-                                 reproduce_options=reproduce_options)
+                                 retrieval=retrieval, retrieval_options=retrieval_options)
         except EmptyComponentError as exc:
             scores[k], ses[k], skipped[k] = np.inf, np.inf, str(exc)
             _report(progress, f'K={k}: skipped ({exc})')
@@ -223,7 +232,8 @@ def select_n_components(X: ArrayLike, A: ArrayLike, b: ArrayLike, *,
                         candidates: Iterable[int] = DEFAULT_CANDIDATES,
                         criterion: Literal['cv', 'bic'] = DEFAULT_CRITERION,
                         estimator: Estimator | None = None,
-                        reproduce_options: Mapping[str, Any] | None = None,
+                        retrieval: str | None = None,
+                        retrieval_options: Mapping[str, Any] | None = None,
                         patience: int | None = DEFAULT_PATIENCE,
                         cv_rule: Literal['best', 'one-se'] = DEFAULT_CV_RULE,
                         progress: Progress | None = None,
@@ -242,9 +252,12 @@ def select_n_components(X: ArrayLike, A: ArrayLike, b: ArrayLike, *,
     estimator : callable, optional
         ``estimator(k)`` returns an unfitted model with K = k (default: ``TPGMM(k,
         **tpgmm_options)``); e.g. ``lambda k: MultiStreamGMR(k)`` to choose a baseline's K.
-    reproduce_options : mapping, optional
-        ``reproduce`` keywords the cross-validation reproduces with (e.g. ``{'order':
-        'gmr-product'}``): choose K for the retrieval the model will be served with.
+    retrieval : str, optional
+        The retrieval method the cross-validation reproduces with (default: each model's
+        default, the one the nodes serve): choose K for the retrieval the model will be
+        served with.
+    retrieval_options : mapping, optional
+        Keywords of that retriever.
     patience : int or None
         ``'cv'`` only: stop trying larger K once this many candidates in a row (in increasing
         order) did not improve the best mean score (``None``: try every candidate). The score
@@ -285,7 +298,7 @@ def select_n_components(X: ArrayLike, A: ArrayLike, b: ArrayLike, *,
         if patience is not None:
             check_positive_int(patience, 'patience')
         sel = _select_by_cv(make, ks, X_arr, A_arr, b_arr, lengths_arr,
-                            reproduce_options, patience, cv_rule, progress)
+                            retrieval, retrieval_options, patience, cv_rule, progress)
         _report(progress, f'chose K={sel.n_components}: {sel.rule}')
         best = make(sel.n_components).fit(X_arr, A_arr, b_arr, lengths=lengths_arr)
     best.selection_ = sel

@@ -25,10 +25,10 @@ objective: its objective, the product mixture's log-likelihood, can fall. Either
 
 Implementation notes
 --------------------
-* ``(A Z A^T)^-1 = W^T W`` with ``W = L^-1 A^-1`` and ``Z = L L^T``: exact for any invertible
-  ``A`` (scaled and sheared frames included) and symmetric by construction. Stacking the
-  blocks ``[L^-1 (Z^mu + A^-1 b) | W]`` of all frames, one matrix product gives the
-  precision and the information vector of a product together.
+* The products are the library's one Euclidean Eq. 5 kernel
+  (:mod:`tp_gmm_core.products`): the model's precision factors are computed once per fitted
+  parameters (derived state, :meth:`TPGMM._derived`), then a dozen batched numpy calls give
+  the products of one set of frames or of many.
 * Frames are usually constant over long stretches (one set per demonstration), so products
   are computed once per run of identical frames and shared by its datapoints (the paper's
   footnote 4); time-varying frames simply make every run one datapoint long.
@@ -39,7 +39,6 @@ Implementation notes
 from __future__ import annotations
 
 import math
-import threading
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from typing import Any, Literal
 
@@ -55,13 +54,7 @@ from ._em import (
     run_em,
     time_bin_labels,
 )
-from ._linalg import (
-    cholesky_into,
-    fast_inv,
-    solve_into,
-    solve_into_quiet,
-    symmetrized,
-)
+from ._linalg import fast_inv, solve_into, symmetrized
 from ._validation import (
     as_float_array,
     check_choice,
@@ -73,10 +66,10 @@ from ._validation import (
     cholesky,
 )
 from .base import TaskParameterizedModel, model_options
-from .frames import MAX_CONDITION, check_condition
 from .gmm import GMR_COVARIANCES, GaussianMixture, logsumexp
 from .model_io import register_model_type
-from .retrieval import check_order, check_time_decoupled, gmr_then_product
+from .products import EuclideanProducts, euclidean_product
+from .retrieval import frame_runs as _frame_runs
 
 __all__ = ['E_STEPS', 'OBJECTIVES', 'TPGMM', 'ReproductionStepper', 'kmeans']
 
@@ -95,8 +88,6 @@ per-frame one includes ``-sum_j log|det A_j|``."""
 E_STEPS = ('product', 'per_frame')
 """The E-steps ``fit`` offers (the paper's first); see :data:`OBJECTIVES`."""
 
-_MAX_COND_SQ = MAX_CONDITION * MAX_CONDITION
-
 if hasattr(np.ndarray, 'mT'):   # numpy >= 2: a view without np.swapaxes' Python overhead
     def _mT(a: NDArray[np.float64]) -> NDArray[np.float64]:
         return a.mT
@@ -110,20 +101,6 @@ _LONG_RUN = 64
 
 Callback = Callable[[int, float], None]
 Params = tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]
-
-
-def _frame_runs(A: NDArray[np.float64], b: NDArray[np.float64],
-                ) -> tuple[NDArray[np.intp], NDArray[np.float64], NDArray[np.float64]]:
-    """Runs of identical consecutive frames: run index per row (N,), A (S, P, D, D),
-    b (S, P, D)."""
-    n = A.shape[0]
-    if n == 0:
-        return np.zeros(0, dtype=np.intp), A[:0], b[:0]
-    changed = np.empty(n, dtype=bool)
-    changed[0] = True
-    changed[1:] = np.any(A[1:] != A[:-1], axis=(1, 2, 3)) | np.any(b[1:] != b[:-1], axis=(1, 2))
-    run = np.cumsum(changed) - 1
-    return run, np.ascontiguousarray(A[changed]), np.ascontiguousarray(b[changed])
 
 
 @model_options
@@ -142,6 +119,24 @@ class _FrameMixtureModel(TaskParameterizedModel):
         super()._check_options()
         check_positive_int(self.chunk_size, 'chunk_size')
         check_choice(self.e_step, 'e_step', E_STEPS)
+
+    def _derived(self, name: str, build: Callable[[], Any]) -> Any:
+        """Derived state (a product kernel, per-frame mixtures), by one rule: rebuilt whenever
+        ``priors_``, ``means_`` or ``covariances_`` is another array than the one it was built
+        from (assigning a fitted array after ``fit`` or ``load`` invalidates every derived
+        state at once; like every mixture here, fitted arrays are not modified in place)."""
+        key = (self.priors_, self.means_, self.covariances_)
+        cache = self.__dict__.setdefault('_derived_state', {})
+        kept = cache.get(name)
+        if kept is None or any(x is not y for x, y in zip(kept[0], key)):
+            kept = cache[name] = (key, build())
+        return kept[1]
+
+    def __getstate__(self) -> dict[str, Any]:
+        # Derived state is rebuilt on demand: a copy (copy, deepcopy, joblib) need not carry it.
+        state = dict(self.__dict__)
+        state.pop('_derived_state', None)
+        return state
 
     def _mixture_state(self) -> tuple[dict[str, Any], dict[str, NDArray[np.float64]]]:
         """The header's ``fit`` entries and the arrays: the mixture's and the EM result's."""
@@ -169,7 +164,6 @@ class _FrameMixtureModel(TaskParameterizedModel):
         # Kept bit-for-bit as stored: a loaded model reproduces exactly what the saved one did.
         model.priors_, model.means_, model.covariances_ = params
         model._restore_em_result(header, arrays)
-        model._factors = None
         return model
 
 
@@ -259,6 +253,8 @@ class TPGMM(_FrameMixtureModel):
     """
 
     model_type = 'TPGMM'
+    capabilities = frozenset({'products', 'likelihood', 'bic', 'positions'})
+    retrievals = ('lqt', 'product-gmr', 'gmr-product')
     _init_choices = ('time', 'kmeans', 'given')
     _stored_options = ('e_step', 'chunk_size', 'warm_start')
     _repr_options = ('init', 'e_step')
@@ -394,7 +390,6 @@ class TPGMM(_FrameMixtureModel):
         self.log_likelihood_per_frame_ = _mean_log_norm(
             _log_prob_per_frame(data, priors, means, chol, chol_inv, 0.0)) - data.mean_log_det_a
         self.log_det_frames_ = data.mean_log_det_a
-        self._factors = None
 
     # ------------------------------------------------------------------ E and M
     def _m_step(self, data: _PreparedData, resp: NDArray[np.float64], iteration: int) -> Params:
@@ -447,25 +442,10 @@ class TPGMM(_FrameMixtureModel):
         return self._e_step(data, (self.priors_, self.means_, self.covariances_), e_step)[0]
 
     # ------------------------------------------------------------ reproduction
-    def _precision_factors(self) -> NDArray[np.float64]:
-        """``L^-1`` (K, P, D, D) with ``Z^Sigma = L L^T``, cached."""
-        return self._product_factors()[0]
-
-    def _product_factors(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        """``L^-1`` (K, P, D, D) and the blocks ``[L^-1 Z^mu | 0]`` (K, P, D, D+1), cached."""
-        factors = getattr(self, '_factors', None)
-        if factors is None:
-            chol_inv = np.linalg.inv(np.linalg.cholesky(self.covariances_))
-            factors = self._factors = (chol_inv, _centre_blocks(chol_inv, self.means_))
-        return factors
-
-    def _product_kernel(self) -> _ProductKernel:
-        """The :class:`_ProductKernel` of the cached :meth:`_product_factors`."""
-        factors = self._product_factors()
-        cached = self.__dict__.get('_kernel')
-        if cached is None or cached[0] is not factors:
-            cached = self._kernel = (factors, _ProductKernel(*factors))
-        return cached[1]
+    def _products_kernel(self) -> EuclideanProducts:
+        """The Eq. 5 kernel of the fitted parameters (:meth:`_derived`)."""
+        return self._derived('products', lambda: EuclideanProducts(self.means_,
+                                                                   self.covariances_))
 
     def product(self, A: ArrayLike, b: ArrayLike, *, validate: bool = True) -> GaussianMixture:
         """The Eq. 5 products for one set of frames, or one per step.
@@ -475,8 +455,9 @@ class TPGMM(_FrameMixtureModel):
         A : array_like, shape (P, D, D) or (T, P, D, D)
         b : array_like, shape (P, D) or (T, P, D)
         validate : bool
-            Check shapes, finiteness and invertibility of the frames (default). ``False``
-            skips the checks, for frames already validated (e.g. on arrival in a node).
+            Check finiteness and invertibility of the frames (default). ``False`` skips
+            those checks, for frames already validated (e.g. on arrival in a node); the
+            shapes are always checked.
 
         Returns
         -------
@@ -487,23 +468,14 @@ class TPGMM(_FrameMixtureModel):
         Raises
         ------
         ValueError
-            If the frames have the wrong shape, NaN/inf values or a singular ``A``.
-
-        See Also
-        --------
-        stepper : products and GMR for frames that change at every control tick.
+            If the frames have the wrong shape, NaN/inf values or a singular ``A``, or the
+            product is not finite (:mod:`tp_gmm_core.products`).
         """
         self._check_fitted()
-        A = np.asarray(A, dtype=np.float64)
-        b = np.asarray(b, dtype=np.float64)
-        kernel = self._product_kernel()
-        if validate and (A.shape[-3:] != kernel.a_shape or b.shape != A.shape[:-1]
-                         or A.ndim not in (3, 4)):
-            _, p, d = kernel.a_shape
-            raise ValueError(f'frames must be A (P, D, D) = ({p}, {d}, {d}) and b (P, D), or '
-                             f'batched (T, ...); got A {A.shape}, b {b.shape}')
-        mean, cov = kernel(A, b, validate)
-        return GaussianMixture(self.priors_, mean, cov, validate=False)
+        if validate:
+            A, b = self._validate_reproduce_frames(A, b)
+        product = self._products_kernel()(A, b)
+        return GaussianMixture(self.priors_, product.mean, product.covariance, validate=False)
 
     def stepper(self, *, covariance: Literal['eq3', 'total'] = 'eq3',
                 validate: bool = True) -> ReproductionStepper:
@@ -530,9 +502,11 @@ class TPGMM(_FrameMixtureModel):
             identical frames (footnote 4).
         b : array_like, shape (P, D) or (T, P, D)
         order : {'product-gmr', 'gmr-product'}
-            ``'product-gmr'`` (default): the paper's Eq. 5 products, then GMR (Eq. 3) on the
-            product mixture. ``'gmr-product'``: GMR in each frame, then the product of the P
-            frame Gaussians mapped to the robot frame (TP-GMR; :mod:`tp_gmm_core.retrieval`).
+            The GMR retrieval (:mod:`tp_gmm_core.retrieval`): ``'product-gmr'`` (default) the
+            paper's Eq. 5 products, then GMR (Eq. 3) on the product mixture;
+            ``'gmr-product'`` GMR in each frame, then the product of the P frame Gaussians
+            mapped to the robot frame (TP-GMR). :meth:`retriever` gives every retrieval,
+            the optimal-control one (``'lqt'``) the nodes serve included.
         covariance : {'eq3', 'total'}
             See :meth:`GaussianMixture.condition` (in each frame for ``'gmr-product'``).
         start : array_like, shape (D-1,), optional
@@ -550,45 +524,24 @@ class TPGMM(_FrameMixtureModel):
         covariances : ndarray, shape (T, D-1, D-1)
             The retrieved covariances (not changed by the start blend).
         """
-        check_order(order)
-        if order == 'gmr-product':
-            t_arr, A_arr, b_arr = self._check_reproduce_inputs(t, A, b)
-            check_time_decoupled(A_arr, "order='gmr-product'")
-            means, covs = gmr_then_product(self._frame_mixtures(), t_arr, A_arr, b_arr,
-                                           covariance=covariance)
-        elif np.ndim(A) == 3 and np.ndim(b) == 2:
-            # Constant frames: one product (validated inside), then GMR over all steps.
-            self._check_fitted()
-            t_arr = as_float_array(t, 't', ndim=(0, 1)).reshape(-1)
-            means, covs = self.product(A, b).condition([0], t_arr[:, None], covariance=covariance)
-        else:
-            t_arr, A_arr, b_arr = self._check_reproduce_inputs(t, A, b)
-            means, covs = self._product_gmr_moving(t_arr, A_arr, b_arr, covariance)
-        return self._start_blended(t_arr, means, start, start_duration), covs
+        if order not in _GMR_ORDERS:
+            raise ValueError(f"order must be one of {', '.join(repr(o) for o in _GMR_ORDERS)}, "
+                             f'got {order!r}')
+        return self._reproduce(order, t, A, b, start, start_duration,
+                               {'covariance': covariance})
 
-    def _product_gmr_moving(self, t: NDArray[np.float64], A: NDArray[np.float64],
-                            b: NDArray[np.float64], covariance: str,
-                            ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        """Product-then-GMR with per-step frames: one product per run of identical frames."""
-        run, A_runs, b_runs = _frame_runs(A, b)
-        if A_runs.shape[0] == 1:
-            return self.product(A_runs[0], b_runs[0], validate=False).condition(
-                [0], t[:, None], covariance=covariance)
-        products = self.product(A_runs, b_runs, validate=False)
-        per_step = GaussianMixture(self.priors_, products.means[run], products.covariances[run],
-                                   validate=False)
-        return per_step.condition([0], t[:, None], covariance=covariance)
+    def frame_mixtures(self) -> list[GaussianMixture]:
+        """Each frame's marginal mixture ``(pi, Z^mu_:j, Z^Sigma_:j)`` (P of them, derived
+        state: their GMR parts are computed once)."""
+        self._check_fitted()
+        return self._derived('frame_mixtures', lambda: [
+            GaussianMixture(self.priors_, self.means_[:, j], self.covariances_[:, j],
+                            validate=False) for j in range(self.means_.shape[1])])
 
-    def _frame_mixtures(self) -> list[GaussianMixture]:
-        """Each frame's marginal mixture ``(pi, Z^mu_:j, Z^Sigma_:j)``,
-        cached per fitted parameters."""
-        cached = getattr(self, '_frame_mixture_cache', None)
-        if cached is None or cached[0] is not self.means_ or cached[1] is not self.covariances_:
-            mixtures = [GaussianMixture(self.priors_, self.means_[:, j], self.covariances_[:, j],
-                                        validate=False) for j in range(self.means_.shape[1])]
-            cached = (self.means_, self.covariances_, mixtures)
-            self._frame_mixture_cache = cached
-        return cached[2]
+    def _duration_estimate(self) -> float:
+        """The end of the time span the components cover (centre + 1.5 sd in frame 0); falls
+        short of the demonstrations by a few percent."""
+        return float(np.max(self.means_[:, 0, 0] + 1.5 * np.sqrt(self.covariances_[:, 0, 0, 0])))
 
     # ----------------------------------------------------------------- scoring
     def score_samples(self, X: ArrayLike, A: ArrayLike, b: ArrayLike) -> NDArray[np.float64]:
@@ -597,7 +550,7 @@ class TPGMM(_FrameMixtureModel):
         self._check_fitted()
         X_arr, A_arr, b_arr, _ = self._check_fit_inputs_for_score(X, A, b)
         data = _PreparedData(X_arr, A_arr, b_arr, self.chunk_size)
-        chol_inv = self._precision_factors()
+        chol_inv = self._products_kernel().factors
         log_prob = _log_prob_product(data, self.priors_, self.means_, chol_inv)
         return logsumexp(log_prob, axis=0)
 
@@ -660,30 +613,10 @@ class TPGMM(_FrameMixtureModel):
 
 
 _INIT_ARRAYS = ('priors_init', 'means_init', 'covariances_init')
+_GMR_ORDERS = ('product-gmr', 'gmr-product')
 # Fitted scalars written to the header's "fit" object besides lower_bound (attribute name + '_').
 _FIT_SCALARS = ('best_iteration', 'log_likelihood_product', 'log_likelihood_per_frame',
                 'log_det_frames')
-
-
-def _check_frames(A: NDArray[np.float64], b: NDArray[np.float64], frame: NDArray[np.float64],
-                  a_inv: NDArray[np.float64]) -> None:
-    """Finite frames whose ``A`` (..., D, D) all have a condition number <= MAX_CONDITION.
-
-    ``frame`` holds ``A^-1 b`` and ``A^-1`` (columns in any order, and possibly constant
-    entries of at most 1 besides: they only make the bound below stricter), ``a_inv`` is
-    ``A^-1`` (its columns in any order). Hot path, two reductions: ``sum ||A||_F^2 x
-    sum ||frame||_F^2`` bounds every frame's squared Frobenius condition number from above
-    and is NaN or inf for a non-finite ``A`` or ``b`` (or a singular ``A``, whose solve
-    gives NaN/inf). Only when it fails are the frames checked one by one, for the error
-    message (or a pass).
-    """
-    # Python floats: inf * 0 or inf * nan gives nan quietly (numpy scalars would warn).
-    if float(np.vdot(A, A)) * float(np.vdot(frame, frame)) <= _MAX_COND_SQ:
-        return
-    if not (np.isfinite(A).all() and np.isfinite(b).all()):
-        raise ValueError('frames contain NaN or infinite values')
-    with np.errstate(invalid='ignore', over='ignore', divide='ignore'):   # only the error
-        check_condition(A, a_inv)
 
 
 def _normalise_in_place(log_prob: NDArray[np.float64]) -> float:
@@ -699,15 +632,6 @@ def _normalise_in_place(log_prob: NDArray[np.float64]) -> float:
 def _mean_log_norm(log_prob: NDArray[np.float64]) -> float:
     """Mean over datapoints of ``log sum_i exp(log_prob[i, n])`` for (K, N)."""
     return float(np.mean(logsumexp(log_prob, axis=0)))
-
-
-def _centre_blocks(chol_inv: NDArray[np.float64],
-                   means: NDArray[np.float64]) -> NDArray[np.float64]:
-    """``[L^-1 Z^mu | 0]`` (K, P, D, D+1): the frame-independent part of the stacked blocks."""
-    k, p, d = means.shape
-    out = np.zeros((k, p, d, d + 1))
-    out[..., 0] = np.matmul(chol_inv, means[..., None])[..., 0]
-    return out
 
 
 def _frame_matrix(A: NDArray[np.float64], b: NDArray[np.float64], *, guard: bool,
@@ -726,34 +650,6 @@ def _frame_matrix(A: NDArray[np.float64], b: NDArray[np.float64], *, guard: bool
     else:
         solve_into(A, rhs, out)
     return out
-
-
-def _augmented_information(chol_inv: NDArray[np.float64], centres: NDArray[np.float64],
-                           frame: NDArray[np.float64]) -> NDArray[np.float64]:
-    """Information form of the Eq. 5 products for S sets of frames, in one matrix.
-
-    Parameters
-    ----------
-    chol_inv : (K, P, D, D)   ``L^-1`` of every ``Z^Sigma_ij = L L^T``
-    centres : (K, P, D, D+1)  :func:`_centre_blocks`
-    frame : ([S,] P, D, D+1)  ``[A^-1 b | A^-1]`` of the frames (:func:`_frame_matrix`)
-
-    Returns
-    -------
-    info : ([S,] K, D+1, D+1)
-        ``[[c, eta^T], [eta, Lambda]]`` with ``Lambda_i = sum_j (A_j Z^Sigma_ij A_j^T)^-1``,
-        ``eta_i = sum_j (A_j Z^Sigma_ij A_j^T)^-1 (A_j Z^mu_ij + b_j)`` and ``c_i =
-        sum_j |L^-1 (Z^mu_ij + A_j^-1 b_j)|^2``: ``[-1, x] info [-1, x]^T`` is the sum over
-        frames of the squared Mahalanobis distances of ``x``.
-    """
-    # With W_ij = L_ij^-1 A_j^-1: (A Z A^T)^-1 = W^T W, exact for any invertible A and symmetric
-    # by construction, and W (A Z^mu + b) = L^-1 (Z^mu + A^-1 b) = v. The blocks [v | W] of
-    # all frames stacked row-wise give c, eta and Lambda as one matrix product.
-    k, p, d = centres.shape[:3]
-    blocks = np.matmul(chol_inv, frame[..., None, :, :, :])                 # ([S,] K, P, D, D+1)
-    blocks += centres
-    stacked = blocks.reshape(*frame.shape[:-3], k, p * d, d + 1)
-    return np.matmul(_mT(stacked), stacked)
 
 
 def _log_prob_per_frame(data: _PreparedData, priors: NDArray[np.float64],
@@ -793,15 +689,15 @@ def _log_prob_product(data: _PreparedData, priors: NDArray[np.float64],
                       chol_inv: NDArray[np.float64]) -> NDArray[np.float64]:
     """``log pi_i + log N(xi_n | mu_i, Sigma_i)`` (K, N) of the Eq. 5 product at each frame."""
     k, _, d = means.shape
-    centres = _centre_blocks(chol_inv, means)
     log_pi = np.log(priors)
+    whitened = (chol_inv @ means[..., None])[..., 0]
     out = np.empty((k, data.n))
     for sl in data.chunks():
         first, last = int(data.run[sl.start]), int(data.run[sl.stop - 1]) + 1
-        info = _augmented_information(chol_inv, centres, data.frame_runs[first:last])
-        lam = info[..., 1:, 1:]
-        r_t = np.swapaxes(np.linalg.cholesky(lam), -1, -2)                 # Lambda = R R^T
-        mu = np.linalg.solve(lam, info[..., 1:, :1])                       # (S, K, D, 1)
+        prod = euclidean_product(means, chol_inv, data.A_runs[first:last, None],
+                                 data.b_runs[first:last, None], whitened_means=whitened)
+        r_t = np.swapaxes(prod.chol_precision, -1, -2)                    # Lambda = R R^T
+        mu = prod.mean[..., None]                                          # (S, K, D, 1)
         const = log_pi + np.log(np.diagonal(r_t, axis1=-2, axis2=-1)).sum(-1) - 0.5 * d * _LOG_2PI
         if data.long_runs:   # few runs: one (K D x D) @ (D x n_s) product per run
             rows = r_t.reshape(-1, k * d, d)                               # R_i^T stacked
@@ -878,84 +774,31 @@ class _PreparedData:
 class ReproductionStepper:
     """Eq. 5 products and Eq. 3 GMR at one time, for frames that may move at every tick.
 
-    The control loop's fast path: everything that depends on the model only is computed
-    once, at construction, and every work array is preallocated, so a tick is a fixed
-    sequence of 19 small numpy calls (21 validated: 12 to set the frames, 9 for GMR at
-    ``t``) and no Python loop over components or frames. Made by :meth:`TPGMM.stepper`;
-    equal to ``model.reproduce([t], A, b)`` for one step.
+    Made by :meth:`TPGMM.stepper`; equal to ``model.reproduce([t], A, b)`` for one step.
+    ``stepper(t, A, b)`` computes the products for new frames (the model's Eq. 5 kernel,
+    :mod:`tp_gmm_core.products`) and conditions them on ``t``; ``stepper(t)`` conditions the
+    last frames' products on a new time (the regression's parts are kept with them).
 
     Parameters
     ----------
     model : TPGMM
-        A fitted model (a snapshot of its parameters is taken).
+        A fitted model.
     covariance : {'eq3', 'total'}
         See :meth:`GaussianMixture.condition`.
     validate : bool
-        Check each new set of frames (shape, finiteness, condition number) and each time
-        (finite). ``False`` skips the frame checks, for frames validated on arrival.
+        Check each new set of frames (finiteness, condition number) and each time (finite).
+        ``False`` skips the frame checks, for frames validated on arrival.
 
-    Notes
-    -----
-    Coordinates are ordered ``[x_o, t, h]`` (outputs, time, homogeneous ``h = -1``), and
-    the frames' blocks ``[L^-1 A^-1 | L^-1 (Z^mu + A^-1 b)]`` of each component are stacked,
-    scaled by ``1/sqrt(2)``, into ``S``: the component's log-density is ``-|S [x; -1]|^2``
-    plus a constant, and ``J = S^T S`` is its information matrix, halved. ``stepper(t, A,
-    b)`` sets the frames: one batched solve ``A^-1 [I | b]``, two matrix products for ``S``
-    and ``J``, one Cholesky factorisation of ``[[J, E], [E^T, X I]]`` with ``E = [I; 0; 0]``
-    and ``X`` huge, whose rows give ``L_oo^-T`` (``J_oo = L_oo L_oo^T``), the regression
-    ``J_oo^-1 J_o[t, h]`` and ``J_oo^-1`` in one more product, and the time marginals
-    ``-(l_tt t - l_ht)^2 + log l_tt``; then it conditions on ``t``. ``stepper(t)`` conditions
-    the last frames' products on a new time. The returned arrays are the stepper's output
-    buffers, overwritten by the next call (copy them to keep them); use one stepper per
-    thread.
+    The returned arrays are new for every call; use one stepper per thread.
     """
 
     def __init__(self, model: TPGMM, *, covariance: Literal['eq3', 'total'] = 'eq3',
                  validate: bool = True) -> None:
         check_choice(covariance, 'covariance', GMR_COVARIANCES)
-        k, p, d = model.dims
-        self.n_components, self.n_frames, self.n_dims = k, p, d
-        self.covariance, self.validate = covariance, bool(validate)
-        self._a_shape = (p, d, d)
-        self._log_pi = np.log(model.priors_)
-        do = d - 1
-        order = [*range(1, d), 0]                                # [x_o, t] of [t, x_o]
-        self._rhs = np.zeros((p, d, d + 1))                      # [I | b], columns [o, t, h]
-        self._rhs[:, :, :d] = np.eye(d)[:, order]
-        self._rhs_b = self._rhs[:, :, d]
-        self._frames = np.zeros((p, d + 1, d + 1))               # [A^-1 [I | b]; e_h^T]
-        self._frames[:, d, d] = 1.0
-        self._frames_solved, self._a_inv = self._frames[:, :d], self._frames[:, :d, :d]
-        self._frames_flat = self._frames.reshape(p * (d + 1), d + 1)
-        self._s_factor = _stacking_matrix(*model._product_factors(), np.sqrt(0.5))
-        self._stacked = np.empty((k, p * d + 1, d + 1))          # S
-        self._stacked_t = self._stacked.transpose(0, 2, 1)
-        self._info = _padded_information(k, d + 1, do)           # [[J, E], [E^T, X I]]
-        self._info_j = self._info[:, :d + 1, :d + 1]
-        self._chol = np.empty_like(self._info)
-        self._chol_eo = self._chol[:, d + 1:, :do]               # L_oo^-T
-        self._chol_rows_t = self._chol[:, do:, :do].transpose(0, 2, 1)   # [L_to; L_ho; L_eo]^T
-        self._l_tt, self._l_ht = self._chol[:, do, do], self._chol[:, d, do]
-        # [Y | 2 C | 1] per component: Y = J_oo^-1 J_o[t, h] (the regression), 2 C = J_oo^-1
-        # (twice the conditional covariance), and a 1 that makes the weighted sums give sum h.
-        self._reg_ext = np.ones((k, do * (d + 1) + 1))
-        self._reg = self._reg_ext[:, :-1].reshape(k, do, d + 1)
-        self._reg_y = self._reg[:, :, :2]
-        self._q0, self._u, self._q = np.empty(k), np.empty(k), np.empty(k)
-        self._h = np.empty((2, k))                               # h and h^2, unnormalised
-        self._h0, self._h1 = self._h[0], self._h[1]
-        self._sums = np.empty((2, do * (d + 1) + 1))
-        sums3 = self._sums[:, :-1].reshape(2, do, d + 1)
-        self._y_sum, self._c_sum, self._c2_sum = sums3[0, :, :2], sums3[0, :, 2:], sums3[1, :, 2:]
-        self._tv = np.empty(2)
-        self.mean, self.cov = np.empty(do), np.empty((do, do))
-        self._ready = False
-        self._set_operands = (self._s_factor, self._frames_flat, self._stacked, self._stacked_t,
-                              self._info_j, self._info, self._chol, self._chol_eo,
-                              self._chol_rows_t, self._reg, self._l_tt, self._q0, self._log_pi)
-        self._gmr_operands = (self._l_tt, self._l_ht, self._q0, self._u, self._q, self._h0,
-                              self._h1, self._h, self._reg_ext, self._sums, self._tv,
-                              self._y_sum, self.mean)
+        model._check_fitted()
+        self.model, self.covariance, self.validate = model, covariance, bool(validate)
+        self.n_components, self.n_frames, self.n_dims = model.dims
+        self.products: GaussianMixture | None = None
 
     def set_frames(self, A: ArrayLike, b: ArrayLike) -> None:
         """Compute the products for frames ``A`` (P, D, D), ``b`` (P, D).
@@ -963,36 +806,20 @@ class ReproductionStepper:
         Raises
         ------
         ValueError
-            (``validate=True``) on a wrong shape, NaN/inf or a singular ``A``; the previous
-            frames are kept then.
+            On a wrong shape, NaN/inf or a singular ``A`` (checked with ``validate=True``);
+            the previous frames are kept then.
         """
         A = np.asarray(A, dtype=np.float64)
         b = np.asarray(b, dtype=np.float64)
-        if self.validate:
-            if A.shape != self._a_shape or b.shape != self._a_shape[:2]:
-                p, d = self.n_frames, self.n_dims
-                raise ValueError(f'frames must be A (P, D, D) = ({p}, {d}, {d}) and b (P, D) = '
-                                 f'({p}, {d}); got A {A.shape}, b {b.shape}')
-        np.copyto(self._rhs_b, b)
-        if self.validate:
-            solve_into_quiet(A, self._rhs, self._frames_solved)
-            _check_frames(A, b, self._frames, self._a_inv)
-        else:   # validated upstream: no error-state guard (a singular A would warn)
-            solve_into(A, self._rhs, self._frames_solved)
-        # One tuple of operands: at ~0.3 us a call, attribute look-ups are worth saving.
-        g, frames, stacked, stacked_t, info_j, info, chol, chol_eo, rows_t, reg, l_tt, q0, \
-            log_pi = self._set_operands
-        np.matmul(g, frames, out=stacked)
-        np.matmul(stacked_t, stacked, out=info_j)
-        cholesky_into(info, chol)
-        np.matmul(chol_eo, rows_t, out=reg)
-        np.log(l_tt, out=q0)
-        q0 += log_pi
-        self._ready = True
+        p, d = self.n_frames, self.n_dims
+        if A.shape != (p, d, d) or b.shape != (p, d):
+            raise ValueError(f'frames must be A (P, D, D) = ({p}, {d}, {d}) and b (P, D) = '
+                             f'({p}, {d}); got A {A.shape}, b {b.shape}')
+        self.products = self.model.product(A, b, validate=self.validate)
 
     def __call__(self, t: float, A: ArrayLike | None = None, b: ArrayLike | None = None,
                  ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        """GMR at time ``t``: ``(mean (D-1,), covariance (D-1, D-1))`` (output buffers).
+        """GMR at time ``t``: ``(mean (D-1,), covariance (D-1, D-1))``.
 
         With ``A`` and ``b`` the frames are set first (:meth:`set_frames`); without, the
         last frames' products are reused.
@@ -1001,160 +828,11 @@ class ReproductionStepper:
             if A is None or b is None:
                 raise ValueError('give both A and b, or neither to reuse the last frames')
             self.set_frames(A, b)
-        elif not self._ready:
+        elif self.products is None:
             raise ValueError('no frames yet: call stepper(t, A, b) first')
         t = float(t)
-        if self.validate and not math.isfinite(t):
+        if not math.isfinite(t):
             raise ValueError(f't must be finite, got {t}')
-        l_tt, l_ht, q0, u, q, h0, h1, h, reg_ext, sums, tv, y_sum, mean = self._gmr_operands
-        np.multiply(l_tt, t, out=u)
-        u -= l_ht
-        u *= u
-        np.subtract(q0, u, out=q)                # log pi_i + log N(t | time marginal) + const
-        np.exp(q, out=h0)
-        np.multiply(h0, h0, out=h1)
-        np.matmul(h, reg_ext, out=sums)          # sum_i h_i [Y | 2 C | 1]_i, and with h_i^2
-        total = float(sums[0, -1])
-        if not _SAFE_SUM[0] <= total <= _SAFE_SUM[1]:    # far from every component
-            total = self._weights_shifted()
-        tv[0], tv[1] = -t / total, 1.0 / total   # component means: Y [-t, 1]
-        np.matmul(y_sum, tv, out=mean)
-        if self.covariance == 'eq3':             # sum_i h_i^2 C_i, h normalised
-            np.multiply(self._c2_sum, 0.5 / (total * total), out=self.cov)
-        else:   # law of total covariance: sum h C + sum h m m^T - mean mean^T
-            m = np.matmul(self._reg_y, self._tv)                                 # (K, D-1)
-            np.matmul(m.T * self._h0, m, out=self.cov)
-            self.cov *= total
-            self.cov += self._c_sum * (0.5 / total)
-            self.cov -= np.multiply.outer(self.mean, self.mean)
-        return self.mean, self.cov
-
-    def _weights_shifted(self) -> float:
-        """The weighted sums of :meth:`__call__` from ``q`` shifted by its maximum; ``sum h``."""
-        q = self._q
-        q -= q.max()
-        np.exp(q, out=self._h0)
-        np.multiply(self._h0, self._h0, out=self._h1)
-        np.matmul(self._h, self._reg_ext, out=self._sums)
-        return float(self._sums[0, -1])
-
-
-# Without shifting q by its maximum, sum_i exp(q_i) in this range keeps every weight that
-# matters a normal float with full precision (and h^2 too); outside it, q is shifted first.
-_SAFE_SUM = (1e-100, 1e100)
-# X of the stepper's padded information matrix: above any eigenvalue of (J^-1)_oo (a
-# covariance in squared data units), so that the factorisation succeeds; its factor is unused.
-_PAD = 1e150
-
-
-def _padded_information(k: int, n_j: int, n_x: int) -> NDArray[np.float64]:
-    """``[[J, E], [E^T, X I]]`` (k, n_j + n_x, n_j + n_x) with ``J`` (n_j, n_j) zero, to be
-    filled, ``E = [I; 0]`` (n_j, n_x) and ``X = _PAD``: the Cholesky factor of this matrix
-    holds ``L_xx^-T`` for the leading ``n_x`` coordinates of ``J`` (their covariance)."""
-    out = np.zeros((k, n_j + n_x, n_j + n_x))
-    out[:, n_j:, :n_x] = np.eye(n_x)
-    out[:, :n_x, n_j:] = np.eye(n_x)
-    out[:, n_j:, n_j:] = _PAD * np.eye(n_x)
-    return out
-
-
-def _stacking_matrix(chol_inv: NDArray[np.float64], centres: NDArray[np.float64],
-                     scale: float) -> NDArray[np.float64]:
-    """``G`` (K, P D + 1, P (D + 1)) with ``S = G @ F`` for the frames' ``F = [A_j^-1 [I |
-    b_j]; e_h^T]`` (P, D + 1, D + 1) read as (P (D + 1), D + 1).
-
-    Its blocks are ``scale [L^-1 | L^-1 Z^mu]`` on the diagonal, and a last row
-    ``e_h^T`` adds 1 to ``J_hh`` so that the factorisation never meets a zero pivot there
-    (``J`` is singular for P = 1 or twice the same frame; ``J_hh`` itself is never read).
-    """
-    k, p, d = chol_inv.shape[:3]
-    g = np.zeros((k, p * d + 1, p, d + 1))
-    for j in range(p):
-        g[:, j * d:(j + 1) * d, j, :d] = scale * chol_inv[:, j]
-        g[:, j * d:(j + 1) * d, j, d] = scale * centres[:, j, :, 0]
-    g[:, p * d, 0, d] = 1.0
-    return g.reshape(k, p * d + 1, p * (d + 1))
-
-
-class _ProductKernel:
-    """The Eq. 5 products of one model for any frames; the model's constant parts built once.
-
-    The factorisation of :class:`ReproductionStepper` (see its Notes) in the coordinates
-    ``[x, h]`` and without the ``1/sqrt(2)``: ``J = S^T S`` is the information matrix, and
-    the Cholesky factor of ``[[J, E], [E^T, X I]]`` holds ``L_xx^-T``, so that
-    ``Sigma = L_xx^-T L_xx^-1`` (symmetric by construction) and ``mu = Sigma J_xh``.
-    """
-
-    def __init__(self, chol_inv: NDArray[np.float64], centres: NDArray[np.float64]) -> None:
-        k, p, d = chol_inv.shape[:3]
-        self.n_dims, self.a_shape = d, (p, d, d)
-        self.g = _stacking_matrix(chol_inv, centres, 1.0)
-        self.rhs = np.zeros((p, d, d + 1))                       # [I | b]
-        self.rhs[:, :, :d] = np.eye(d)
-        self.frames = np.zeros((p, d + 1, d + 1))                # [A^-1 [I | b]; e_h^T]
-        self.frames[:, d, d] = 1.0
-        self.padded = _padded_information(k, d + 1, d)           # [[J, E], [E^T, X I]]
-        # One set of frames at a time reuses these work arrays (their views made once: at
-        # this size making them costs more than the arithmetic); a second thread meanwhile,
-        # or a batch, gets its own.
-        self._single = _ProductWork(self, ())
-        self._single_lock = threading.Lock()
-        self._factors = (chol_inv, centres)
-
-    def __reduce__(self) -> tuple[type, tuple[NDArray[np.float64], NDArray[np.float64]]]:
-        # A lock does not copy: copy.deepcopy of a model rebuilds its kernel instead.
-        return _ProductKernel, self._factors
-
-    def __call__(self, A: NDArray[np.float64], b: NDArray[np.float64], validate: bool,
-                 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        """Means ([T,] K, D) and covariances ([T,] K, D, D) for A ([T,] P, D, D), b."""
-        if A.ndim == 3 and self._single_lock.acquire(blocking=False):
-            try:
-                return self._single.run(A, b, self.g, validate)
-            finally:
-                self._single_lock.release()
-        return _ProductWork(self, A.shape[:-3]).run(A, b, self.g, validate)
-
-
-class _ProductWork:
-    """Work arrays of :class:`_ProductKernel` for ``lead`` sets of frames, with their views."""
-
-    def __init__(self, kernel: _ProductKernel, lead: tuple[int, ...]) -> None:
-        d = kernel.n_dims
-        self.rhs = _filled(kernel.rhs, lead)
-        self.rhs_b = self.rhs[..., d]
-        self.frames = _filled(kernel.frames, lead)
-        self.solved, self.a_inv = self.frames[..., :d, :], self.frames[..., :d, :d]
-        self.frames_flat = self.frames.reshape(*lead, 1, -1, d + 1)
-        self.stacked = np.empty((*lead, *kernel.g.shape[:2], d + 1))   # ([T,] K, P D+1, D+1)
-        self.stacked_t = _mT(self.stacked)
-        self.padded = _filled(kernel.padded, lead)
-        self.info = self.padded[..., :d + 1, :d + 1]
-        self.chol = np.empty_like(self.padded)
-        self.l_ex = self.chol[..., d + 1:, :d]                            # L_xx^-T
-        self.l_ex_t, self.l_hx_t = _mT(self.l_ex), self.chol[..., d, :d, None]
-
-    def run(self, A: NDArray[np.float64], b: NDArray[np.float64], g: NDArray[np.float64],
-            validate: bool) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        """New arrays: the means and covariances of the products for frames ``A``, ``b``."""
-        np.copyto(self.rhs_b, b)
-        if validate:
-            solve_into_quiet(A, self.rhs, self.solved)
-            _check_frames(A, b, self.frames, self.a_inv)
-        else:   # validated upstream: no error-state guard (a singular A would warn)
-            solve_into(A, self.rhs, self.solved)
-        np.matmul(g, self.frames_flat, out=self.stacked)
-        np.matmul(self.stacked_t, self.stacked, out=self.info)
-        cholesky_into(self.padded, self.chol)
-        cov = np.matmul(self.l_ex, self.l_ex_t)
-        mean = np.matmul(self.l_ex, self.l_hx_t)[..., 0]
-        return mean, cov
-
-
-def _filled(template: NDArray[np.float64], lead: tuple[int, ...]) -> NDArray[np.float64]:
-    """A new array of shape ``lead + template.shape`` holding copies of ``template``."""
-    if not lead:
-        return template.copy()
-    out = np.empty(lead + template.shape)
-    out[...] = template
-    return out
+        assert self.products is not None
+        mean, cov = self.products.condition([0], t, covariance=self.covariance)
+        return mean[0], cov[0]

@@ -4,9 +4,11 @@ Loads a model (``model_path`` and/or the trainer's ``/tp_gmm/model`` topic) whos
 are the configured ones (``frame_names``/``frame_topics``; position-only models and pose
 models), follows every frame read from a topic, republishes the Eq. 5 products whenever a
 frame moves, and on ``/reproducer/start`` runs the movement from where the robot is: at
-``control_rate`` it advances time, runs GMR in the configured retrieval order and commands
-the robot's impedance controller (attractor = retrieved mean plus the start blend, stiffness
-= scaled, clipped precision, orientation retrieved or from a frame's axes). The logic lives
+``control_rate`` it advances time, follows the configured retrieval (by default a plan that
+tracks the published products with the attractor's dynamics and speed bound, re-planned
+when a frame moves) and commands the robot's impedance controller (attractor and
+feed-forward velocity from the plan, stiffness = scaled, clipped precision, orientation
+retrieved or from a frame's axes). The logic lives
 in :mod:`tp_gmm_nodes.reproduction` and :mod:`tp_gmm_nodes.messages`; this file wires it to
 ROS.
 
@@ -49,15 +51,15 @@ from .reproduction import (
     Event,
     MovementController,
     ReproducerConfig,
-    Retrieval,
     ServedModel,
     TaskFrames,
     ToolOrientation,
     check_model,
     frame_products,
+    make_retriever,
     model_duration,
-    order_mismatch,
     plan_start,
+    retrieval_mismatch,
 )
 from .scheduling import set_realtime_priority
 
@@ -80,6 +82,7 @@ class Reproducer(ConfiguredNode, name='reproducer', config=ReproducerConfig):
         self.model_problem = ''                # why the last model offered was refused
         self.pending_model: Any = None
         self.products: Any = None              # the current frames' products (TP-GMM, PoseTPGMM)
+        self.retriever: Any = None             # the served model's retrieval (products, path)
         self.frames_stamp = 0.0
         self.controller: MovementController | None = None
         self.tool_position: np.ndarray | None = None
@@ -197,12 +200,13 @@ class Reproducer(ConfiguredNode, name='reproducer', config=ReproducerConfig):
                                    'movement ends')
             return
         self.model, self.served, self.model_problem = model, served, ''
-        retrieval = Retrieval(model, self.config.retrieval_order)
+        self.retriever = make_retriever(model, self.config)    # products and the path shown
         self.get_logger().info(f'model from {origin}: {model.model_type}, K={model.dims[0]}, '
-                               f'duration {self._duration():.2f} s, {retrieval.description}, '
+                               f'duration {self._duration():.2f} s, '
+                               f'{self.retriever.description}, '
                                f'P={model.dims[1]} ({", ".join(self.frames.names)}), '
                                f'orientation {served.orientation}')
-        mismatch = order_mismatch(model, self.config.retrieval_order)
+        mismatch = retrieval_mismatch(model, self.config.retrieval)
         if mismatch:
             self.get_logger().warning(f'model from {origin}: {mismatch}')
         self._publish_products()
@@ -263,11 +267,11 @@ class Reproducer(ConfiguredNode, name='reproducer', config=ReproducerConfig):
         milliseconds and must not delay the products or the control loop.
         """
         with self._products_lock:
-            model, frames = self.model, self.frames.current
-            if model is None or frames is None:
+            retriever, frames = self.retriever, self.frames.current
+            if retriever is None or frames is None:
                 return
-            if hasattr(model, 'product'):
-                mix = frame_products(model, frames)    # the tick and the path reuse them
+            mix = frame_products(retriever, frames)        # the tick and the path reuse them
+            if mix is not None:
                 kind = self.served.kind if self.served is not None else 'position'
                 self.pub_products.publish(encode_products(mix.weights, mix.means,
                                                           mix.covariances,
@@ -319,7 +323,9 @@ class Reproducer(ConfiguredNode, name='reproducer', config=ReproducerConfig):
         t = np.linspace(0.0, self._duration(), self.config.path_steps)
         controller = self.controller
         # GMR over the path once: the orientations shown and the attractor path share it.
-        path, quaternions, _ = Retrieval(model, self.config.retrieval_order).poses(t, frames)
+        shown = make_retriever(model, self.config).reference.path(
+            t, frames.A, frames.b, products=frame_products(self.retriever, frames))
+        path, quaternions = shown.positions, shown.orientations
         if controller is not None:           # the path the attractor follows, blend included
             same = controller.retrieval.model is model    # else a movement started meanwhile
             path = controller.planned_path(t, frames, retrieved=path if same else None)
@@ -356,7 +362,8 @@ class Reproducer(ConfiguredNode, name='reproducer', config=ReproducerConfig):
         frames = self.frames.current
         problem = self._start_problem(now)
         if problem is None and frames is not None:
-            retrieval = Retrieval(self.model, c.retrieval_order)
+            retrieval = make_retriever(self.model, c, duration=self._duration()) \
+                if c.retrieval == 'lqt' else make_retriever(self.model, c)
             duration = self._duration()
             tool = ToolOrientation.of(c, self.served)
             try:

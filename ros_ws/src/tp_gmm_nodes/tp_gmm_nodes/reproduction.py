@@ -7,9 +7,11 @@
 * :class:`TaskFrames` turns validated poses of the configured frames (any P >= 1, the fixed
   base frame anywhere) into the paper's task parameters and tells when they moved enough
   to recompute products.
-* :class:`Retrieval` is GMR for the current frames in the configured retrieval order, with
-  the control loop's fast path (the TP-GMM stepper for product-then-GMR; cached products on
-  R^4 x S^3 for a :class:`~tp_gmm_core.PoseTPGMM`).
+* :func:`make_retriever` is the configured retrieval of the served model (the core's
+  :class:`~tp_gmm_core.retrieval.Retriever`: optimal-control tracking of the products by
+  default, re-planned from the command's state when a frame moves; or GMR), and
+  :func:`frame_products` the Eq. 5 products of a frame set, computed once and shared by the
+  publication, the control tick and the visualisation.
 * :class:`ToolOrientation`: the commanded orientation, retrieved (pose models) or from a
   frame's axes (the dough's).
 * :class:`ImpedancePolicy` turns a GMR output (mean, covariance) into a stiffness:
@@ -34,14 +36,18 @@ from typing import Any, ClassVar, NamedTuple
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from tp_gmm_core import TPGMM, PoseTPGMM
 from tp_gmm_core import quaternion as quat
 from tp_gmm_core.frames import (
     quaternion_to_rotation,
     rotation_to_quaternion,
     task_frames_from_poses,
 )
-from tp_gmm_core.retrieval import RECOMMENDED_ORDER, RETRIEVAL_ORDERS
+from tp_gmm_core.retrieval import METHODS, SERVED_METHOD, Retriever, RobotState
+from tp_gmm_core.retrieval.lqt import (
+    DEFAULT_CONTROL_WEIGHT,
+    DEFAULT_RATE,
+    DEFAULT_ROTATION_CONTROL_WEIGHT,
+)
 from tp_gmm_core.start import DEFAULT_START_DURATION, StartBlend, blend_weight
 
 from .config import parameter
@@ -63,17 +69,16 @@ __all__ = [
     'MovementController',
     'ORIENTATIONS',
     'ReproducerConfig',
-    'Retrieval',
     'ServedModel',
     'StartPlan',
-    'Step',
     'TaskFrames',
     'Tick',
     'ToolOrientation',
     'check_model',
     'frame_products',
+    'make_retriever',
     'model_duration',
-    'order_mismatch',
+    'retrieval_mismatch',
     'plan_start',
     'safe_attractor',
     'tool_orientation',
@@ -91,7 +96,8 @@ class ReproducerConfig(task_frame_config(runtime=False)):          # type: ignor
     # Parameters of the dough-only reproducer -> what replaced them (refused with that hint).
     renamed: ClassVar[Mapping[str, str]] = {'dough_pose_topic': 'frame_topics',
                                             'dough_status_topic': 'frame_status_topic',
-                                            'dough_timeout': 'frame_timeout'}
+                                            'dough_timeout': 'frame_timeout',
+                                            'retrieval_order': 'retrieval'}
 
     model_path: str = parameter(
         '', 'model file to load at start-up (empty: wait for the model topic)')
@@ -111,10 +117,28 @@ class ReproducerConfig(task_frame_config(runtime=False)):          # type: ignor
         200.0, 'rate of GMR steps and impedance commands while moving (Hz)', gt=0)
     duration: float = parameter(
         0.0, 'movement duration (s); 0 = from the model (longest demonstration)', ge=0)
-    retrieval_order: str = parameter(
-        RECOMMENDED_ORDER, "how TP-GMM models retrieve the movement: 'gmr-product' (GMR in "
-        "each frame, then the product) or 'product-gmr' (the paper's Eq. 5 products, then "
-        'GMR); the baselines and pose models have one way', choices=RETRIEVAL_ORDERS)
+    retrieval: str = parameter(
+        SERVED_METHOD, "how the movement is retrieved: 'lqt' (optimal control: the products' "
+        'Gaussians tracked with a double or triple integrator and max_attractor_speed inside '
+        "the optimisation, re-planned when a frame moves; every model), 'product-gmr' (the "
+        "paper's Eq. 5 products, then GMR), 'gmr-product' (GMR in each frame, then the "
+        "product; TP-GMM) or 'model' (a baseline's own GMR)", choices=tuple(METHODS))
+    lqt_order: int = parameter(
+        2, "'lqt': 2 (double integrator, acceleration cost) or 3 (triple, jerk cost)",
+        ge=2, le=3)
+    lqt_control_weight: float = parameter(
+        DEFAULT_CONTROL_WEIGHT, "'lqt': weight of the control cost of the position against "
+        'the tracking of the retrieved precision (s^4 per 1/m^2 for order 2): larger is '
+        'smoother and follows imprecise phases less', gt=0)
+    lqt_rotation_control_weight: float = parameter(
+        DEFAULT_ROTATION_CONTROL_WEIGHT, "'lqt': the same for the orientation of pose models "
+        '(s^4 per 1/rad^2)', gt=0)
+    lqt_rate: float = parameter(
+        DEFAULT_RATE, "'lqt': knots per second of the plan (the control loop interpolates)",
+        gt=0)
+    max_angular_speed: float = parameter(
+        3.0, "'lqt' with a pose model: the planned tool orientation turns at most this fast "
+        '(rad/s)', gt=0)
     orientation: str = parameter(
         'auto', "commanded tool orientation: 'model' (the retrieved one: pose models only), "
         "'frame_axis' (orientation_frame turned by pi about its x axis: tool z down, tool y "
@@ -181,6 +205,15 @@ class ReproducerConfig(task_frame_config(runtime=False)):          # type: ignor
         if self.orientation == 'frame_axis' and not self.orientation_frame:
             self._fail('orientation_frame', "name a task frame when orientation is 'frame_axis'")
 
+    def retriever_options(self, method: str) -> dict[str, Any]:
+        """Keywords of the core retriever of ``method`` from these parameters."""
+        if method == 'lqt':
+            return {'order': self.lqt_order, 'control_weight': self.lqt_control_weight,
+                    'rotation_control_weight': self.lqt_rotation_control_weight,
+                    'rate': self.lqt_rate, 'max_speed': self.max_attractor_speed,
+                    'max_angular_speed': self.max_angular_speed}
+        return {}
+
     @property
     def period(self) -> float:
         """Control period (s)."""
@@ -226,9 +259,13 @@ def check_model(model: Any, config: ReproducerConfig | None = None) -> ServedMod
     config = config if config is not None else ReproducerConfig()
     try:
         k, p, d = model.dims
+        capabilities, retrievals = model.capabilities, model.retrievals
     except (AttributeError, ValueError) as exc:
         raise ValueError(f'not a fitted task-parameterized model ({exc})') from None
-    pose = isinstance(model, PoseTPGMM)
+    pose = 'poses' in capabilities
+    if config.retrieval not in retrievals:
+        raise ValueError(f'retrieval is {config.retrieval!r} but a {model.model_type} serves '
+                         f"{', '.join(retrievals)}: set retrieval to one of them")
     if d != (len(POSE_DIMS) if pose else len(POSITION_DIMS)):
         raise ValueError(f'the model has D = {d}; the reproducer needs D = 4 ([t, x, y, z]) '
                          'or, for a PoseTPGMM, D = 8 ([t, x, y, z, qx, qy, qz, qw])')
@@ -252,23 +289,9 @@ def check_model(model: Any, config: ReproducerConfig | None = None) -> ServedMod
 
 
 def model_duration(model: Any) -> float:
-    """Movement duration (s): the longest demonstration's, else from the components.
-
-    The trainer stores the longest demonstration's duration as
-    ``training_metadata_['t_max']``. Without it the end of the time span the components
-    cover is used (centre + 1.5 sd), which falls short of the demonstrations by a few
-    percent.
-    """
-    meta = getattr(model, 'training_metadata_', {}) or {}
-    t_max = meta.get('t_max')
-    if (isinstance(t_max, (int, float)) and not isinstance(t_max, bool)
-            and math.isfinite(t_max) and t_max > 0):
-        return float(t_max)
-    means = getattr(model, 'means_', None)
-    covs = getattr(model, 'covariances_', None)
-    if means is not None and covs is not None and np.ndim(means) == 3 and np.ndim(covs) == 4:
-        return float(np.max(means[:, 0, 0] + 1.5 * np.sqrt(covs[:, 0, 0, 0])))
-    raise ValueError('cannot tell the movement duration of this model; set the duration parameter')
+    """Movement duration (s) of a fitted model (:attr:`movement_duration` of the core: the
+    longest demonstration's, else from the components); ValueError if it cannot tell."""
+    return float(model.movement_duration)
 
 
 def tool_orientation(dough_rotation: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -483,135 +506,48 @@ class TaskFrames:
         return None if self.current is None else self.current.rotations[self.index(None)]
 
 
-def frame_products(model: Any, frames: FrameSet) -> Any:
-    """``model.product(frames.A, frames.b)`` (frames validated on arrival), once per frame set.
+def frame_products(retriever: Retriever, frames: FrameSet) -> Any:
+    """``retriever.products(frames.A, frames.b)`` (frames validated on arrival), once per set.
 
     The node publishes the products of every new frame set, and the control tick and the
-    visualisation retrieve from the same frames: for a pose model each product is a
-    Gauss-Newton solve (~0.3 ms at K = 12, P = 3), so the first caller computes it and keeps
-    it in ``frames.products`` for the others (any thread: two callers racing both compute
-    the same result). The products are exactly those of ``model.product``.
+    visualisation retrieve from the same products (so that what is commanded is computed
+    from what is published): for a pose model each product is a Gauss-Newton solve, so the
+    first caller computes it and keeps it in ``frames.products`` for the others (any thread:
+    two callers racing both compute the same result). None for a model without products.
     """
     memo = frames.products
+    model = retriever.model
     if memo is None:
-        return model.product(frames.A, frames.b, validate=False)
+        return retriever.products(frames.A, frames.b, validate=False)
     kept = memo.get(id(model))      # the model is kept with its products: its id stays its own
     if kept is not None:
         return kept[1]
-    mix = model.product(frames.A, frames.b, validate=False)
+    mix = retriever.products(frames.A, frames.b, validate=False)
     memo[id(model)] = (model, mix)
     return mix
 
 
-class Step(NamedTuple):
-    """One control tick's retrieval: mean at ``t`` (3,), mean at ``t + h`` (3,), position
-    covariance at ``t`` (3, 3); for pose models also the retrieved quaternion (4,) and the
-    rotation covariance (3, 3, body-frame rotation vectors, rad^2), else None."""
-
-    mean: NDArray[np.float64]
-    ahead: NDArray[np.float64]
-    covariance: NDArray[np.float64]
-    quaternion: NDArray[np.float64] | None = None
-    rotation_covariance: NDArray[np.float64] | None = None
+def make_retriever(model: Any, config: ReproducerConfig, **options: Any) -> Retriever:
+    """The configured retrieval of ``model`` (:meth:`~ReproducerConfig.retriever_options`
+    and ``options``); one per movement and thread (a plan keeps state)."""
+    return model.retriever(config.retrieval,
+                           **{**config.retriever_options(config.retrieval), **options})
 
 
-class Retrieval:
-    """GMR of a model for given frames, in the configured retrieval order.
+def retrieval_mismatch(model: Any, method: str) -> str | None:
+    """Why serving ``model`` with retrieval ``method`` is not what its K was chosen for, or None.
 
-    Parameters
-    ----------
-    model : fitted task-parameterized model
-        TP-GMM, a baseline or a :class:`~tp_gmm_core.PoseTPGMM` (see :func:`check_model`).
-    order : {'gmr-product', 'product-gmr'}
-        The retrieval order of a TP-GMM; the baselines and pose models retrieve their own
-        way (``order`` is then None; a pose model: the products on R^4 x S^3, then GMR).
-
-    :meth:`path` retrieves any times (the planned path, the start offset), :meth:`poses`
-    the orientations too; :meth:`step` is the control loop's fast path, one tick: for
-    product-then-GMR the TP-GMM stepper (products only when the frames changed, then GMR at
-    ``t`` and ``t + h``), for GMR-then-product ``reproduce`` at those two times (the
-    per-frame mixtures are cached by the model), for a pose model GMR on the products of
-    the frame set (:func:`frame_products`: computed once per frame set, whoever asks first).
-    Use one instance per thread (the stepper's buffers are its own).
+    The trainer records the retrieval its cross-validation reproduced with
+    (``training.retrieval``) next to the selection (``fit.selection``) in the header.
     """
-
-    def __init__(self, model: Any, order: str = RECOMMENDED_ORDER) -> None:
-        if order not in RETRIEVAL_ORDERS:
-            raise ValueError(f'retrieval order must be one of {RETRIEVAL_ORDERS}, got {order!r}')
-        self.model = model
-        self.pose = isinstance(model, PoseTPGMM)
-        self.order: str | None = order if isinstance(model, TPGMM) else None
-        self._stepper: Any = None                  # made at the first step (product-gmr)
-        self._stepper_seq: int | None = None
-
-    @property
-    def description(self) -> str:
-        """How the movement is retrieved, for the log and the start answer."""
-        if self.pose:
-            return 'retrieval product-gmr on R^3 x S^3 (orientation learned)'
-        return f'retrieval {self.order}' if self.order else 'the model\'s own retrieval'
-
-    def poses(self, t: ArrayLike, frames: FrameSet) -> tuple[NDArray[np.float64],
-                                                             NDArray[np.float64] | None,
-                                                             NDArray[np.float64]]:
-        """Positions (T, 3), quaternions (T, 4) (None: a position model) and position
-        covariances (T, 3, 3) at times ``t`` (T,) for ``frames``."""
-        t_arr = np.atleast_1d(np.asarray(t, dtype=np.float64))
-        if self.pose:
-            means, covs = frame_products(self.model, frames).condition([0], t_arr)
-            return means[:, :3], means[:, 3:], covs[:, :3, :3]
-        if self.order is None:
-            means, covs = self.model.reproduce(t_arr, frames.A, frames.b)
-        else:
-            means, covs = self.model.reproduce(t_arr, frames.A, frames.b, order=self.order)
-        return means, None, covs
-
-    def path(self, t: ArrayLike, frames: FrameSet) -> tuple[NDArray[np.float64],
-                                                            NDArray[np.float64]]:
-        """Means (T, 3) and covariances (T, 3, 3) at times ``t`` (T,) for ``frames``."""
-        positions, _, covs = self.poses(t, frames)
-        return positions, covs
-
-    def step(self, t: float, h: float, frames: FrameSet) -> Step:
-        """One tick at movement time ``t`` with control period ``h`` (see :class:`Step`)."""
-        if self.pose:
-            return self._pose_step(t, h, frames)
-        if self.order != 'product-gmr':
-            means, covs = self.path(np.array([t, t + h]), frames)
-            return Step(means[0], means[1], covs[0])
-        if self._stepper is None:
-            self._stepper = self.model.stepper(validate=False)   # frames validated on arrival
-        st = self._stepper
-        if frames.seq != self._stepper_seq:
-            mean, cov = st(t, frames.A, frames.b)
-            self._stepper_seq = frames.seq
-        else:
-            mean, cov = st(t)
-        mean, cov = mean.copy(), cov.copy()        # the stepper's buffers: the next call reuses
-        ahead, _ = st(t + h)
-        return Step(mean, ahead.copy(), cov)
-
-    def _pose_step(self, t: float, h: float, frames: FrameSet) -> Step:
-        means, covs = frame_products(self.model, frames).condition([0], np.array([t, t + h]))
-        return Step(means[0, :3], means[1, :3], covs[0, :3, :3], means[0, 3:], covs[0, 3:, 3:])
-
-
-def order_mismatch(model: Any, order: str) -> str | None:
-    """Why serving ``model`` with ``order`` is not what its K was chosen for, or None.
-
-    The trainer records the order its cross-validation reproduced with
-    (``training.retrieval_order``) next to the selection (``fit.selection``) in the header.
-    """
-    if not isinstance(model, TPGMM):
-        return None
     selection = getattr(model, 'selection_', None)
     criterion = (selection.get('criterion') if isinstance(selection, dict)
                  else getattr(selection, 'criterion', None))
-    trained = (getattr(model, 'training_metadata_', {}) or {}).get('retrieval_order')
-    if criterion != 'cv' or not isinstance(trained, str) or trained == order:
+    trained = (getattr(model, 'training_metadata_', {}) or {}).get('retrieval')
+    if criterion != 'cv' or not isinstance(trained, str) or trained == method:
         return None
-    return (f'its K was cross-validated for retrieval {trained}, it is served with {order}: '
-            f'set retrieval_order:={trained}, or train again with retrieval_order:={order}')
+    return (f'its K was cross-validated for retrieval {trained}, it is served with {method}: '
+            f'set retrieval:={trained}, or train again with retrieval:={method}')
 
 
 @dataclass
@@ -727,12 +663,13 @@ def safe_attractor(target: ArrayLike, velocity: ArrayLike, previous: ArrayLike |
 @dataclass(frozen=True)
 class Command:
     """An impedance command: attractor position (3,), tool quaternion (4,), stiffness (3, 3),
-    velocity (3,)."""
+    velocity (3,); the planned body-frame angular velocity (3,) where a plan gives one."""
 
     position: NDArray[np.float64]
     quaternion: NDArray[np.float64]
     stiffness: NDArray[np.float64]
     velocity: NDArray[np.float64]
+    angular_velocity: NDArray[np.float64] | None = None
 
 
 @dataclass(frozen=True)
@@ -777,6 +714,11 @@ class StartPlan:
         with the same weight as the position (None: the orientation is not blended).
     events : tuple of Event
         What to log about it (a lengthened blend).
+    measured_orientation : ndarray, shape (4,), or None
+        The measured tool orientation at the start.
+    planned : bool
+        The retrieval plans from the robot's state (``'lqt'``): the position needs no blend,
+        nor a retrieved orientation.
     """
 
     position: NDArray[np.float64] | None
@@ -784,6 +726,9 @@ class StartPlan:
     blend: StartBlend | None = None
     rotation_offset: NDArray[np.float64] | None = None
     events: tuple[Event, ...] = ()
+    measured_orientation: NDArray[np.float64] | None = None
+    planned: bool = False
+    angle_from_retrieved: float | None = None
 
     @property
     def distance(self) -> float | None:
@@ -795,9 +740,17 @@ class StartPlan:
     @property
     def angle(self) -> float | None:
         """How far (rad) the tool orientation was from the commanded one at the start."""
+        if self.angle_from_retrieved is not None:
+            return self.angle_from_retrieved
         if self.rotation_offset is None:
             return None
         return float(np.linalg.norm(self.rotation_offset))
+
+    def state(self) -> RobotState | None:
+        """Where the movement starts (the measured pose, at rest), or None if unknown."""
+        if self.position is None:
+            return None
+        return RobotState(self.position, orientation=self.measured_orientation)
 
     def orientation(self, t: float, commanded: NDArray[np.float64]) -> NDArray[np.float64]:
         """The quaternion (4,) to command at movement time ``t`` for the ``commanded`` one."""
@@ -814,48 +767,56 @@ class StartPlan:
         if self.angle is not None:
             text += f' and {math.degrees(self.angle):.0f} deg'
         text += ' from the retrieved start'
+        if self.planned:
+            return text + ', planned from there'
         if self.blend is None:
             return text + ', no start blend'
         return text + f', blended out over {self.blend.duration:.2f} s'
 
 
-def plan_start(retrieval: Retrieval, frames: FrameSet, position: ArrayLike | None,
+def plan_start(retriever: Retriever, frames: FrameSet, position: ArrayLike | None,
                config: ReproducerConfig, duration: float, *,
                orientation: ArrayLike | None = None,
                tool: ToolOrientation | None = None) -> StartPlan:
     """The start of a movement from the measured tool pose for ``frames``.
 
-    The offset from the retrieved first point to ``position`` (3,) is blended out over
-    ``start_blend_duration`` seconds, lengthened when needed so that the blend alone adds at
-    most half of ``max_attractor_speed`` (the other half is left to the learned motion).
-    The offset from the commanded tool orientation to the measured ``orientation``
-    (quaternion x, y, z, w), when given, is blended out with the same weight: a dough turned
-    far from the demonstrated ones would otherwise make the wrist turn at once and swing
-    the tool point. The commanded orientation is ``tool``'s (default from ``config``: the
-    ``orientation_frame``'s axes): for a pose model the retrieved one at ``t = 0``.
+    A retrieval that plans (``'lqt'``) starts from the measured pose itself. For a GMR
+    retrieval the offset from the retrieved first point to ``position`` (3,) is blended out
+    over ``start_blend_duration`` seconds, lengthened when needed so that the blend alone
+    adds at most half of ``max_attractor_speed`` (the other half is left to the learned
+    motion). The offset from the commanded tool orientation to the measured
+    ``orientation`` (quaternion x, y, z, w), when given, is blended out with the same weight
+    (a dough turned far from the demonstrated ones would otherwise make the wrist turn at
+    once and swing the tool point), unless the plan starts there (a pose model's
+    orientation with ``'lqt'``). The commanded orientation is ``tool``'s (default from
+    ``config``: the ``orientation_frame``'s axes): for a pose model the retrieved one at
+    ``t = 0``.
 
     Raises
     ------
     ValueError
         If ``position`` is not 3 finite numbers or ``orientation`` not a unit quaternion.
     """
-    positions, quaternions, _ = retrieval.poses([0.0], frames)
-    retrieved = np.array(positions[0], dtype=np.float64)
+    first = retriever.reference.path([0.0], frames.A, frames.b,
+                                     products=frame_products(retriever, frames))
+    retrieved = np.array(first.positions[0], dtype=np.float64)
     if position is None:
-        return StartPlan(None, retrieved)
+        return StartPlan(None, retrieved, planned=retriever.plans)
     p = np.asarray(position, dtype=np.float64)
     if p.shape != (3,) or not np.all(np.isfinite(p)):
         raise ValueError(f'the measured tool position {p.tolist()} is not 3 finite numbers')
-    rotation = None
+    tool = tool if tool is not None else ToolOrientation.of(config)
+    q = rotation = None
     if orientation is not None:
         q = quat.check_quaternions(orientation, 'the measured tool orientation')
-        tool = tool if tool is not None else ToolOrientation.of(config)
-        commanded = tool.quaternion(frames, None if quaternions is None else quaternions[0])
-        rotation = quat.log_map(commanded, q)
+        retrieved_q = None if first.orientations is None else first.orientations[0]
+        rotation = quat.log_map(tool.quaternion(frames, retrieved_q), q)
+    if retriever.plans:
+        return _planned_start(p, retrieved, q, rotation, tool, config)
     offset = p - retrieved
     seconds = config.start_blend_duration
     if seconds == 0 or not (np.any(offset) or (rotation is not None and np.any(rotation))):
-        return StartPlan(p, retrieved, rotation_offset=rotation)
+        return StartPlan(p, retrieved, rotation_offset=rotation, measured_orientation=q)
     events = []
     limit = 0.5 * config.max_attractor_speed
     needed = StartBlend.min_duration(offset, limit)
@@ -870,7 +831,24 @@ def plan_start(retrieval: Retrieval, frames: FrameSet, position: ArrayLike | Non
         events.append(Event('warning', f'the start blend ({seconds:.2f} s) outlasts the '
                                        f'{duration:.2f} s movement: it ends before the offset '
                                        'to the learned motion is gone'))
-    return StartPlan(p, retrieved, StartBlend(offset, 0.0, seconds), rotation, tuple(events))
+    return StartPlan(p, retrieved, StartBlend(offset, 0.0, seconds), rotation, tuple(events),
+                     measured_orientation=q)
+
+
+def _planned_start(position: NDArray[np.float64], retrieved: NDArray[np.float64],
+                   orientation: NDArray[np.float64] | None,
+                   rotation: NDArray[np.float64] | None, tool: ToolOrientation,
+                   config: ReproducerConfig) -> StartPlan:
+    """The start of a planned movement: the plan starts at the robot; an orientation taken
+    from a frame's axes (not planned) is still blended from the measured one."""
+    angle = None if rotation is None else float(np.linalg.norm(rotation))
+    seconds = config.start_blend_duration
+    if tool.source == 'model' or rotation is None or seconds == 0 or not np.any(rotation):
+        return StartPlan(position, retrieved, measured_orientation=orientation, planned=True,
+                         angle_from_retrieved=angle)
+    blend = StartBlend(np.zeros(3), 0.0, seconds)       # the orientation's weight only
+    return StartPlan(position, retrieved, blend, rotation, measured_orientation=orientation,
+                     planned=True, angle_from_retrieved=angle)
 
 
 @dataclass
@@ -887,8 +865,9 @@ class MovementController:
         Length of the movement (s).
     start : float
         Clock time (s) of the start.
-    retrieval : Retrieval
-        GMR for the current frames (the controller's own: its fast path keeps state).
+    retrieval : Retriever
+        The configured retrieval (:func:`make_retriever`; the controller's own: a plan keeps
+        state).
     plan : StartPlan, optional
         Where the robot is and the start blend (:func:`plan_start`); without it the
         movement starts at the retrieved start, as the paper's reproduction does.
@@ -900,8 +879,12 @@ class MovementController:
     were last heard of, and returns a :class:`Tick`. The command is the retrieved mean plus
     the start blend's correction, ``mu(t) + w(t) (start - mu_0(0))``, with feed-forward
     velocity ``mu'(t)`` plus the blend's: frames that move during the movement change
-    ``mu`` but not the offset. The tool orientation starts at the measured one the same way
-    (:meth:`StartPlan.orientation`). The driver silent for ``driver_timeout`` pauses the movement
+    ``mu`` but not the offset. A retrieval that plans (``'lqt'``) starts at the measured
+    pose and is re-planned from the last command's state whenever the frames' products
+    change: its speed bound is part of the plan (the attractor's speed bound below then
+    only guards, and a clip is reported). The tool orientation starts at the measured one
+    the same way (:meth:`StartPlan.orientation`). The driver silent for ``driver_timeout``
+    pauses the movement
     (no command, the time stands still) until it is back; a frame silent for
     ``frame_timeout`` is reported once, by name (its last valid pose is kept), and again when
     its poses come back. The attractor moves at most ``max_attractor_speed`` (from the
@@ -913,7 +896,7 @@ class MovementController:
     config: ReproducerConfig
     duration: float
     start: float
-    retrieval: Retrieval
+    retrieval: Retriever
     plan: StartPlan | None = None
     tool: ToolOrientation | None = None
     movement: Movement = field(init=False)
@@ -925,6 +908,9 @@ class MovementController:
     driver_silent: bool = field(default=False, init=False)
     stale_frames: set[str] = field(default_factory=set, init=False)
     clamp_warned: bool = field(default=False, init=False)
+    speed_clips: int = field(default=0, init=False)
+    last_command: Command | None = field(default=None, init=False)
+    _last_command_t: float = field(default=0.0, init=False)
 
     def __post_init__(self) -> None:
         c = self.config
@@ -946,14 +932,21 @@ class MovementController:
                      retrieved: NDArray[np.float64] | None = None) -> NDArray[np.float64]:
         """The attractor path (T, 3) at movement times ``t`` for ``frames``, blend included.
 
-        ``retrieved`` (T, 3): this movement's model's positions at ``t`` for ``frames``
-        when the caller has them already (the visualisation also shows the orientations),
-        so that GMR over the path runs once.
+        A retrieval that plans gives its current plan (``frames`` are those it was planned
+        for). ``retrieved`` (T, 3): this movement's model's positions at ``t`` for
+        ``frames`` when the caller has them already (the visualisation also shows the
+        orientations), so that GMR over the path runs once.
         """
-        means = self.retrieval.path(t, frames)[0] if retrieved is None else retrieved
+        planned = self.retrieval.planned(t)
+        if planned is not None:
+            return planned.positions
+        if retrieved is None:
+            retrieved = self.retrieval.path(t, frames.A, frames.b,
+                                            products=frame_products(self.retrieval, frames)
+                                            ).positions
         if self.blend is None:
-            return means
-        return self.blend.apply(t, means)
+            return retrieved
+        return self.blend.apply(t, retrieved)
 
     def tick(self, now: float, *, frames: TaskFrames, last_tool_pose: float,
              last_frame_poses: Mapping[str, float]) -> Tick:
@@ -1025,7 +1018,11 @@ class MovementController:
                 self.first_command is not None:
             start_error = float(np.linalg.norm(self.first_command - self.plan.position))
             text += f'; first attractor {1000 * start_error:.1f} mm from the measured start'
-        return text + f'; fastest attractor step {self.peak_speed:.3f} m/s)'
+        text += f'; fastest attractor step {self.peak_speed:.3f} m/s'
+        if self.speed_clips:
+            text += (f'; the plan exceeded max_attractor_speed at {self.speed_clips} ticks '
+                     '(clipped)')
+        return text + ')'
 
     def _z_floor(self, frames: FrameSet) -> float:
         c = self.config
@@ -1045,24 +1042,43 @@ class MovementController:
 
     def _command(self, t: float, now: float, frames: FrameSet) -> tuple[Command, bool]:
         c, h = self.config, self.config.period
-        step = self.retrieval.step(t, h, frames)
-        mean, ahead, cov = step[0], step[1], step[2]
-        velocity = (ahead - mean) / h
-        if self.blend is not None:
+        step = self.retrieval.step(t, h, frames.A, frames.b, state=self._state(t),
+                                   products=frame_products(self.retrieval, frames))
+        mean, velocity = step.positions[0], step.velocities[0]
+        if self.blend is not None and not self.retrieval.plans:
             correction, correction_velocity = self.blend.at(t)
             mean, velocity = mean + correction[0], velocity + correction_velocity[0]
-        stiffness = self.policy.stiffness(cov)
+        stiffness = self.policy.stiffness(step.position_covariances[0])
         # The speed bound uses the clock time since the last command (a late tick may move
         # further, up to 10 periods; an early one less): no step is faster than the bound.
         dt = min(max(now - self.last_command_time, 0.0), 10 * h)
         target, velocity, clamped = safe_attractor(mean, velocity, self.last_attractor, dt=dt,
                                                    max_speed=c.max_attractor_speed,
                                                    z_floor=self._z_floor(frames))
+        if self.retrieval.plans and not np.allclose(target, mean):
+            self.speed_clips += 1          # the plan's own bound should make this never happen
         assert self.tool is not None
-        quaternion = self.tool.quaternion(frames, getattr(step, 'quaternion', None))
+        quaternion = self.tool.quaternion(
+            frames, None if step.orientations is None else step.orientations[0])
         if self.plan is not None:
             quaternion = self.plan.orientation(t, quaternion)
         values = np.concatenate([target, quaternion, stiffness.ravel(), velocity])
         if not np.all(np.isfinite(values)):
             raise ValueError('refusing to send an impedance command with NaN or infinite values')
-        return Command(target, quaternion, stiffness, velocity), clamped
+        angular = None if step.angular_velocities is None else step.angular_velocities[0]
+        command = Command(target, quaternion, stiffness, velocity, angular)
+        self.last_command, self._last_command_t = command, t
+        return command, clamped
+
+    def _state(self, t: float) -> RobotState | None:
+        """Where a plan starts at movement time ``t``: the measured pose before the first
+        command, then the last command carried on at its velocities to ``t``."""
+        last = self.last_command
+        if last is None:
+            return None if self.plan is None else self.plan.state()
+        dt = t - self._last_command_t
+        orientation = last.quaternion
+        if last.angular_velocity is not None:
+            orientation = quat.exp_map(orientation, last.angular_velocity * dt)
+        return RobotState(last.position + last.velocity * dt, last.velocity, orientation,
+                          last.angular_velocity)

@@ -47,7 +47,7 @@ from tp_gmm_core import (
     model_io,
     select_n_components,
 )
-from tp_gmm_core.retrieval import RECOMMENDED_ORDER, RETRIEVAL_ORDERS
+from tp_gmm_core.retrieval import METHODS, SERVED_METHOD
 from tp_gmm_core.selection import (
     CRITERIA,
     DEFAULT_CANDIDATES,
@@ -82,8 +82,8 @@ MODEL_CLASSES: dict[str, type] = {cls.model_type: cls for cls in
 MODEL_TYPES = tuple(MODEL_CLASSES)
 COVARIANCE_TYPES = ('time_coupled', 'full')
 RENAMED_PARAMETERS = {'dough_pose_topic': 'frame_topics', 'dough_frame': 'frame_modes',
-                      'dough_pose_type': 'frame_pose_type'}
-"""Parameters of the dough-only trainer -> what replaced them (refused with that hint)."""
+                      'dough_pose_type': 'frame_pose_type', 'retrieval_order': 'retrieval'}
+"""Former parameters -> what replaced them (refused with that hint)."""
 
 Progress = Callable[[int, int, float], None]
 """``progress(n_components, iteration, log_likelihood)`` after every EM iteration."""
@@ -147,10 +147,11 @@ class TrainingConfig(DemoOptions):
         list(DEFAULT_CANDIDATES), 'Values of K tried when n_components is 0 (those above the '
         'number of datapoints are skipped; cv stops 4 candidates after the best).', ge=1,
         check=_candidates, rule='not empty', runtime=True)
-    retrieval_order: str = parameter(
-        RECOMMENDED_ORDER, 'Retrieval order the cross-validation reproduces with (TPGMM): '
-        "serve the model with the same order (the reproducer's retrieval_order).",
-        choices=RETRIEVAL_ORDERS, runtime=True)
+    retrieval: str = parameter(
+        SERVED_METHOD, "Retrieval the model is meant to be served with and the cross-"
+        "validation reproduces with (the reproducer's retrieval): 'lqt' (optimal control, "
+        "every model), 'product-gmr' (TPGMM and pose models), 'gmr-product' (TPGMM) or "
+        "'model' (a baseline's own GMR).", choices=tuple(METHODS), runtime=True)
     min_datapoints: int = parameter(100, 'Fewest datapoints (all demonstrations '
                                          'together) to train.', ge=1, runtime=True)
     min_demonstrations: int = parameter(2, 'Fewest usable demonstrations to train.', ge=1,
@@ -197,10 +198,7 @@ class TrainingConfig(DemoOptions):
 
     def selection_options(self) -> dict[str, Any]:
         """Keyword options of :func:`tp_gmm_core.select_n_components` beyond the estimator."""
-        options: dict[str, Any] = {'criterion': self.criterion}
-        if self.model_class is TPGMM:       # the baselines retrieve one way only
-            options['reproduce_options'] = {'order': self.retrieval_order}
-        return options
+        return {'criterion': self.criterion, 'retrieval': self.retrieval}
 
 
 # ------------------------------------------------------------------ models
@@ -249,7 +247,7 @@ def _fit_fixed(X: np.ndarray, A: np.ndarray, b: np.ndarray, lengths: np.ndarray,
                             '(lower n_components or record more demonstrations)')
     model = cls(k, **config.model_options())
     kwargs: dict[str, Any] = {'lengths': lengths, 'dim_names': list(config.layout.dims)}
-    if cls in _EM_CALLBACK:   # EM reports every iteration: progress, and a way to stop it
+    if 'fit_progress' in cls.capabilities:   # EM reports every iteration: progress, a stop
 
         def callback(iteration: int, ll: float) -> None:
             _check_cancel(should_stop)
@@ -262,10 +260,6 @@ def _fit_fixed(X: np.ndarray, A: np.ndarray, b: np.ndarray, lengths: np.ndarray,
         raise TrainingError(f'fitting {cls.model_type} with K={k} failed: {exc}') from None
 
 
-_EM_CALLBACK = (TPGMM, PoseTPGMM)
-"""Classes whose ``fit`` takes ``callback(iteration, log_likelihood)``."""
-
-
 def check_orientation(config: TrainingConfig) -> None:
     """Refuse ``learn_orientation`` for a baseline (they learn positions only) before any work."""
     if config.learn_orientation and config.model_type != 'TPGMM':
@@ -275,12 +269,18 @@ def check_orientation(config: TrainingConfig) -> None:
 
 
 def check_selection(config: TrainingConfig) -> None:
-    """Refuse a selection the model type cannot do (BIC for a baseline) before any work."""
-    if config.n_components == 0 and config.selection_criterion == 'bic' \
-            and config.model_type != 'TPGMM':
-        raise TrainingError(f"selection_criterion='bic' works for TPGMM only; "
-                            f"{config.model_type} has no likelihood to compare: use "
+    """Refuse what the model class does not offer before any work: BIC without a
+    likelihood, a retrieval it does not serve."""
+    cls = config.model_class
+    if config.n_components == 0 and config.criterion == 'bic' \
+            and 'bic' not in cls.capabilities:
+        raise TrainingError(f"selection_criterion='bic' needs a model with a likelihood; "
+                            f"{config.model_type} has none to compare: use "
                             "selection_criterion='cv' or set n_components > 0")
+    if config.retrieval not in cls.retrievals:
+        raise TrainingError(f'retrieval {config.retrieval!r} is not served by a '
+                            f"{cls.model_type} (it serves {', '.join(cls.retrievals)}): set "
+                            'retrieval to one of them')
 
 
 class _StoppableFit:
@@ -313,15 +313,15 @@ def _select(X: np.ndarray, A: np.ndarray, b: np.ndarray, lengths: np.ndarray,
                             f'{n} datapoints; refused (give smaller candidates)')
     criterion = config.criterion
     options = config.selection_options()
-    order = options.get('reproduce_options', {}).get('order')
     log(f'choosing K by {criterion} among {_span(usable)}'
-        + (f' (reproducing with retrieval {order})' if criterion == 'cv' and order else '')
+        + (f' (reproducing with retrieval {config.retrieval})' if criterion == 'cv' else '')
         + (f' ({POSE_SELECTION})' if criterion != config.selection_criterion else ''))
     dims = config.layout.dims
 
     def estimator(k: int) -> Any:
         model = cls(k, **config.model_options())
-        return _StoppableFit(model, should_stop, dims) if cls in _EM_CALLBACK else model
+        return (_StoppableFit(model, should_stop, dims) if 'fit_progress' in cls.capabilities
+                else model)
 
     def report(line: str) -> None:          # after every K: log it, and a way to stop
         log(f'{criterion}: {line}')
@@ -401,7 +401,7 @@ class TrainingResult:
 
 def _log_likelihood(model: Any, X: np.ndarray, A: np.ndarray, b: np.ndarray) -> float | None:
     value = getattr(model, 'lower_bound_', None)
-    if value is None and hasattr(model, 'score'):
+    if value is None and 'likelihood' in model.capabilities:
         try:
             value = model.score(X, A, b)
         except Exception:
@@ -522,7 +522,7 @@ def _training_metadata(config: TrainingConfig, demos: Sequence[RecordedDemo],
     ``task`` is :meth:`TaskLayout.to_header` (frames: name, topic, mode; dims), always
     written. ``durations`` (s) are the demonstrations' spans (on the resampling grid);
     ``t_max``, the longest, is the movement's duration for the reproducer (``duration: 0``).
-    ``retrieval_order`` is the order a TP-GMM was meant to be served with (and its K
+    ``retrieval`` is the retrieval the model was meant to be served with (and its K
     cross-validated for).
     """
     durations = [float(d.t[-1] - d.t[0]) for d in demos]
@@ -542,8 +542,7 @@ def _training_metadata(config: TrainingConfig, demos: Sequence[RecordedDemo],
         'time_source': config.time_source,
         'resample_rate': float(config.resample_rate),
     }
-    if config.model_class is TPGMM:      # a PoseTPGMM retrieves one way (products, then GMR)
-        meta['retrieval_order'] = config.retrieval_order
+    meta['retrieval'] = config.retrieval
     return meta
 
 

@@ -10,7 +10,8 @@ at the step's time seen from that frame, ``t_j = (t_n - b_nj[0]) / A_nj[0, 0]``,
 ``N(mu_j, Sigma_j)`` over the frame's spatial coordinates; it is projected into the robot
 frame, ``N(A^x_j mu_j + A^xt_j t_j + b^x_j, A^x_j Sigma_j A^x_j^T)`` (``A^x`` the spatial block,
 ``A^xt`` the time column), and the P projected Gaussians are multiplied
-(:func:`~tp_gmm_core.gmm.gaussian_product`). The time coordinate of a frame may be scaled and
+(Eq. 5,
+:func:`~tp_gmm_core.products.euclidean_product`). The time coordinate of a frame may be scaled and
 offset but must not depend on space (``A_j[0, 1:] = 0``), otherwise GMR on time is not
 defined in that frame.
 """

@@ -1,0 +1,236 @@
+"""The paper's Eq. 5, once per manifold: products of linearly transformed Gaussians.
+
+For Gaussians ``N(mu_j, Sigma_j)`` seen from P frames ``{A_j, b_j}`` the product is::
+
+    Sigma = (sum_j (A_j Sigma_j A_j^T)^-1)^-1
+    mu    = Sigma sum_j (A_j Sigma_j A_j^T)^-1 (A_j mu_j + b_j)
+
+Every product of the library is computed here: TP-GMM's components for new frames (and its
+E-step), GMR-then-product retrieval and the multi-streams baseline (:func:`euclidean_product`),
+and the pose model's components on R^4 x S^3 (:class:`PoseProducts`, by Gauss-Newton on the
+manifold, :func:`tp_gmm_core.riemannian.product_from_factors`).
+
+Numerics of the Euclidean kernel
+--------------------------------
+* ``(A Sigma A^T)^-1 = W^T W`` with ``W = U A^-1`` and ``U = L^-1`` (``Sigma = L L^T``): exact
+  for any invertible ``A`` (scaled and sheared frames included) and symmetric by
+  construction; no ``A Sigma A^-1`` shortcut, which holds for rotations only.
+* The frames' offsets never meet the precisions in one matrix: residuals are whitened
+  relative to a centre ``c``, the mean of the P transformed means, so that frames
+  1e6-1e8 m from the origin give the same digits as frames at the origin
+  (``mu = c + Sigma sum_j W_j^T W_j (A_j mu_j + b_j - c)``).
+* The covariance comes from the Cholesky factor of the precision (``Sigma = R^-T R^-1``),
+  symmetric and positive definite by construction; a result that is not finite raises
+  :class:`ValueError` naming the cause instead of returning NaN.
+"""
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from . import quaternion as quat
+from ._linalg import fast_inv
+from ._validation import as_float_array, check_spd
+from .riemannian import product_from_factors
+
+__all__ = ['EuclideanProducts', 'PoseProducts', 'Product', 'euclidean_product',
+           'precision_factor']
+
+_LOG_2PI = float(np.log(2.0 * np.pi))
+
+
+class Product(NamedTuple):
+    """An Eq. 5 product: ``mean`` (..., d), ``covariance`` (..., d, d) and the lower Cholesky
+    factor ``chol_precision`` (..., d, d) of its precision (``Sigma^-1 = R R^T``), which gives
+    log-densities without a second factorisation."""
+
+    mean: NDArray[np.float64]
+    covariance: NDArray[np.float64]
+    chol_precision: NDArray[np.float64]
+
+    def log_density(self, x: NDArray[np.float64]) -> NDArray[np.float64]:
+        """``log N(x | mean, covariance)`` for ``x`` broadcast against ``mean`` (..., d)."""
+        z = np.einsum('...ji,...j->...i', self.chol_precision, x - self.mean)
+        log_det = np.log(np.diagonal(self.chol_precision, axis1=-2, axis2=-1)).sum(-1)
+        d = self.mean.shape[-1]
+        return log_det - 0.5 * (np.einsum('...i,...i->...', z, z) + d * _LOG_2PI)
+
+
+def precision_factor(covariances: ArrayLike, name: str = 'covariances') -> NDArray[np.float64]:
+    """``U = L^-1`` (..., d, d) for ``Sigma = L L^T``: ``U^T U = Sigma^-1`` whitens residuals.
+
+    Raises
+    ------
+    ValueError
+        If a covariance is not symmetric positive definite (named ``name``).
+    """
+    chol = check_spd(np.asarray(covariances, dtype=np.float64), name)
+    eye = np.broadcast_to(np.eye(chol.shape[-1]), chol.shape)
+    return np.linalg.solve(chol, eye)
+
+
+def euclidean_product(means: NDArray[np.float64], factors: NDArray[np.float64],
+                      A: NDArray[np.float64] | None = None,
+                      b: NDArray[np.float64] | None = None, *,
+                      whitened_means: NDArray[np.float64] | None = None) -> Product:
+    """Eq. 5 over the second-to-last axis of Gaussians seen from their frames.
+
+    Parameters
+    ----------
+    means : ndarray, shape (..., P, d)
+        ``mu_j`` in frame ``j``'s coordinates.
+    factors : ndarray, shape (..., P, d, d)
+        Precision factors ``U_j`` of ``Sigma_j`` (:func:`precision_factor`); scaling a factor
+        by ``sqrt(w)`` weighs that Gaussian's precision by ``w``.
+    A : ndarray, shape (..., P, d, d), optional
+        Invertible linear parts of the frames (default: identity, the Gaussians are already
+        in the common coordinates).
+    b : ndarray, shape (..., P, d), optional
+        Offsets of the frames (default 0).
+    whitened_means : ndarray, shape (..., P, d), optional
+        ``U_j mu_j``, when the caller keeps it (constant Gaussians in moving frames).
+
+    Leading axes broadcast (e.g. K components against T sets of frames: means (K, P, d),
+    A (T, 1, P, d, d) gives (T, K, d)).
+
+    Returns
+    -------
+    Product
+
+    Raises
+    ------
+    ValueError
+        If the product is not finite or not positive definite (degenerate or absurd input).
+    """
+    # With W_j = U_j A_j^-1 and a centre c: W_j (A_j mu_j + b_j - c) = U_j mu_j + W_j (b_j - c),
+    # so the offsets enter relative to c (the mean of the frames' origins), never absolutely.
+    if whitened_means is None:
+        whitened_means = (factors @ means[..., None])[..., 0]
+    moved = factors if A is None else factors @ fast_inv(A)               # W_j
+    if b is None:
+        centre = np.zeros(means.shape[-1])
+        offset = whitened_means
+    else:
+        centre = b.mean(axis=-2)
+        offset = whitened_means + (moved @ (b - centre[..., None, :])[..., None])[..., 0]
+    stacked = moved.reshape(*moved.shape[:-3], -1, moved.shape[-1])      # (..., P d, d)
+    stacked_t = np.swapaxes(stacked, -1, -2)
+    precision = stacked_t @ stacked
+    eta = (stacked_t @ offset.reshape(*offset.shape[:-2], -1, 1))[..., 0]
+    return _from_information(precision, eta, centre)
+
+
+def _from_information(precision: NDArray[np.float64], eta: NDArray[np.float64],
+                      centre: NDArray[np.float64]) -> Product:
+    """The product of precision ``Lambda`` and information ``eta`` relative to ``centre``."""
+    if not math.isfinite(float(precision.sum()) + float(eta.sum())):
+        raise ValueError('the Eq. 5 product is not finite: frames or covariances are out of '
+                         'range (a covariance eigenvalue far below the scale of the data, or '
+                         'frames whose scale overflows)')
+    try:
+        chol = np.linalg.cholesky(precision)
+    except np.linalg.LinAlgError:
+        raise ValueError('the Eq. 5 product is not positive definite (the frames leave a '
+                         'direction without information)') from None
+    chol_inv = fast_inv(chol)
+    cov = np.swapaxes(chol_inv, -1, -2) @ chol_inv                       # R^-T R^-1
+    mean = (cov @ eta[..., None])[..., 0]
+    mean += centre
+    if not math.isfinite(float(cov.sum()) + float(mean.sum())):
+        raise ValueError('the Eq. 5 product is not finite: frames or covariances are out of '
+                         'range')
+    return Product(mean, cov, chol)
+
+
+class EuclideanProducts:
+    """The Eq. 5 products of K components with a Gaussian in each of P frames.
+
+    Parameters
+    ----------
+    means : array_like, shape (K, P, D)
+        ``Z^mu_ij`` in every frame's coordinates.
+    covariances : array_like, shape (K, P, D, D)
+        ``Z^Sigma_ij`` (symmetric positive definite).
+    frame_weights : array_like, shape (K, P), optional
+        Weight of frame ``j``'s precision in component ``i``'s product (frame relevance;
+        default 1: the paper's Eq. 5).
+
+    The precision factors are computed once; :meth:`__call__` then costs a dozen batched
+    numpy calls for one set of frames or for T of them.
+    """
+
+    def __init__(self, means: ArrayLike, covariances: ArrayLike, *,
+                 frame_weights: ArrayLike | None = None) -> None:
+        self.means = as_float_array(means, 'means', ndim=3)
+        k, p, d = self.means.shape
+        self.factors = precision_factor(as_float_array(covariances, 'covariances',
+                                                       shape=(k, p, d, d)), 'frame covariances')
+        if frame_weights is not None:
+            w = as_float_array(frame_weights, 'frame_weights', shape=(k, p))
+            if np.any(w <= 0):
+                raise ValueError('frame_weights must be positive')
+            self.factors = self.factors * np.sqrt(w)[..., None, None]
+        self.whitened_means = (self.factors @ self.means[..., None])[..., 0]
+        self.frame_shape = (p, d, d)
+
+    def __call__(self, A: NDArray[np.float64], b: NDArray[np.float64]) -> Product:
+        """Products for frames ``A`` (P, D, D) or (T, P, D, D), ``b`` (P, D) or (T, P, D):
+        means ([T,] K, D), covariances ([T,] K, D, D)."""
+        A = np.asarray(A, dtype=np.float64)
+        b = np.asarray(b, dtype=np.float64)
+        if A.shape[-3:] != self.frame_shape or b.shape != A.shape[:-1] or A.ndim not in (3, 4):
+            p, d, _ = self.frame_shape
+            raise ValueError(f'frames must be A (P, D, D) = ({p}, {d}, {d}) and b (P, D), or '
+                             f'batched (T, ...); got A {A.shape}, b {b.shape}')
+        return euclidean_product(self.means, self.factors, A[..., None, :, :, :],
+                                 b[..., None, :, :], whitened_means=self.whitened_means)
+
+
+class PoseProducts:
+    """The products of K components on R^4 x S^3 (time, position, orientation) in P frames.
+
+    Parameters
+    ----------
+    means : array_like, shape (K, P, 8)
+        ``[t, x, y, z, qx, qy, qz, qw]`` of every component seen from every frame.
+    covariances : array_like, shape (K, P, 7, 7)
+        Tangent covariances at those means.
+
+    A frame ``A = blkdiag(1, R)``, ``b`` (over ``[t, x, y, z]``) maps a component's centre to
+    ``[A mu + b, q(R) ⊗ mu_q]`` and its tangent residuals by ``blkdiag(A, I_3)``: the
+    precision factor ``U`` becomes ``U blkdiag(A^-1, I_3)``. The P Gaussians are then
+    multiplied on the manifold (:func:`~tp_gmm_core.riemannian.product_from_factors`).
+    """
+
+    n_euclidean = 4
+
+    def __init__(self, means: ArrayLike, covariances: ArrayLike) -> None:
+        self.means = as_float_array(means, 'means', ndim=3)
+        k, p, _ = self.means.shape
+        self.factors = precision_factor(as_float_array(covariances, 'covariances',
+                                                       shape=(k, p, 7, 7)), 'frame covariances')
+
+    def __call__(self, A: NDArray[np.float64], b: NDArray[np.float64], *,
+                 init: NDArray[np.float64] | None = None,
+                 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """Means (S, K, 8) and tangent covariances (S, K, 7, 7) for S sets of frames ``A``
+        (S, P, 4, 4) (rotation blocks already validated), ``b`` (S, P, 4); ``init`` (S, K, 8):
+        where Gauss-Newton starts (e.g. the products a moment ago)."""
+        e = self.n_euclidean
+        a_inv = np.linalg.inv(A)
+        q_frames = quat.from_rotation_matrix(A[..., 1:, 1:])
+        means, factors = self.means, self.factors
+        world = np.empty((A.shape[0], *means.shape))                      # (S, K, P, 8)
+        world[..., :e] = np.einsum('spij,kpj->skpi', A, means[..., :e]) + b[:, None]
+        world[..., e:] = quat.multiply(q_frames[:, None], means[None, ..., e:])
+        moved = np.empty((A.shape[0], *factors.shape))
+        moved[..., e:] = factors[..., e:]
+        np.matmul(factors[..., :e], a_inv[:, None], out=moved[..., :e])
+        mean, cov = product_from_factors(world, moved, e, init=init)
+        if not (np.isfinite(mean).all() and np.isfinite(cov).all()):
+            raise ValueError('the pose product is not finite: frames or covariances are out of '
+                             'range')
+        return mean, cov

@@ -1,0 +1,268 @@
+"""Optimal-control retrieval: linear quadratic tracking of the retrieved Gaussians.
+
+GMR on the Eq. 5 products (or any GMR retrieval of the model, the ``source``) gives at
+every time a Gaussian ``N(mu_t, Sigma_t)``; between two frames' precise phases it switches
+as the products' weights do, not as the demonstrations hand over. :class:`LQTRetriever`
+tracks that sequence with the attractor's dynamics, a double or triple integrator, and its
+speed bound (:func:`tp_gmm_core.lqt.track`): the path keeps to the precise parts and passes
+smoothly between them, and it starts from the robot's state (no start blend). Calinon,
+"A tutorial on task-parameterized movement learning and retrieval" (Intelligent Service
+Robotics, 2016).
+
+Orientations (pose models) are tracked in the tangent space around the retrieved ones
+(Calinon, "Gaussians on Riemannian manifolds", IEEE RAM 2020): with ``q_t = qbar_t ⊗
+exp(w_t)`` and the development ``phi_t = sum_{s < t} log(qbar_s^-1 qbar_{s+1})`` of the
+retrieved orientations, the body-frame rotation between knots is ``phi_{t+1} - phi_t + w_{t+1}
+- w_t`` to first order, so position and ``phi + w`` form one 6-D linear problem whose
+precisions are the retrieved 6 x 6 ones (position and orientation coupled).
+
+In a control loop (:meth:`LQTRetriever.step`) the plan covers the movement from the current
+time to its end; it is re-solved from the state the command comes from whenever the frames
+(their products) change: the receding-horizon form, so a moving frame bends the rest of
+the movement without a jump.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from .. import quaternion as quat
+from ..lqt import SpeedBound, track
+from .base import Retriever, check_method, check_times
+from .trajectory import RobotState, Trajectory
+
+__all__ = ['DEFAULT_CONTROL_WEIGHT', 'DEFAULT_ROTATION_CONTROL_WEIGHT', 'LQTRetriever', 'Plan']
+
+DEFAULT_CONTROL_WEIGHT = 3000.0
+"""``r`` of the position coordinates (s^4 per 1/m^2, order 2): chosen by ``make bench-place``
+and ``make bench-paper`` (README)."""
+DEFAULT_ROTATION_CONTROL_WEIGHT = 100.0
+"""``r`` of the rotation coordinates (s^4 per 1/rad^2, order 2): chosen by ``make bench-place``."""
+DEFAULT_RATE = 50.0
+"""Knots per second of the plan (the control loop interpolates between them)."""
+
+
+@dataclass(frozen=True)
+class Plan:
+    """A solved tracking problem at uniform knots: times (T,), positions (T, d), velocities
+    (T, d), orientations (T, 4) or None, angular velocities (T, 3) or None, and the source's
+    covariances (T, m, m); sampled at any time by :meth:`sample` (positions linear between
+    knots with the interval's velocity, orientations along the geodesic)."""
+
+    t: NDArray[np.float64]
+    positions: NDArray[np.float64]
+    velocities: NDArray[np.float64]
+    covariances: NDArray[np.float64]
+    orientations: NDArray[np.float64] | None
+    angular_velocities: NDArray[np.float64] | None
+    peak_speeds: tuple[float, ...]
+    bounds_met: bool
+
+    def sample(self, t: NDArray[np.float64]) -> Trajectory:
+        """The plan at times ``t`` (clamped to its span)."""
+        tt = np.clip(t, self.t[0], self.t[-1])
+        k = np.clip(np.searchsorted(self.t, tt, side='right') - 1, 0, self.t.shape[0] - 2)
+        s = (tt - self.t[k]) / (self.t[k + 1] - self.t[k])
+        vel = self.velocities[k]
+        pos = self.positions[k] + vel * (tt - self.t[k])[:, None]
+        cov = self.covariances[k] + s[:, None, None] * (self.covariances[k + 1]
+                                                        - self.covariances[k])
+        ori = ang = None
+        if self.orientations is not None and self.angular_velocities is not None:
+            ang = self.angular_velocities[k]
+            ori = quat.canonical(quat.exp_map(self.orientations[k],
+                                              ang * (tt - self.t[k])[:, None]))
+        return Trajectory(t, pos, cov, vel, ori, ang)
+
+
+class LQTRetriever(Retriever):
+    """Linear quadratic tracking of a GMR retrieval (see the module notes).
+
+    Parameters
+    ----------
+    model : fitted model
+        Any model whose ``retrievals`` include ``'lqt'``.
+    source : str, optional
+        The GMR retrieval tracked (default: the model's first GMR retrieval, ``'product-gmr'``
+        for TP-GMM and pose models, ``'model'`` for the baselines).
+    order : {2, 3}
+        Double (acceleration) or triple (jerk) integrator.
+    control_weight, rotation_control_weight : float
+        ``r`` of the position and the rotation coordinates (:mod:`tp_gmm_core.lqt`).
+    max_speed : float, optional
+        Bound on the planned linear speed (m/s), enforced inside the optimisation.
+    max_angular_speed : float, optional
+        Bound on the planned angular speed (rad/s).
+    rate : float
+        Knots per second.
+    duration : float, optional
+        End of the movement (s) for :meth:`step` (default: the model's
+        ``movement_duration``).
+    covariance : {'eq3', 'total'}
+        Covariance of the source's GMR.
+    """
+
+    method = 'lqt'
+    plans = True
+
+    def __init__(self, model: Any, *, source: str | None = None, order: int = 2,
+                 control_weight: float = DEFAULT_CONTROL_WEIGHT,
+                 rotation_control_weight: float = DEFAULT_ROTATION_CONTROL_WEIGHT,
+                 max_speed: float | None = None, max_angular_speed: float | None = None,
+                 rate: float = DEFAULT_RATE, duration: float | None = None,
+                 covariance: str = 'eq3') -> None:
+        super().__init__(model)
+        gmr = [m for m in model.retrievals if m != 'lqt']
+        source = gmr[0] if source is None else source
+        if source == 'lqt' or check_method(model, source) != source:
+            raise ValueError(f'the source of an LQT retrieval must be one of {gmr}, '
+                             f'got {source!r}')
+        self.source = model.retriever(source, covariance=covariance)
+        if order not in (2, 3):
+            raise ValueError(f'order must be 2 (double integrator) or 3 (triple), got {order!r}')
+        for name, value in (('control_weight', control_weight),
+                            ('rotation_control_weight', rotation_control_weight),
+                            ('rate', rate)):
+            if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+                raise ValueError(f'{name} must be a positive number, got {value!r}')
+        self.order, self.rate = int(order), float(rate)
+        self.control_weight, self.rotation_control_weight = float(control_weight), \
+            float(rotation_control_weight)
+        self.max_speed = _optional_positive(max_speed, 'max_speed')
+        self.max_angular_speed = _optional_positive(max_angular_speed, 'max_angular_speed')
+        self._duration = None if duration is None else _optional_positive(duration, 'duration')
+        self.plan: Plan | None = None
+        self._planned_for: Any = None
+
+    @property
+    def duration(self) -> float:
+        """End of the movement (s) that :meth:`step` plans to (the model's by default)."""
+        if self._duration is None:
+            self._duration = float(self.model.movement_duration)
+        return self._duration
+
+    @property
+    def description(self) -> str:
+        integrator = 'double' if self.order == 2 else 'triple'
+        bound = f', speed <= {self.max_speed:g} m/s' if self.max_speed else ''
+        return (f'retrieval lqt ({integrator} integrator tracking {self.source.method}'
+                f'{" on R^3 x S^3" if self.pose else ""}{bound})')
+
+    @property
+    def reference(self) -> Retriever:
+        return self.source
+
+    def planned(self, t: ArrayLike) -> Trajectory | None:
+        plan = self.plan
+        return None if plan is None else plan.sample(check_times(t))
+
+    def products(self, A: ArrayLike, b: ArrayLike, *, validate: bool = True) -> Any:
+        return self.source.products(A, b, validate=validate)
+
+    def path(self, t: ArrayLike, A: ArrayLike, b: ArrayLike, *, start: RobotState | None = None,
+             products: Any = None) -> Trajectory:
+        t_arr = check_times(t)
+        if np.ndim(A) == 4:       # frames per time: each knot takes the frames at or before it
+            return self._path_moving(t_arr, np.asarray(A), np.asarray(b), start)
+        plan = self.solve(float(t_arr[0]), float(t_arr[-1]), A, b, start=start,
+                          products=products)
+        return plan.sample(t_arr)
+
+    def _path_moving(self, t: NDArray[np.float64], A: NDArray[np.float64],
+                     b: NDArray[np.float64], start: RobotState | None) -> Trajectory:
+        if A.shape[0] != t.shape[0] or np.shape(b)[0] != t.shape[0]:
+            raise ValueError(f'per-step frames must have T = {t.shape[0]} rows to match t, got '
+                             f'A {A.shape[0]}, b {np.shape(b)[0]}')
+        knots = self._knots(float(t[0]), float(t[-1]))
+        pick = np.clip(np.searchsorted(t, knots, side='right') - 1, 0, t.shape[0] - 1)
+        target = self.source.path(knots, A[pick], b[pick])
+        return self._plan(knots, target, start).sample(t)
+
+    def step(self, t: float, h: float, A: ArrayLike, b: ArrayLike, *,
+             state: RobotState | None = None, products: Any = None) -> Trajectory:
+        key = products if products is not None else (id(A), id(b))
+        if self.plan is None or key is not self._planned_for and key != self._planned_for:
+            end = max(self.duration, t + (self.order + 3) / self.rate)
+            self.plan = self.solve(t, end, A, b, start=state, products=products)
+            self._planned_for = key
+        return self.plan.sample(np.array([t, t + h]))
+
+    def solve(self, t0: float, t1: float, A: ArrayLike, b: ArrayLike, *,
+              start: RobotState | None = None, products: Any = None) -> Plan:
+        """The plan from ``t0`` to ``t1`` (s) at :attr:`rate` knots per second."""
+        knots = self._knots(t0, t1)
+        return self._plan(knots, self.source.path(knots, A, b, products=products), start)
+
+    def _knots(self, t0: float, t1: float) -> NDArray[np.float64]:
+        """Uniform knots from ``t0`` to ``t1`` at most ``1 / rate`` apart (at least order + 3)."""
+        n_knots = max(int(math.ceil((t1 - t0) * self.rate)) + 1, self.order + 3)
+        return np.linspace(t0, max(t1, t0 + (n_knots - 1) / self.rate), n_knots)
+
+    def _plan(self, knots: NDArray[np.float64], target: Trajectory,
+              start: RobotState | None) -> Plan:
+        dt = float(knots[1] - knots[0])
+        if target.orientations is None:
+            return self._positions(knots, target, dt, start)
+        return self._poses(knots, target, dt, start)
+
+    def _bounds(self, d: int, rotation: bool) -> list[SpeedBound]:
+        bounds = []
+        if self.max_speed is not None:
+            bounds.append(SpeedBound(tuple(range(d)), self.max_speed))
+        if rotation and self.max_angular_speed is not None:
+            bounds.append(SpeedBound((d, d + 1, d + 2), self.max_angular_speed))
+        return bounds
+
+    def _positions(self, knots: NDArray[np.float64], target: Trajectory, dt: float,
+                   start: RobotState | None) -> Plan:
+        d = target.positions.shape[1]
+        sol = track(target.positions, _precisions(target.covariances), dt,
+                    control_weights=np.full(d, self.control_weight), order=self.order,
+                    start=None if start is None else start.position,
+                    start_velocity=None if start is None else start.velocity,
+                    speed_bounds=self._bounds(d, False))
+        return Plan(knots, sol.positions, sol.velocities, target.covariances, None, None,
+                    sol.peak_speeds, sol.bounds_met)
+
+    def _poses(self, knots: NDArray[np.float64], target: Trajectory, dt: float,
+               start: RobotState | None) -> Plan:
+        d = target.positions.shape[1]
+        qbar = target.orientations
+        assert qbar is not None
+        phi = np.zeros((knots.shape[0], 3))
+        np.cumsum(quat.log(quat.relative(qbar[:-1], qbar[1:])), axis=0, out=phi[1:])
+        x0 = v0 = None
+        if start is not None:
+            offset = np.zeros(3) if start.orientation is None else \
+                quat.log(quat.relative(qbar[0], start.orientation))
+            x0 = np.concatenate([start.position, offset])
+            v0 = np.concatenate([start.velocity, start.angular_velocity])
+        weights = np.r_[np.full(d, self.control_weight), np.full(3, self.rotation_control_weight)]
+        sol = track(np.concatenate([target.positions, phi], axis=1),
+                    _precisions(target.covariances), dt, control_weights=weights,
+                    order=self.order, start=x0, start_velocity=v0,
+                    speed_bounds=self._bounds(d, True))
+        q = quat.canonical(quat.exp_map(qbar, sol.positions[:, d:] - phi))
+        ang = np.empty((knots.shape[0], 3))
+        ang[:-1] = quat.log(quat.relative(q[:-1], q[1:])) / dt
+        ang[-1] = ang[-2]
+        return Plan(knots, sol.positions[:, :d], sol.velocities[:, :d], target.covariances, q,
+                    ang, sol.peak_speeds, sol.bounds_met)
+
+
+def _precisions(covariances: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Symmetric inverses (T, m, m) of the retrieved covariances (the tracking weights)."""
+    prec = np.linalg.inv(covariances)
+    return 0.5 * (prec + np.swapaxes(prec, -1, -2))
+
+
+def _optional_positive(value: float | None, name: str) -> float | None:
+    if value is None:
+        return None
+    if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+        raise ValueError(f'{name} must be a positive number or None, got {value!r}')
+    return float(value)
