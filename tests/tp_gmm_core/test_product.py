@@ -83,8 +83,8 @@ def test_gaussian_product_of_two_gaussians_closed_form():
 
 
 @pytest.mark.parametrize('bad, match', [
-    (lambda A, b: (A[:2], b), 'frames must be'),
-    (lambda A, b: (A, b[:, :3]), 'frames must be'),
+    (lambda A, b: (A[:2], b), 'must have shape'),
+    (lambda A, b: (A, b[:, :3]), 'must have shape'),
     (lambda A, b: (np.where(np.eye(4, dtype=bool), np.nan, A), b), 'NaN'),
     (lambda A, b: (A * np.array([1, 1, 1, 0.0])[None, None, :], b), 'singular'),
     (lambda A, b: (A * np.array([1, 1, 1, 1e-13])[None, None, :], b), 'singular'),

@@ -5,6 +5,7 @@ import numpy as np
 import pytest
 
 from tp_gmm_core import TPGMM, select_n_components
+from tp_gmm_core.retrieval import RobotState
 from tp_gmm_core.selection import cross_validate
 
 
@@ -68,17 +69,18 @@ def test_cross_validation_finds_the_right_number_of_components():
     chosen, lowest = [], []
     for seed in range(6):
         X, A, b, lengths = _known_k_demonstrations(seed)
+        # The paper's GMR scores the held-out demonstrations of a known mixture.
         best, scores = select_n_components(X, A, b, lengths=lengths, candidates=range(1, 8),
                                            init='kmeans', random_state=0, n_init=3,
-                                           cv_rule='one-se')
+                                           cv_rule='one-se', retrieval='product-gmr')
         assert best.selection_.criterion == 'cv'
         assert best.n_components == best.selection_.n_components
         # too few components fit badly
         assert scores[1] > 3 * scores[3] and scores[2] > 2 * scores[3]
         chosen.append(best.n_components)
         lowest.append(select_n_components(X, A, b, lengths=lengths, candidates=range(1, 8),
-                                          init='kmeans', random_state=0,
-                                          n_init=3)[0].n_components)
+                                          init='kmeans', random_state=0, n_init=3,
+                                          retrieval='product-gmr')[0].n_components)
     assert chosen.count(3) >= 5, chosen
     assert min(lowest) >= 3, lowest
 
@@ -90,12 +92,13 @@ def test_cross_validation_reproduces_each_left_out_demonstration_from_its_start(
     # By hand for the first fold: train on demonstrations 2-4, reproduce the first one.
     n0 = lengths[0]
     model = TPGMM(4).fit(X[n0:], A[n0:], b[n0:], lengths=lengths[1:])
-    mu, _ = model.reproduce(X[:n0, 0], A[:n0], b[:n0], start=X[0, 1:])
+    # The default is the served retrieval (optimal control), from the demonstration's start.
+    mu = model.retriever().path(X[:n0, 0], A[:n0], b[:n0], start=RobotState(X[0, 1:])).positions
     assert errors[0] == pytest.approx(np.sqrt(np.mean(np.sum((mu - X[:n0, 1:]) ** 2, axis=1))))
-    # The retrieval order of the served model is the one cross-validated.
-    other = cross_validate(lambda: TPGMM(4), X, A, b, lengths,
-                           reproduce_options={'order': 'gmr-product'})
-    assert not np.allclose(other, errors)
+    # The retrieval of the served model is the one cross-validated.
+    for other_method in ('gmr-product', 'product-gmr'):
+        other = cross_validate(lambda: TPGMM(4), X, A, b, lengths, retrieval=other_method)
+        assert not np.allclose(other, errors)
 
 
 def test_cv_keeps_the_lowest_mean_score_or_applies_the_one_standard_error_rule(dough_data):
@@ -143,7 +146,7 @@ def test_bad_selection_arguments_are_refused(dough_data):
 
 def test_patience_stops_after_the_minimum_without_changing_the_choice():
     X, A, b, lengths = _known_k_demonstrations(0)
-    options = dict(init='kmeans', random_state=0, n_init=3)
+    options = dict(init='kmeans', random_state=0, n_init=3, retrieval='product-gmr')
     full, all_scores = select_n_components(X, A, b, lengths=lengths, candidates=range(1, 9),
                                            patience=None, **options)
     early, scores = select_n_components(X, A, b, lengths=lengths, candidates=range(1, 9),
@@ -191,7 +194,7 @@ def test_noisy_demonstrations_still_get_enough_components_to_roll_in_new_situati
     doughs = tasks.demonstration_doughs(rng, 4, **size)
     X, A, b, lengths = tasks.dataset_from_demos([task.demo(d, rng) for d in doughs])
     best, _ = select_n_components(X, A, b, lengths=lengths, candidates=range(2, 11),
-                                  reproduce_options={'order': 'gmr-product'})
+                                  retrieval='gmr-product')
     ratios = []
     for dough in tasks.extrapolation_doughs(doughs, 5, np.random.default_rng(new_ss),
                                             distance=(0.15, 0.40), **size):

@@ -194,7 +194,7 @@ class PoseTPGMM(_FrameMixtureModel):
     """
 
     model_type = 'PoseTPGMM'
-    capabilities = frozenset({'products', 'likelihood', 'bic', 'poses'})
+    capabilities = frozenset({'products', 'likelihood', 'bic', 'poses', 'fit_progress'})
     retrievals = ('lqt', 'product-gmr')
     _stored_options = ('e_step', 'covariance_type', 'chunk_size')
     _repr_options = ('e_step',)

@@ -213,7 +213,7 @@ def _select_by_bic(estimator: Estimator, ks: list[int], X, A, b, lengths,
             scores[k] = np.inf
             _report(progress, f'K={k}: skipped ({skipped[k]})')
             continue
-        if not hasattr(model, 'bic'):
+        if 'bic' not in model.capabilities:
             raise ValueError("criterion='bic' needs a model with bic(); "
                              f"{type(model).__name__} has none: use criterion='cv'")
         scores[k] = model.bic(X, A, b)

@@ -253,7 +253,7 @@ class TPGMM(_FrameMixtureModel):
     """
 
     model_type = 'TPGMM'
-    capabilities = frozenset({'products', 'likelihood', 'bic', 'positions'})
+    capabilities = frozenset({'products', 'likelihood', 'bic', 'positions', 'fit_progress'})
     retrievals = ('lqt', 'product-gmr', 'gmr-product')
     _init_choices = ('time', 'kmeans', 'given')
     _stored_options = ('e_step', 'chunk_size', 'warm_start')

@@ -31,6 +31,7 @@ CAPABILITIES = {
     'products': 'Eq. 5 products of its components for given frames (model.product)',
     'likelihood': 'log-likelihood of datapoints (score, score_samples)',
     'bic': 'Bayesian information criterion (bic)',
+    'fit_progress': 'fit(..., callback=) reports every EM iteration (progress, a way to stop)',
     'positions': 'retrieves positions [x, y, z] given time',
     'poses': 'retrieves positions and orientations [x, y, z, qx, qy, qz, qw] given time',
 }
