@@ -8,7 +8,7 @@ For Gaussians ``N(mu_j, Sigma_j)`` seen from P frames ``{A_j, b_j}`` the product
 Every product of the library is computed here: TP-GMM's components for new frames (and its
 E-step), GMR-then-product retrieval and the multi-streams baseline (:func:`euclidean_product`),
 and the pose model's components on R^4 x S^3 (:class:`PoseProducts`, by Gauss-Newton on the
-manifold, :func:`tp_gmm_core.riemannian.product_from_factors`).
+manifold, :func:`tp_gmm_core.riemannian.reduced_product`).
 
 Numerics of the Euclidean kernel
 --------------------------------
@@ -34,7 +34,7 @@ from numpy.typing import ArrayLike, NDArray
 from . import quaternion as quat
 from ._linalg import fast_inv
 from ._validation import as_float_array, check_spd
-from .riemannian import product_from_factors
+from .riemannian import _block_diagonal, reduced_product
 
 __all__ = ['EuclideanProducts', 'PoseProducts', 'Product', 'euclidean_product',
            'precision_factor']
@@ -201,8 +201,13 @@ class PoseProducts:
 
     A frame ``A = blkdiag(1, R)``, ``b`` (over ``[t, x, y, z]``) maps a component's centre to
     ``[A mu + b, q(R) ⊗ mu_q]`` and its tangent residuals by ``blkdiag(A, I_3)``: the
-    precision factor ``U`` becomes ``U blkdiag(A^-1, I_3)``. The P Gaussians are then
-    multiplied on the manifold (:func:`~tp_gmm_core.riemannian.product_from_factors`).
+    precision ``Lambda`` becomes ``B^T Lambda B`` with ``B = blkdiag(A^-1, I_3)``. The P
+    Gaussians are then multiplied on the manifold with the Euclidean part eliminated in
+    closed form (:func:`~tp_gmm_core.riemannian.reduced_product`). What depends on the
+    model only (precisions, their rotation blocks, the left matrices ``L(mu_q)``, the most
+    precise frame of each component) is computed here once; a call maps it to the frames
+    in about ten batched products (``A`` may be any invertible linear part over
+    ``[t, x, y, z]`` whose rotation block is a rotation).
     """
 
     n_euclidean = 4
@@ -210,8 +215,20 @@ class PoseProducts:
     def __init__(self, means: ArrayLike, covariances: ArrayLike) -> None:
         self.means = as_float_array(means, 'means', ndim=3)
         k, p, _ = self.means.shape
-        self.factors = precision_factor(as_float_array(covariances, 'covariances',
-                                                       shape=(k, p, 7, 7)), 'frame covariances')
+        e = self.n_euclidean
+        factors = precision_factor(as_float_array(covariances, 'covariances',
+                                                  shape=(k, p, 7, 7)), 'frame covariances')
+        lam = np.swapaxes(factors, -1, -2) @ factors
+        lam = 0.5 * (lam + np.swapaxes(lam, -1, -2))                    # (K, P, 7, 7)
+        self._lam_left = np.ascontiguousarray(lam[..., :, :e])           # [L_ee; L_re]
+        self._lam_er = lam[..., :e, e:]
+        self._rr = _block_diagonal(lam[..., e:, e:])                     # (K, 3P, 3P)
+        # blkdiag(L(mu_q,j)) (K, 4P, 4P): [L(q_f,j)]_j @ it = [L(q_f,j ⊗ mu_q,j)]_j.
+        self._left_mu = _block_diagonal(quat.left_matrix(self.means[..., e:]))
+        self._left_frames = _stacked_left_table(p)                       # (4P, 16P)
+        strongest = np.argmax(np.einsum('...ii->...', lam[..., e:, e:]), axis=-1)   # (K,)
+        self._start_column = 4 * strongest + 3   # L(mu_w)[:, 3] = mu_w (the frame's mean)
+        self._components = np.arange(k)
 
     def __call__(self, A: NDArray[np.float64], b: NDArray[np.float64], *,
                  init: NDArray[np.float64] | None = None,
@@ -220,17 +237,38 @@ class PoseProducts:
         (S, P, 4, 4) (rotation blocks already validated), ``b`` (S, P, 4); ``init`` (S, K, 8):
         where Gauss-Newton starts (e.g. the products a moment ago)."""
         e = self.n_euclidean
-        a_inv = np.linalg.inv(A)
-        q_frames = quat.from_rotation_matrix(A[..., 1:, 1:])
-        means, factors = self.means, self.factors
-        world = np.empty((A.shape[0], *means.shape))                      # (S, K, P, 8)
-        world[..., :e] = np.einsum('spij,kpj->skpi', A, means[..., :e]) + b[:, None]
-        world[..., e:] = quat.multiply(q_frames[:, None], means[None, ..., e:])
-        moved = np.empty((A.shape[0], *factors.shape))
-        moved[..., e:] = factors[..., e:]
-        np.matmul(factors[..., :e], a_inv[:, None], out=moved[..., :e])
-        mean, cov = product_from_factors(world, moved, e, init=init)
-        if not (np.isfinite(mean).all() and np.isfinite(cov).all()):
+        k, p, _ = self.means.shape
+        s = A.shape[0]
+        a_inv = np.linalg.inv(A)[:, None]                                # (S, 1, P, 4, 4)
+        # nu_j = mu_j + A_j^-1 b_j: the world mean is A_j nu_j, and Lambda_w m_j = B^T Lambda nu.
+        nu = self.means[..., :e] + (a_inv @ b[:, None, :, :, None])[..., 0]
+        lam_nu = self._lam_left @ nu[..., None]                          # (S, K, P, 7, 1)
+        right = np.empty((s, k, p, e, e + 4))          # [L_ee A^-1 | L_ee nu | L_er]
+        np.matmul(self._lam_left[..., :e, :], a_inv, out=right[..., :e])
+        right[..., e] = lam_nu[..., :e, 0]
+        right[..., e + 1:] = self._lam_er
+        top = np.swapaxes(a_inv, -1, -2) @ right                         # world: A^-T ...
+        # The frames' quaternions up to scale and sign (the logs ignore both), and
+        # L(q_f ⊗ mu_q) = L(q_f) L(mu_q), stacked over the frames: (S, K, 4, 4 P).
+        q_frames = quat.scaled_from_rotation_matrix(A[..., 1:, 1:])       # (S, P, 4)
+        left_frames = (q_frames.reshape(s, 4 * p) @ self._left_frames).reshape(s, 1, 4, 4 * p)
+        to_local = left_frames @ self._left_mu
+        if init is None:
+            x_q = to_local[:, self._components, :, self._start_column].swapaxes(0, 1)
+        else:
+            x_q = np.array(np.broadcast_to(init[..., e:], (s, k, 4)))
+        mean, cov = reduced_product(top, lam_nu[..., e:, 0], self._rr, to_local, x_q)
+        if not math.isfinite(float(mean.sum()) + float(cov.sum())):
             raise ValueError('the pose product is not finite: frames or covariances are out of '
                              'range')
         return mean, cov
+
+
+def _stacked_left_table(p: int) -> NDArray[np.float64]:
+    """``T`` (4 P, 16 P): ``(q.ravel() @ T).reshape(4, 4 P) = [L(q_1) | ... | L(q_P)]`` for
+    quaternions ``q`` (P, 4): the stacked left matrices of the frames in one product."""
+    table = np.zeros((p, 4, 4, p, 4))                      # (j, m) -> (i, j', k)
+    left = quat.left_matrix(np.eye(4))                     # L(e_m)[i, k]
+    for j in range(p):
+        table[j, :, :, j, :] = left
+    return table.reshape(4 * p, 16 * p)

@@ -47,6 +47,7 @@ __all__ = [
     'relative',
     'right_jacobian',
     'right_jacobian_inverse',
+    'scaled_from_rotation_matrix',
     'to_hemisphere',
     'to_rotation_matrix',
     'transport',
@@ -99,6 +100,13 @@ _PRODUCT = _product_tensor()
 _PRODUCT_MATRIX = np.ascontiguousarray(_PRODUCT.reshape(4, 16).T)    # (16, 4)
 # conj(p) ⊗ q: the same tensor with the signs of p's vector part folded in (exact).
 _RELATIVE_MATRIX = _PRODUCT_MATRIX * np.repeat([-1.0, -1.0, -1.0, 1.0], 4)[:, None]
+# L(p) flattened, p @ _LEFT_MATRIX: every entry is one signed p_j (exact, one matmul).
+_LEFT_MATRIX = np.ascontiguousarray(_PRODUCT.transpose(1, 0, 2).reshape(4, 16))
+# (q @ _RIGHT_ROWS).reshape(4, 4) = M with p @ M = p ⊗ q for rows p: right multiplication.
+_RIGHT_ROWS = np.ascontiguousarray(_PRODUCT.transpose(2, 1, 0).reshape(4, 16))
+_TINY = 1e-100
+"""Added to a norm (|v| of a quaternion, half a rotation angle) before it divides: at 0 the
+quotient takes its limit, and any norm above ~1e-84 is unchanged to the last bit."""
 
 
 def multiply(p: ArrayLike, q: ArrayLike) -> NDArray[np.float64]:
@@ -132,8 +140,13 @@ def relative(p: NDArray[np.float64], q: NDArray[np.float64]) -> NDArray[np.float
 
 
 def left_matrix(p: ArrayLike) -> NDArray[np.float64]:
-    """``L(p)`` (..., 4, 4) with ``p ⊗ q = L(p) q``: multiplies many ``q`` by a fixed ``p``."""
-    return np.einsum('ijk,...j->...ik', _PRODUCT, p)
+    """``L(p)`` (..., 4, 4) with ``p ⊗ q = L(p) q``: multiplies many ``q`` by a fixed ``p``.
+
+    ``L`` is linear in ``p`` and a homomorphism, ``L(p ⊗ q) = L(p) L(q)``; for a unit ``p``
+    it is orthogonal, so ``conj(p) ⊗ q = L(p)^T q``.
+    """
+    p = np.asarray(p, dtype=np.float64)
+    return (p @ _LEFT_MATRIX).reshape(*p.shape[:-1], 4, 4)
 
 
 def conjugate(q: ArrayLike) -> NDArray[np.float64]:
@@ -198,20 +211,32 @@ def exp_with_jacobian(omega: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np
 
 
 def _log_parts(q: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64],
+                                       NDArray[np.float64]]:
+    """Rotation vector (the shorter one), its angle and ``a cot a`` (``a`` half the angle).
+
+    ``omega = v * 2 atan2(|v|, |w|) / |v|``, its sign flipped when ``w < 0`` (the rotation
+    vector of ``-q``): few numpy calls, since every Gauss-Newton step and GMR call takes
+    logs. The same for ``q`` and ``s q`` at any ``s != 0``: the quaternion need not be
+    normalised. ``a cot a = |w| a / |v|`` is 1 at 0 and 0 at pi; at ``|v| = 0`` the angle
+    is 2e-100, not 0 (see ``_TINY``), so that ``(1 - a cot a) / angle^2`` stays finite.
+    """
+    omega, half, ratio, w = _log_ratio(q)
+    return omega, half + half, w * (0.5 * ratio)
+
+
+def _log_ratio(q: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64],
                                        NDArray[np.float64], NDArray[np.float64]]:
-    """Rotation vector, angle, ``|w|`` and ``angle / |v|`` of the representative with
-    ``w >= 0`` (few numpy calls: every Gauss-Newton step and GMR call takes logs)."""
+    """Rotation vector, half angle, ``angle / |v|`` and ``|w|`` (see :func:`_log_parts`)."""
     q = np.asarray(q, dtype=np.float64)
     v = q[..., :3]
     w = np.abs(q[..., 3])
-    n = np.sqrt(np.einsum('...i,...i->...', v, v))
-    angle = 2.0 * np.arctan2(n, w)                             # in [0, pi]
-    # angle / n -> 2 / w as n -> 0 (w -> 1 for a unit quaternion).
-    ratio = np.asarray(2.0 / np.maximum(w, 0.5))        # an array also for one quaternion
-    np.divide(angle, n, out=ratio, where=n > _SMALL)
-    omega = v * ratio[..., None]
-    np.negative(omega, out=omega, where=(q[..., 3] < 0)[..., None])   # -q's, the shorter
-    return omega, angle, w, ratio
+    n = np.sqrt((v[..., None, :] @ v[..., :, None])[..., 0, 0])
+    n += _TINY                       # |v| = 0: the ratio below is its limit 2 / |w|
+    half = np.arctan2(n, w)                                            # in [0, pi / 2]
+    ratio = half / n
+    ratio += ratio
+    omega = v * np.copysign(ratio, q[..., 3])[..., None]   # w < 0: -q's, the shorter one
+    return omega, half, ratio, w
 
 
 def log(q: ArrayLike) -> NDArray[np.float64]:
@@ -219,21 +244,22 @@ def log(q: ArrayLike) -> NDArray[np.float64]:
 
     ``q`` and ``-q`` give the same result (the double cover).
     """
-    return _log_parts(q)[0]
+    return _log_ratio(q)[0]
 
 
 def log_with_jacobian(q: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """``log(q)`` and ``right_jacobian_inverse(log(q))`` together, sharing their work.
 
-    With ``t = |omega|``, ``sin(t/2) = |v|`` and ``cos(t/2) = |w|``, so the coefficient
-    ``1 / t^2 - (1 + cos t) / (2 t sin t)`` of the inverse Jacobian is
-    ``1 / t^2 - |w| / (2 t |v|) = (1 - |w| (t / |v|) / 2) / t^2``: no trigonometric call,
-    and finite up to ``t = pi``.
+    With ``t = |omega|`` and ``a = t / 2``, the coefficient ``1 / t^2 - (1 + cos t) /
+    (2 t sin t)`` of the inverse Jacobian is ``(1 - a cot a) / t^2``, and ``a cot a`` is
+    ``|w| a / |v|``: no trigonometric call, finite up to ``t = pi``. Near ``t = 0`` the
+    numerator cancels, but it multiplies ``omega omega^T`` and ``t^2``: the Jacobian keeps
+    an absolute accuracy of a few 1e-16 at any angle.
     """
-    omega, angle, w, ratio = _log_parts(q)
+    omega, angle, a_cot_a = _log_parts(q)
     t2 = angle * angle
-    c = np.asarray(1.0 / 12.0 + t2 / 720.0)                         # its series below 1e-4
-    np.divide(1.0 - 0.5 * w * ratio, t2, out=c, where=angle > 1e-4)
+    c = 1.0 - a_cot_a
+    c /= t2
     return omega, _assemble_jacobian(omega, t2, 0.5, c)
 
 
@@ -257,7 +283,9 @@ def angle_between(p: ArrayLike, q: ArrayLike) -> NDArray[np.float64]:
     ``2 atan2(|v|, |w|)`` of ``conj(p) ⊗ q``: accurate for small angles too (an arccos of
     the dot product loses half the digits there).
     """
-    return _log_parts(multiply(conjugate(p), q))[1]
+    rel = relative(np.asarray(p, dtype=np.float64), np.asarray(q, dtype=np.float64))
+    v = rel[..., :3]
+    return 2.0 * np.arctan2(np.sqrt(np.einsum('...i,...i->...', v, v)), np.abs(rel[..., 3]))
 
 
 def to_rotation_matrix(q: ArrayLike) -> NDArray[np.float64]:
@@ -305,13 +333,24 @@ def from_rotation_matrix(R: ArrayLike) -> NDArray[np.float64]:
     the entries of ``R``), each matrix uses the one with the largest ``4 q_i^2``, for
     stability. The matrices are assumed to be rotations (validate them first).
     """
+    row = scaled_from_rotation_matrix(R)
+    # |4 q_i q| = 4 |q_i|: normalised with w >= 0 in one division.
+    norm = np.sqrt(np.einsum('...i,...i->...', row, row))[..., None]
+    return row / np.copysign(norm, row[..., 3:])
+
+
+def scaled_from_rotation_matrix(R: ArrayLike) -> NDArray[np.float64]:
+    """``s q`` (..., 4) for rotation matrices (..., 3, 3): Shepperd's pivot row, ``s = 4 q_i``.
+
+    The quaternion up to a nonzero scale and sign (``|s| >= 1``), for the maps that do not
+    depend on either (:func:`log`, products whose logs are taken); two fewer steps than
+    :func:`from_rotation_matrix`.
+    """
     R = np.asarray(R, dtype=np.float64)
     cand = (R.reshape(*R.shape[:-2], 9) @ _SHEPPERD_M + _SHEPPERD_C).reshape(*R.shape[:-2], 4, 4)
     pivot = np.argmax(np.diagonal(cand, axis1=-2, axis2=-1), axis=-1)
     flat = cand.reshape(-1, 4, 4)                 # plain indexing: take_along_axis costs ~8 us
-    row = flat[np.arange(flat.shape[0]), pivot.reshape(-1)].reshape(*R.shape[:-2], 4)
-    q = row / np.sqrt(np.einsum('...i,...i->...', row, row))[..., None]
-    return canonical(q)
+    return flat[np.arange(flat.shape[0]), pivot.reshape(-1)].reshape(*R.shape[:-2], 4)
 
 
 _SKEW_MATRIX = np.zeros((3, 3, 3))
