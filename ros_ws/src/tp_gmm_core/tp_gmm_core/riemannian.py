@@ -808,10 +808,7 @@ def _moved_sum(scale: NDArray[np.float64], rot: NDArray[np.float64],
     blocks[...] = np.swapaxes(g, -3, -2)
     if spread is not None:
         np.multiply(np.swapaxes(spread, -1, -2), scale[:, None, :], out=stacked[..., k * d:])
-    cov = stacked @ np.swapaxes(stacked, -1, -2)
-    cov += np.swapaxes(cov, -1, -2)
-    cov *= 0.5
-    return cov
+    return stacked @ np.swapaxes(stacked, -1, -2)      # symmetric: numpy uses a rank-k update
 
 
 def _left_of(p: tuple[float, float, float, float]) -> NDArray[np.float64]:
