@@ -21,7 +21,9 @@ What differs from a Euclidean Gaussian, and how it is handled here:
   residual Jacobians (the precisions moved to the estimate by the differential), and the
   covariance ``(sum_j J_j^T Lambda_j J_j)^-1`` at the mode (the Laplace / Gauss-Newton
   approximation). Zeestraten's iteration, which moves the precisions by parallel transport
-  only, converges to a point a second-order distance away; this one to the exact mode.
+  only, converges to a point a second-order distance away; this one to the exact mode. The
+  cost is quadratic in the Euclidean part, which is eliminated in closed form, so that the
+  iterations run on S^3 alone (:func:`reduced_product`).
 * **GMR** conditions every component on the Euclidean input in its own tangent space,
   moves each conditional Gaussian to the chart of the weighted Karcher mean of the
   conditional means, and mixes them there.
@@ -48,6 +50,7 @@ __all__ = [
     'log_differential',
     'log_gaussian',
     'log_map',
+    'reduced_product',
     'weighted_covariance',
     'weighted_mean',
 ]
@@ -328,7 +331,7 @@ def reduced_product(top: NDArray[np.float64], lr: NDArray[np.float64],
         ``[L(mu_1) | ... | L(mu_P)]``: ``x^T L(mu_j) = conj(mu_j) ⊗ x`` for every j in one
         product.
     x_q : ndarray, shape (..., 4)
-        Starting orientation (overwritten).
+        Starting orientation (any nonzero scale or sign).
     max_iter, tol
         As for :func:`gaussian_product`.
 
@@ -817,6 +820,24 @@ def _left_of(p: tuple[float, float, float, float]) -> NDArray[np.float64]:
     return np.array([[w, -z, y, x], [z, w, -x, y], [-y, x, w, z], [-x, -y, -z, w]])
 
 
+_VECTOR_PART = np.array([1.0, 1.0, 1.0, 0.0])
+
+
+def _weighted_log(rel: NDArray[np.float64], h: NDArray[np.float64]) -> list[float]:
+    """``sum_k h_k log(rel_k)`` for quaternions ``rel`` (K, 4): the logs of
+    :func:`tp_gmm_core.quaternion.log` (``2 copysign(atan2(|v|, |w|) / |v|, w) v``) with
+    the weights folded into their scalar factors, one product for the sum."""
+    n = np.sqrt((rel * rel) @ _VECTOR_PART)
+    n += quat._TINY
+    w = rel[:, 3]
+    ratio = np.arctan2(n, np.abs(w))
+    ratio /= n
+    np.copysign(ratio, w, out=ratio)
+    ratio *= h
+    sx, sy, sz = (ratio @ rel[:, :3]).tolist()
+    return [sx + sx, sy + sy, sz + sz]
+
+
 def _karcher_single(q: NDArray[np.float64], h: NDArray[np.float64],
                     ) -> tuple[float, float, float, float]:
     """:func:`_karcher_mean` for one time: ``q`` (K, 4), ``h`` (K,), the same iteration (start,
@@ -826,7 +847,7 @@ def _karcher_single(q: NDArray[np.float64], h: NDArray[np.float64],
     norm = math.sqrt(x * x + y * y + z * z + w * w)
     x, y, z, w = x / norm, y / norm, z / norm, w / norm
     for _ in range(MAX_ITER):
-        sx, sy, sz = (h @ quat.log(q @ _left_of((x, y, z, w)))).tolist()
+        sx, sy, sz = _weighted_log(q @ _left_of((x, y, z, w)), h)
         t2 = sx * sx + sy * sy + sz * sz
         angle = math.sqrt(t2)
         # exp(step) as quaternion.exp computes it (its series below 2e-6 rad).
