@@ -204,10 +204,11 @@ class PoseProducts:
     precision ``Lambda`` becomes ``B^T Lambda B`` with ``B = blkdiag(A^-1, I_3)``. The P
     Gaussians are then multiplied on the manifold with the Euclidean part eliminated in
     closed form (:func:`~tp_gmm_core.riemannian.reduced_product`). What depends on the
-    model only (precisions, their rotation blocks, the left matrices ``L(mu_q)``, the most
-    precise frame of each component) is computed here once; a call maps it to the frames
-    in about ten batched products (``A`` may be any invertible linear part over
-    ``[t, x, y, z]`` whose rotation block is a rotation).
+    model only (precisions, their rotation blocks, the left matrices ``L(mu_q)``) is
+    computed here once; a call maps it to the frames in about ten batched products (``A``
+    may be any invertible linear part over ``[t, x, y, z]`` whose rotation block is a
+    rotation). Gauss-Newton starts, by default, at the mean of the frame whose world-frame
+    precision has the largest trace.
     """
 
     n_euclidean = 4
@@ -226,8 +227,7 @@ class PoseProducts:
         # blkdiag(L(mu_q,j)) (K, 4P, 4P): [L(q_f,j)]_j @ it = [L(q_f,j ⊗ mu_q,j)]_j.
         self._left_mu = _block_diagonal(quat.left_matrix(self.means[..., e:]))
         self._left_frames = _stacked_left_table(p)                       # (4P, 16P)
-        strongest = np.argmax(np.einsum('...ii->...', lam[..., e:, e:]), axis=-1)   # (K,)
-        self._start_column = 4 * strongest + 3   # L(mu_w)[:, 3] = mu_w (the frame's mean)
+        self._rotation_trace = np.einsum('...ii->...', lam[..., e:, e:])      # (K, P)
         self._components = np.arange(k)
 
     def __call__(self, A: NDArray[np.float64], b: NDArray[np.float64], *,
@@ -253,8 +253,10 @@ class PoseProducts:
         q_frames = quat.scaled_from_rotation_matrix(A[..., 1:, 1:])       # (S, P, 4)
         left_frames = (q_frames.reshape(s, 4 * p) @ self._left_frames).reshape(s, 1, 4, 4 * p)
         to_local = left_frames @ self._left_mu
-        if init is None:
-            x_q = to_local[:, self._components, :, self._start_column].swapaxes(0, 1)
+        if init is None:     # the mean of the frame with the largest precision trace
+            strength = np.einsum('...ii->...', top[..., :e]) + self._rotation_trace
+            column = 4 * np.argmax(strength, axis=-1) + 3      # L(mu_w)[:, 3] = mu_w
+            x_q = to_local[np.arange(s)[:, None], self._components, :, column]
         else:
             x_q = np.array(np.broadcast_to(init[..., e:], (s, k, 4)))
         mean, cov = reduced_product(top, lam_nu[..., e:, 0], self._rr, to_local, x_q)
