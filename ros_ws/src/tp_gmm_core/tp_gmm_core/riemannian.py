@@ -667,7 +667,7 @@ class _ManifoldRegression:
     def _predict_one_input(self, x: NDArray[np.float64], covariance: str,
                            ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """:meth:`predict` for one input ``x`` (T,): the shifts along the gains' axes."""
-        ax, m = self.axis, self.n_out
+        ax = self.axis
         dt = x[:, None] - ax.mu_in                                      # (T, K)
         log_h = dt * dt
         log_h *= ax.half_inv_var
@@ -682,10 +682,8 @@ class _ManifoldRegression:
         to_y = coef[..., None, :] @ ax.jr_basis
         to_y += ax.jr_const
         to_y = to_y.reshape(*half.shape, 3, 3)
-        sums = (h[:, None, :] @ ax.packed)[:, 0]                        # sum h [a | g]
-        mean_e = sums[:, :m] + x[:, None] * sums[:, m:]
-        y_e = None if covariance == 'eq3' else ax.packed[..., :m] + ax.packed[..., m:] * x[
-            :, None, None]
+        mean_e = (h[:, None, :] @ ax.mu_e)[:, 0] + ((h * dt)[:, None, :] @ ax.gain_e)[:, 0]
+        y_e = None if covariance == 'eq3' else ax.mu_e + ax.gain_e * dt[..., None]
         return self._mix(h, y_e, mean_e, y_q, to_y, covariance)
 
     def _predict_single(self, t: float, covariance: str,
@@ -712,14 +710,13 @@ class _ManifoldRegression:
         _log_rows(y_q @ _left_of(mean_q), np.empty((h.shape[0], 4)), rows)
         rows = rows.reshape(-1, 3, 4)
         rot = (rows[..., :3] @ to_y.reshape(-1, 3, 3))[None]            # (1, K, 3, 3)
-        sums = h @ ax.packed
         mean = np.empty((1, m + 4))
-        np.multiply(sums[m:], t, out=mean[0, :m])
-        mean[0, :m] += sums[:m]
+        np.matmul(h, ax.mu_e, out=mean[0, :m])
+        mean[0, :m] += (h * dt) @ ax.gain_e                             # sum h (mu + g dt)
         mean[0, m:] = mean_q
         if covariance == 'eq3':
             return mean, _moved_sum(h[None], rot, self.cond_chol, m)
-        y_e = ax.packed[:, :m] + ax.packed[:, m:] * t
+        y_e = ax.mu_e + ax.gain_e * dt[:, None]
         e = np.concatenate([y_e - mean[:, :m], rows[..., 3]], axis=-1)[None]
         return mean, _moved_sum(np.sqrt(h)[None], rot, self.cond_chol, m, e)
 
@@ -756,17 +753,16 @@ class _AxisTerms:
     ``jr_basis = [-[g_hat]x, [g_hat]x^2]``, plus ``jr_const = I + [g_hat]x^2``.
     """
 
-    __slots__ = ('mu_in', 'half_inv_var', 'half_rate', 'packed', 'y_basis', 'jr_basis',
-                 'jr_const')
+    __slots__ = ('mu_in', 'half_inv_var', 'mu_e', 'gain_e', 'half_rate', 'y_basis',
+                 'jr_basis', 'jr_const')
 
     def __init__(self, reg: _ManifoldRegression) -> None:
         m = reg.n_out
         g = reg.gain[..., 0]                                            # (..., K, m + 3)
         self.mu_in = np.ascontiguousarray(reg.mu_in[..., 0])            # (..., K)
         self.half_inv_var = 0.5 * reg.inv_var
-        # Euclidean outputs: a + g t, a = mu_O - g mu_I, packed so that h @ packed is one call.
-        self.packed = np.concatenate([reg.mu_out[..., :m] - g[..., :m] * self.mu_in[..., None],
-                                      g[..., :m]], axis=-1)            # (..., K, 2 m)
+        self.mu_e = np.ascontiguousarray(reg.mu_out[..., :m])          # Euclidean outputs
+        self.gain_e = np.ascontiguousarray(g[..., :m])                  # mu_e + gain_e dt
         rate = np.sqrt(np.einsum('...i,...i->...', g[..., m:], g[..., m:]))
         self.half_rate = 0.5 * rate
         axis = g[..., m:] / np.where(rate > 0, rate, 1.0)[..., None]   # (..., K, 3)
