@@ -20,7 +20,7 @@ def _fitted_model(rng, k=4, p=3, d=4) -> TPGMM:
     model.covariances_ = random_spd(rng, (k, p), d)
     model.n_components_, model.n_features_in_, model.n_frames_ = k, d, p
     model.dim_names_ = ['t'] + [f'x{i}' for i in range(1, d)]
-    model._factors = None
+
     return model
 
 
@@ -215,3 +215,99 @@ def test_a_model_that_made_products_deep_copies_and_its_copy_gives_the_same(rng)
     after = twin.product(A, b)
     np.testing.assert_array_equal(after.means, before.means)
     np.testing.assert_array_equal(after.covariances, before.covariances)
+
+
+@pytest.mark.parametrize('offset', [1e6, 1e7, 1e8])
+def test_frames_far_from_the_origin_give_the_direct_products(rng, offset):
+    """Frames 1e6-1e8 m away (a tracker in a far-away map frame): the offsets never meet the
+    precisions in one matrix, so the digits are those of the direct computation (which a
+    padded or homogeneous information matrix loses: NaN before)."""
+    model = _fitted_model(rng)
+    A = random_invertible(rng, (3,), 4)
+    b = rng.standard_normal((3, 4)) + offset * rng.choice([-1.0, 1.0], size=4)
+    mix = model.product(A, b)
+    means, covs = _direct_product(model, A, b)
+    assert np.isfinite(mix.means).all() and np.isfinite(mix.covariances).all()
+    np.testing.assert_allclose(mix.means, means, rtol=1e-9, atol=1e-6 * offset * 1e-6)
+    np.testing.assert_allclose(mix.covariances, covs, rtol=1e-6, atol=1e-12)
+
+
+def test_gaussian_product_matches_the_direct_formula(rng):
+    means = rng.standard_normal((5, 3, 4))
+    covs = random_spd(rng, (5, 3), 4)
+    mean, cov = gaussian_product(means, covs)
+    for s in range(5):
+        lam = sum(np.linalg.inv(c) for c in covs[s])
+        eta = sum(np.linalg.inv(c) @ m for c, m in zip(covs[s], means[s]))
+        np.testing.assert_allclose(cov[s], np.linalg.inv(lam), rtol=1e-9, atol=1e-12)
+        np.testing.assert_allclose(mean[s], np.linalg.solve(lam, eta), rtol=1e-9, atol=1e-12)
+
+
+@pytest.mark.parametrize('eigenvalue', [1e-30, 1e-150, 1e-300])
+def test_tiny_stored_eigenvalues_give_the_products_or_a_value_error(rng, eigenvalue):
+    """Covariances that pass the positive-definiteness check but are absurdly thin: the
+    products are right, or refused with a reason; never NaN."""
+    model = _fitted_model(rng)
+    covs = model.covariances_.copy()
+    w, v = np.linalg.eigh(covs[0, 0])
+    w[0] = eigenvalue
+    covs[0, 0] = (v * w) @ v.T
+    model.covariances_ = covs
+    A, b = random_invertible(rng, (3,), 4), rng.standard_normal((3, 4))
+    try:
+        mix = model.product(A, b)
+    except ValueError as exc:
+        assert 'Eq. 5' in str(exc) or 'positive definite' in str(exc)
+        return
+    assert np.isfinite(mix.means).all() and np.isfinite(mix.covariances).all()
+
+
+@pytest.mark.parametrize('value', [1e150, 1e305, 1.7e308])
+def test_absurd_means_give_the_products_or_a_value_error(rng, value):
+    model = _fitted_model(rng)
+    means = model.means_.copy()
+    means[0, 0] = value
+    model.means_ = means
+    A, b = random_invertible(rng, (3,), 4), rng.standard_normal((3, 4))
+    with warnings.catch_warnings():
+        warnings.simplefilter('ignore', RuntimeWarning)      # the direct formula overflows
+        direct, _ = _direct_product(model, A, b)
+    try:
+        mix = model.product(A, b)
+    except ValueError as exc:
+        assert 'not finite' in str(exc)
+        return
+    assert np.isfinite(mix.means).all() and np.isfinite(mix.covariances).all()
+    np.testing.assert_allclose(mix.means, direct, rtol=1e-6)
+
+
+def test_assigning_fitted_arrays_invalidates_every_derived_state(rng):
+    """One rule for derived state: a new means_ (or covariances_, priors_) array rebuilds the
+    product kernel and the per-frame mixtures alike."""
+    model, A, b = _model_and_frames(rng)
+    before, frames_before = model.product(A, b), model.frame_mixtures()
+    model.means_ = model.means_ + 1.0
+    after = model.product(A, b)
+    means, _ = _direct_product(model, A, b)
+    np.testing.assert_allclose(after.means, means, rtol=1e-8, atol=1e-10)
+    assert not np.allclose(after.means, before.means)
+    np.testing.assert_allclose(model.frame_mixtures()[0].means, model.means_[:, 0])
+    assert frames_before[0].means is not model.frame_mixtures()[0].means
+
+
+def test_the_e_step_scores_the_direct_product_densities(rng):
+    """The paper's E-step uses the same Eq. 5 kernel: log N(xi | mu_i, Sigma_i) at each
+    datapoint's frames equals the direct density."""
+    model = _fitted_model(rng)
+    A = random_invertible(rng, (3,), 4)
+    b = rng.standard_normal((3, 4))
+    X = rng.standard_normal((20, 4))
+    scores = model.score_samples(X, A, b)
+    means, covs = _direct_product(model, A, b)
+    direct = []
+    for x in X:
+        parts = [np.log(w) - 0.5 * ((x - m) @ np.linalg.solve(c, x - m)
+                                    + np.linalg.slogdet(2 * np.pi * c)[1])
+                 for w, m, c in zip(model.priors_, means, covs)]
+        direct.append(np.logaddexp.reduce(parts))
+    np.testing.assert_allclose(scores, direct, rtol=1e-9, atol=1e-9)

@@ -14,7 +14,8 @@ from numpy.typing import ArrayLike, NDArray
 from ._linalg import symmetrized
 from ._validation import as_float_array, check_choice, check_spd
 
-__all__ = ['GMR_COVARIANCES', 'GaussianMixture', 'gaussian_product', 'logsumexp']
+__all__ = ['GMR_COVARIANCES', 'GaussianMixture', 'check_regression', 'gaussian_product',
+           'logsumexp']
 
 _LOG_2PI = float(np.log(2.0 * np.pi))
 
@@ -198,14 +199,17 @@ class GaussianMixture:
         check_choice(covariance, 'covariance', GMR_COVARIANCES)
         reg = self._regression(in_idx)
         scalar = isinstance(x_in, (float, int)) and not isinstance(x_in, bool)
-        if scalar and reg.inv_var is not None and covariance == 'eq3' and not self.batched:
-            # A control tick: one time, one mixture (about 15 small numpy calls).
-            if not math.isfinite(x_in):
-                raise ValueError('x_in contains NaN or infinite values')
-            return reg.predict_scalar(float(x_in))
-        steps = self.means.shape[0] if self.batched else None
-        x = _regression_inputs(x_in, len(reg.in_idx), steps)
-        return reg.predict(x, covariance)
+        with np.errstate(over='ignore', invalid='ignore', under='ignore'):
+            if scalar and reg.inv_var is not None and covariance == 'eq3' and not self.batched:
+                # A control tick: one time, one mixture (about 15 small numpy calls).
+                if not math.isfinite(x_in):
+                    raise ValueError('x_in contains NaN or infinite values')
+                means, covs = reg.predict_scalar(float(x_in))
+            else:
+                steps = self.means.shape[0] if self.batched else None
+                x = _regression_inputs(x_in, len(reg.in_idx), steps)
+                means, covs = reg.predict(x, covariance)
+        return check_regression(means, covs)
 
     def conditional_mixture(self, in_idx: Sequence[int], x_in: ArrayLike) -> GaussianMixture:
         """The conditional mixture ``p(x_out | x_in)`` for a single input (a new mixture)."""
@@ -316,12 +320,14 @@ class _Regression:
     def _activations(self, x: NDArray[np.float64]):
         if self.inv_var is not None:
             diff = x - self.mu_in[..., 0]                                   # (T, K)
-            log_h = self.log_norm - diff * diff * self.half_inv_var
+            half_sq = diff * diff * self.half_inv_var
         else:
             diff = x[:, None, :] - self.mu_in                               # (T, K, Di)
             z = np.linalg.solve(self.chol_in, diff[..., None])[..., 0] if self.batched \
                 else np.linalg.solve(self.chol_in[None], diff[..., None])[..., 0]
-            log_h = self.log_norm - 0.5 * np.sum(z * z, axis=-1)
+            half_sq = 0.5 * np.sum(z * z, axis=-1)
+        _check_near(half_sq.min(axis=-1))
+        log_h = self.log_norm - half_sq
         log_h = log_h - log_h.max(axis=-1, keepdims=True)
         h = np.exp(log_h)
         h /= h.sum(axis=-1, keepdims=True)
@@ -344,6 +350,7 @@ class _Regression:
         q = t - mu_t
         q *= q
         q *= self.half_inv_var
+        _check_near(q.min())
         np.subtract(self.log_norm, q, out=q)
         q -= q.max()
         h = np.empty((2, q.shape[0]))
@@ -369,6 +376,28 @@ class _Regression:
             return means, _weighted_sum(h * h, self.cond_covs)
         dm = cond_means - means[:, None, :]
         return means, _weighted_sum(h, self.cond_covs) + np.einsum('tk,tko,tkp->top', h, dm, dm)
+
+
+_FAR = 0.5e16
+"""Half the squared Mahalanobis distance (1e8 standard deviations) beyond which a GMR input is
+refused: there the responsibilities lose every digit (the components become indistinguishable)."""
+
+
+def _check_near(half_sq_min: NDArray[np.float64] | float) -> None:
+    """ValueError if a GMR input lies more than 1e8 standard deviations from every component."""
+    if not np.all(half_sq_min <= _FAR):              # NaN too
+        raise ValueError('the GMR input lies more than 1e8 standard deviations from every '
+                         'component (e.g. a time far outside the movement); refused')
+
+
+def check_regression(means: NDArray[np.float64], covariances: NDArray[np.float64],
+                     ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """GMR's result, or ValueError when it is not finite (an input so far from every component
+    that no weight is left, or components out of range): never a silent NaN."""
+    if not math.isfinite(float(means.sum()) + float(covariances.sum())):
+        raise ValueError('GMR is not finite: the input lies too far from every component '
+                         '(no responsibility left), or the mixture is out of range')
+    return means, covariances
 
 
 def gaussian_product(means: ArrayLike,

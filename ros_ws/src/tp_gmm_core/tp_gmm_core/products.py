@@ -107,6 +107,15 @@ def euclidean_product(means: NDArray[np.float64], factors: NDArray[np.float64],
     """
     # With W_j = U_j A_j^-1 and a centre c: W_j (A_j mu_j + b_j - c) = U_j mu_j + W_j (b_j - c),
     # so the offsets enter relative to c (the mean of the frames' origins), never absolutely.
+    # Out-of-range input overflows quietly here and is refused by the finiteness checks
+    # (whatever numpy's error state: a ValueError, never a warning or FloatingPointError).
+    with np.errstate(over='ignore', invalid='ignore', divide='ignore'):
+        return _product(means, factors, A, b, whitened_means)
+
+
+def _product(means: NDArray[np.float64], factors: NDArray[np.float64],
+             A: NDArray[np.float64] | None, b: NDArray[np.float64] | None,
+             whitened_means: NDArray[np.float64] | None) -> Product:
     if whitened_means is None:
         whitened_means = (factors @ means[..., None])[..., 0]
     moved = factors if A is None else factors @ fast_inv(A)               # W_j
@@ -173,7 +182,11 @@ class EuclideanProducts:
             if np.any(w <= 0):
                 raise ValueError('frame_weights must be positive')
             self.factors = self.factors * np.sqrt(w)[..., None, None]
-        self.whitened_means = (self.factors @ self.means[..., None])[..., 0]
+        with np.errstate(over='ignore', invalid='ignore'):
+            self.whitened_means = (self.factors @ self.means[..., None])[..., 0]
+        if not (np.isfinite(self.means).all() and np.isfinite(self.whitened_means).all()):
+            raise ValueError('the components are out of range: means far beyond the scale of '
+                             'their covariances (whitened means not finite); refit the model')
         self.frame_shape = (p, d, d)
 
     def __call__(self, A: NDArray[np.float64], b: NDArray[np.float64]) -> Product:

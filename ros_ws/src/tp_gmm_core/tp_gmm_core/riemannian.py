@@ -37,7 +37,14 @@ from numpy.typing import ArrayLike, NDArray
 from . import quaternion as quat
 from ._linalg import fast_inv, symmetrized
 from ._validation import as_float_array, check_choice, check_spd
-from .gmm import GMR_COVARIANCES, _regression_inputs, _regression_key, logsumexp
+from .gmm import (
+    GMR_COVARIANCES,
+    _check_near,
+    _regression_inputs,
+    _regression_key,
+    check_regression,
+    logsumexp,
+)
 
 __all__ = [
     'ManifoldGaussianMixture',
@@ -408,7 +415,9 @@ class ManifoldGaussianMixture:
         reg = self._regression(in_idx)
         steps = self.means.shape[0] if self.batched else None
         x = _regression_inputs(x_in, len(reg.in_idx), steps)
-        return reg.predict(x, covariance)
+        with np.errstate(over='ignore', invalid='ignore', under='ignore'):
+            means, covs = reg.predict(x, covariance)
+        return check_regression(means, covs)
 
     def _regression(self, in_idx: Sequence[int]) -> _ManifoldRegression:
         key = _regression_key(in_idx)
@@ -474,13 +483,15 @@ class _ManifoldRegression:
         diff = x[:, None, :] - self.mu_in                               # (T, K, Di)
         if self.inv_var is not None:
             d0 = diff[..., 0]
-            log_h = self.log_norm - 0.5 * d0 * d0 * self.inv_var
+            half_sq = 0.5 * d0 * d0 * self.inv_var
             shift = self.gain[..., 0] * d0[..., None]
         else:
             chol = np.broadcast_to(self.chol_in, (*diff.shape, diff.shape[-1]))
             z = np.linalg.solve(chol, diff[..., None])[..., 0]
-            log_h = self.log_norm - 0.5 * np.sum(z * z, axis=-1)
+            half_sq = 0.5 * np.sum(z * z, axis=-1)
             shift = (self.gain @ diff[..., None])[..., 0]
+        _check_near(half_sq.min(axis=-1))
+        log_h = self.log_norm - half_sq
         log_h = log_h - log_h.max(axis=-1, keepdims=True)
         h = np.exp(log_h)
         h /= h.sum(axis=-1, keepdims=True)
