@@ -257,7 +257,8 @@ class TaskParameterizedModel:
         return float(estimate)
 
     def _duration_estimate(self) -> float | None:
-        """The movement duration from the fitted parameters, if the model can tell (s)."""
+        """The movement duration from the fit, if the model can tell (s): the end of the
+        demonstrated time axis (``t_max_``, stored in the model file)."""
         return getattr(self, 't_max_', None)
 
     # ---------------------------------------------------------------- retrieval
@@ -397,6 +398,7 @@ class TaskParameterizedModel:
         self.n_demonstrations_ = int(lengths.shape[0])
         self.n_samples_fit_ = int(X.shape[0])
         self.dim_names_ = list(dim_names)
+        self.t_max_ = float(X[:, 0].max())
         self.training_metadata_ = {}
 
     # ------------------------------------------------------------------- files
@@ -417,6 +419,9 @@ class TaskParameterizedModel:
         info = {'converged': bool(self.converged_), 'n_iter': int(self.n_iter_),  # type: ignore[attr-defined]
                 'n_demonstrations': int(getattr(self, 'n_demonstrations_', 0)),
                 'n_samples': int(getattr(self, 'n_samples_fit_', 0))}
+        t_max = getattr(self, 't_max_', None)
+        if t_max is not None and math.isfinite(t_max):
+            info['t_max'] = float(t_max)          # the end of the demonstrated time axis
         selection = getattr(self, 'selection_', None)
         if selection is not None:   # how K was chosen (tp_gmm_core.selection)
             info['selection'] = selection if isinstance(selection, dict) else selection.to_json()
@@ -449,6 +454,10 @@ class TaskParameterizedModel:
         self.n_demonstrations_ = int(fit_info.get('n_demonstrations', 0))
         self.n_samples_fit_ = int(fit_info.get('n_samples', 0))
         self.dim_names_ = list(header['dim_names'])
+        t_max = fit_info.get('t_max')
+        if isinstance(t_max, (int, float)) and not isinstance(t_max, bool) \
+                and math.isfinite(t_max):
+            self.t_max_ = float(t_max)
         self.training_metadata_ = dict(header.get('training', {}))
         selection = fit_info.get('selection')
         if isinstance(selection, dict):

@@ -424,7 +424,11 @@ class PoseTPGMM(_FrameMixtureModel):
                                {'covariance': covariance})
 
     def _duration_estimate(self) -> float:
-        """The end of the time span the components cover (centre + 1.5 sd in frame 0)."""
+        """The end of the demonstrated time axis; for a model file without it, the end of the
+        time span the components cover (centre + 1.5 sd in frame 0), a few percent short."""
+        fitted = super()._duration_estimate()
+        if fitted is not None:
+            return fitted
         return float(np.max(self.means_[:, 0, 0] + 1.5 * np.sqrt(self.covariances_[:, 0, 0, 0])))
 
     # ----------------------------------------------------------------- scoring

@@ -14,7 +14,9 @@ Orientations (pose models) are tracked in the tangent space around the retrieved
 exp(w_t)`` and the development ``phi_t = sum_{s < t} log(qbar_s^-1 qbar_{s+1})`` of the
 retrieved orientations, the body-frame rotation between knots is ``phi_{t+1} - phi_t + w_{t+1}
 - w_t`` to first order, so position and ``phi + w`` form one 6-D linear problem whose
-precisions are the retrieved 6 x 6 ones (position and orientation coupled).
+precisions are the retrieved 6 x 6 ones (position and orientation coupled). When the plan
+departs far from the retrieved orientations (a start far from them), the problem is solved
+again around the plan itself, until the chart's first-order error is negligible.
 
 In a control loop (:meth:`LQTRetriever.step`) the plan covers the movement from the current
 time to its end; it is re-solved from the state the command comes from whenever the frames
@@ -44,6 +46,10 @@ DEFAULT_ROTATION_CONTROL_WEIGHT = 100.0
 """``r`` of the rotation coordinates (s^4 per 1/rad^2, order 2): chosen by ``make bench-place``."""
 DEFAULT_RATE = 50.0
 """Knots per second of the plan (the control loop interpolates between them)."""
+RELINEARISE_ABOVE = 0.05
+"""A plan departing from its chart's base path by more than this (rad) is solved again in the
+chart of its own orientations (a Gauss-Newton step on the manifold)."""
+MAX_RELINEARISATIONS = 3
 
 
 @dataclass(frozen=True)
@@ -230,23 +236,34 @@ class LQTRetriever(Retriever):
 
     def _poses(self, knots: NDArray[np.float64], target: Trajectory, dt: float,
                start: RobotState | None) -> Plan:
+        """Position and orientation planned together in the development chart of a base path:
+        first the retrieved orientations, then (while the plan departs from its base by more
+        than :data:`RELINEARISE_ABOVE`) the previous plan, so that the chart's first-order
+        error does not grow with a start far from the retrieved orientation."""
         d = target.positions.shape[1]
         qbar = target.orientations
         assert qbar is not None
-        phi = np.zeros((knots.shape[0], 3))
-        np.cumsum(quat.log(quat.relative(qbar[:-1], qbar[1:])), axis=0, out=phi[1:])
-        x0 = v0 = None
-        if start is not None:
-            offset = np.zeros(3) if start.orientation is None else \
-                quat.log(quat.relative(qbar[0], start.orientation))
-            x0 = np.concatenate([start.position, offset])
-            v0 = np.concatenate([start.velocity, start.angular_velocity])
         weights = np.r_[np.full(d, self.control_weight), np.full(3, self.rotation_control_weight)]
-        sol = track(np.concatenate([target.positions, phi], axis=1),
-                    _precisions(target.covariances), dt, control_weights=weights,
-                    order=self.order, start=x0, start_velocity=v0,
-                    speed_bounds=self._bounds(d, True))
-        q = quat.canonical(quat.exp_map(qbar, sol.positions[:, d:] - phi))
+        precisions = _precisions(target.covariances)
+        base = qbar
+        for _ in range(MAX_RELINEARISATIONS + 1):
+            phi = np.zeros((knots.shape[0], 3))
+            np.cumsum(quat.log(quat.relative(base[:-1], base[1:])), axis=0, out=phi[1:])
+            goal = phi + quat.log(quat.relative(base, qbar))       # the retrieved, in the chart
+            x0 = v0 = None
+            if start is not None:
+                offset = np.zeros(3) if start.orientation is None else \
+                    quat.log(quat.relative(base[0], start.orientation))
+                x0 = np.concatenate([start.position, offset])
+                v0 = np.concatenate([start.velocity, start.angular_velocity])
+            sol = track(np.concatenate([target.positions, goal], axis=1), precisions, dt,
+                        control_weights=weights, order=self.order, start=x0, start_velocity=v0,
+                        speed_bounds=self._bounds(d, True))
+            departure = sol.positions[:, d:] - phi
+            q = quat.canonical(quat.exp_map(base, departure))
+            if np.abs(departure).max() <= RELINEARISE_ABOVE:
+                break
+            base = q
         ang = np.empty((knots.shape[0], 3))
         ang[:-1] = quat.log(quat.relative(q[:-1], q[1:])) / dt
         ang[-1] = ang[-2]
