@@ -10,6 +10,10 @@ PKG_FILES := $(foreach p,$(PKGS),$(p)/setup.py $(p)/setup.cfg $(p)/package.xml)
 export AMENT_PREFIX_PATH := $(CURDIR)/$(VENV)
 # Keep ROS logs out of ~/.ros.
 export ROS_LOG_DIR ?= $(CURDIR)/.venv/ros_log
+# One BLAS thread: the suite's matrices are small, and on a loaded 2-core host OpenBLAS's
+# worker threads spin for each of them (an LQT plan's banded solve: 0.7 ms with one thread,
+# 200 ms and more with two beside busy processes).
+export OPENBLAS_NUM_THREADS ?= 1
 PYTEST_ARGS ?=
 # Second venv with Ubuntu 24.04's library versions (requirements-noble.txt), for make test-noble.
 NOBLE_VENV := .venv-noble

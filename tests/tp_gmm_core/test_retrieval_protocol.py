@@ -129,7 +129,7 @@ def test_lqt_tracks_the_products_with_the_speed_bound_and_starts_at_the_robot(po
 
 def test_lqt_step_replans_only_when_the_products_change(position_models):
     model = position_models['TPGMM']
-    retriever = model.retriever('lqt', duration=8.0)
+    retriever = model.retriever('lqt', duration=8.0, replan_interval=0.0)
     A, b = dough_frames(0.6, 0.0, 0.0)
     products = retriever.products(A, b)
     assert retriever.planned([0.0]) is None
@@ -182,8 +182,24 @@ def test_a_bad_retrieval_option_is_a_value_error(position_models):
                            ({'control_weight': -1.0}, 'control_weight must be'),
                            ({'max_speed': float('nan')}, 'max_speed must be'),
                            ({'source': 'lqt'}, 'source of an LQT'),
-                           ({'colour': 'red'}, "retrieval 'lqt'")]:
+                           ({'colour': 'red'}, "unexpected keyword argument 'colour'")]:
         with pytest.raises(ValueError, match=match):
             model.retriever('lqt', **options)
     with pytest.raises(ValueError, match='times t must not decrease'):
         model.retriever('product-gmr').path([1.0, 0.5], *dough_frames(0.6, 0.0, 0.0))
+
+
+def test_lqt_step_replans_at_most_once_per_interval(position_models):
+    model = position_models['TPGMM']
+    retriever = model.retriever('lqt', duration=8.0, replan_interval=0.1)
+    A, b = dough_frames(0.6, 0.0, 0.0)
+    state = RobotState([0.4, 0.0, 0.4])
+    retriever.step(0.0, 0.01, A, b, state=state, products=retriever.products(A, b))
+    plan = retriever.plan
+    A2, b2 = dough_frames(0.62, 0.0, 0.0)
+    retriever.step(0.05, 0.01, A2, b2, state=state, products=retriever.products(A2, b2))
+    assert retriever.plan is plan                     # new products, but too soon
+    retriever.step(0.1, 0.01, A2, b2, state=state, products=retriever.products(A2, b2))
+    assert retriever.plan is not plan
+    with pytest.raises(ValueError, match='replan_interval'):
+        model.retriever('lqt', replan_interval=-1.0)

@@ -45,6 +45,7 @@ from .frames import validate_frames
 from .gmm import logsumexp
 from .model_io import register_model_type
 from .products import PoseProducts
+from .products import frame_relevance as frame_relevance_weights
 from .retrieval import frame_runs as _frame_runs
 from .riemannian import (
     ManifoldGaussianMixture,
@@ -345,13 +346,22 @@ class PoseTPGMM(_FrameMixtureModel):
         return out
 
     # ------------------------------------------------------------ reproduction
-    def _products_kernel(self) -> PoseProducts:
-        """The pose product kernel of the fitted parameters (:meth:`_derived`)."""
-        return self._derived('products', lambda: PoseProducts(self.means_, self.covariances_))
+    def _products_kernel(self, frame_relevance: float = 0.0) -> PoseProducts:
+        """The products kernel of the fitted parameters (:meth:`_derived`), with frames
+        weighed by their relevance (:func:`~tp_gmm_core.products.frame_relevance`) if
+        ``frame_relevance`` > 0."""
+        if not frame_relevance:
+            return self._derived('products', lambda: PoseProducts(self.means_,
+                                                                self.covariances_))
+
+        def weighted() -> PoseProducts:
+            weights = frame_relevance_weights(self.covariances_, frame_relevance, slice(1, 4))
+            return PoseProducts(self.means_, self.covariances_, frame_weights=weights)
+        return self._derived(f'products-relevance-{frame_relevance!r}', weighted)
 
     def product(self, A: ArrayLike, b: ArrayLike, *, validate: bool = True,
                 init: ManifoldGaussianMixture | ArrayLike | None = None,
-                ) -> ManifoldGaussianMixture:
+                frame_relevance: float = 0.0) -> ManifoldGaussianMixture:
         """The K product Gaussians on R^4 x S^3 for one set of frames, or one per step.
 
         Parameters
@@ -365,6 +375,9 @@ class PoseTPGMM(_FrameMixtureModel):
             Where the Gauss-Newton iterations start: typically the products for the
             previous frames when a frame has moved a little (two or three steps instead of
             about five). The result is the same to within the iterations' tolerance.
+        frame_relevance : float
+            Exponent of the frames' relevance weights from their position blocks
+            (:func:`~tp_gmm_core.products.frame_relevance`; 0, the default: no weights).
 
         Returns
         -------
@@ -388,7 +401,7 @@ class PoseTPGMM(_FrameMixtureModel):
                 raise ValueError(f'init must be the products of this model (means of shape '
                                  f'({k}, 8)), got means of shape {start.shape}')
             start = start if start.ndim == 3 else start[None]
-        mean, cov = self._products_kernel()(A4, b3, init=start)
+        mean, cov = self._products_kernel(frame_relevance)(A4, b3, init=start)
         if not batched:
             mean, cov = mean[0], cov[0]
         return ManifoldGaussianMixture(self.priors_, mean, cov, N_EUCLIDEAN, validate=False)

@@ -37,7 +37,7 @@ from ._validation import as_float_array, check_spd
 from .riemannian import product_from_factors
 
 __all__ = ['EuclideanProducts', 'PoseProducts', 'Product', 'euclidean_product',
-           'precision_factor']
+           'frame_relevance', 'precision_factor']
 
 _LOG_2PI = float(np.log(2.0 * np.pi))
 
@@ -154,6 +154,31 @@ def _from_information(precision: NDArray[np.float64], eta: NDArray[np.float64],
     return Product(mean, cov, chol)
 
 
+def _check_weights(frame_weights: ArrayLike, k: int, p: int) -> NDArray[np.float64]:
+    w = as_float_array(frame_weights, 'frame_weights', shape=(k, p))
+    if np.any(w <= 0):
+        raise ValueError('frame_weights must be positive')
+    return w
+
+
+def frame_relevance(covariances: ArrayLike, exponent: float, dims: slice) -> NDArray[np.float64]:
+    """Frame weights (K, P) from how consistent the demonstrations are in each frame.
+
+    Sena et al. (IROS 2019) weigh each frame's Gaussian in the product by its relevance, the
+    frame in which the demonstrations vary least at that phase counting most. Here the weight
+    of frame ``j`` in component ``i`` is ``P v_ij^-e / sum_k v_ik^-e``, with ``v_ij`` the
+    geometric-mean variance of the ``dims`` block of ``Z^Sigma_ij`` (position) and ``e`` the
+    ``exponent``: 0 gives every frame weight 1 (Eq. 5 itself), larger values sharpen the
+    hand-over between frames; the weights of a component sum to P, so the product's overall
+    precision keeps its scale.
+    """
+    cov = as_float_array(covariances, 'covariances', ndim=4)
+    block = cov[..., dims, dims]
+    v = np.exp(np.linalg.slogdet(block)[1] / block.shape[-1])              # (K, P)
+    r = v ** -float(exponent)
+    return cov.shape[1] * r / r.sum(axis=1, keepdims=True)
+
+
 class EuclideanProducts:
     """The Eq. 5 products of K components with a Gaussian in each of P frames.
 
@@ -178,10 +203,8 @@ class EuclideanProducts:
         self.factors = precision_factor(as_float_array(covariances, 'covariances',
                                                        shape=(k, p, d, d)), 'frame covariances')
         if frame_weights is not None:
-            w = as_float_array(frame_weights, 'frame_weights', shape=(k, p))
-            if np.any(w <= 0):
-                raise ValueError('frame_weights must be positive')
-            self.factors = self.factors * np.sqrt(w)[..., None, None]
+            self.factors = self.factors * np.sqrt(_check_weights(frame_weights, k, p))[
+                ..., None, None]
         with np.errstate(over='ignore', invalid='ignore'):
             self.whitened_means = (self.factors @ self.means[..., None])[..., 0]
         if not (np.isfinite(self.means).all() and np.isfinite(self.whitened_means).all()):
@@ -211,6 +234,8 @@ class PoseProducts:
         ``[t, x, y, z, qx, qy, qz, qw]`` of every component seen from every frame.
     covariances : array_like, shape (K, P, 7, 7)
         Tangent covariances at those means.
+    frame_weights : array_like, shape (K, P), optional
+        Weight of frame ``j``'s precision in component ``i``'s product (frame relevance).
 
     A frame ``A = blkdiag(1, R)``, ``b`` (over ``[t, x, y, z]``) maps a component's centre to
     ``[A mu + b, q(R) ⊗ mu_q]`` and its tangent residuals by ``blkdiag(A, I_3)``: the
@@ -220,11 +245,15 @@ class PoseProducts:
 
     n_euclidean = 4
 
-    def __init__(self, means: ArrayLike, covariances: ArrayLike) -> None:
+    def __init__(self, means: ArrayLike, covariances: ArrayLike, *,
+                 frame_weights: ArrayLike | None = None) -> None:
         self.means = as_float_array(means, 'means', ndim=3)
         k, p, _ = self.means.shape
         self.factors = precision_factor(as_float_array(covariances, 'covariances',
                                                        shape=(k, p, 7, 7)), 'frame covariances')
+        if frame_weights is not None:
+            self.factors = self.factors * np.sqrt(_check_weights(frame_weights, k, p))[
+                ..., None, None]
 
     def __call__(self, A: NDArray[np.float64], b: NDArray[np.float64], *,
                  init: NDArray[np.float64] | None = None,

@@ -69,6 +69,7 @@ from .base import TaskParameterizedModel, model_options
 from .gmm import GMR_COVARIANCES, GaussianMixture, logsumexp
 from .model_io import register_model_type
 from .products import EuclideanProducts, euclidean_product
+from .products import frame_relevance as frame_relevance_weights
 from .retrieval import frame_runs as _frame_runs
 
 __all__ = ['E_STEPS', 'OBJECTIVES', 'TPGMM', 'ReproductionStepper', 'kmeans']
@@ -442,12 +443,21 @@ class TPGMM(_FrameMixtureModel):
         return self._e_step(data, (self.priors_, self.means_, self.covariances_), e_step)[0]
 
     # ------------------------------------------------------------ reproduction
-    def _products_kernel(self) -> EuclideanProducts:
-        """The Eq. 5 kernel of the fitted parameters (:meth:`_derived`)."""
-        return self._derived('products', lambda: EuclideanProducts(self.means_,
-                                                                   self.covariances_))
+    def _products_kernel(self, frame_relevance: float = 0.0) -> EuclideanProducts:
+        """The products kernel of the fitted parameters (:meth:`_derived`), with frames
+        weighed by their relevance (:func:`~tp_gmm_core.products.frame_relevance`) if
+        ``frame_relevance`` > 0."""
+        if not frame_relevance:
+            return self._derived('products', lambda: EuclideanProducts(self.means_,
+                                                                self.covariances_))
 
-    def product(self, A: ArrayLike, b: ArrayLike, *, validate: bool = True) -> GaussianMixture:
+        def weighted() -> EuclideanProducts:
+            weights = frame_relevance_weights(self.covariances_, frame_relevance, slice(1, None))
+            return EuclideanProducts(self.means_, self.covariances_, frame_weights=weights)
+        return self._derived(f'products-relevance-{frame_relevance!r}', weighted)
+
+    def product(self, A: ArrayLike, b: ArrayLike, *, validate: bool = True,
+                frame_relevance: float = 0.0) -> GaussianMixture:
         """The Eq. 5 products for one set of frames, or one per step.
 
         Parameters
@@ -458,6 +468,9 @@ class TPGMM(_FrameMixtureModel):
             Check finiteness and invertibility of the frames (default). ``False`` skips
             those checks, for frames already validated (e.g. on arrival in a node); the
             shapes are always checked.
+        frame_relevance : float
+            Exponent of the frames' relevance weights
+            (:func:`~tp_gmm_core.products.frame_relevance`; 0, the default: Eq. 5 itself).
 
         Returns
         -------
@@ -474,7 +487,7 @@ class TPGMM(_FrameMixtureModel):
         self._check_fitted()
         if validate:
             A, b = self._validate_reproduce_frames(A, b)
-        product = self._products_kernel()(A, b)
+        product = self._products_kernel(frame_relevance)(A, b)
         return GaussianMixture(self.priors_, product.mean, product.covariance, validate=False)
 
     def stepper(self, *, covariance: Literal['eq3', 'total'] = 'eq3',

@@ -152,12 +152,27 @@ class ProductGMR(_GMRRetriever):
         See :meth:`GaussianMixture.condition`.
     start_duration : float
         Seconds over which a start offset is blended out.
+    frame_relevance : float
+        Weigh each frame's Gaussians in the products by their relevance, with this exponent
+        (:func:`~tp_gmm_core.products.frame_relevance`; 0: the paper's Eq. 5).
 
     Frames may be constant (P, n, n) or one set per time (T, P, n, n): products are computed
     once per run of identical frames.
     """
 
     method = 'product-gmr'
+
+    def __init__(self, model: Any, *, covariance: Literal['eq3', 'total'] = 'eq3',
+                 start_duration: float = DEFAULT_START_DURATION,
+                 frame_relevance: float = 0.0) -> None:
+        super().__init__(model, covariance=covariance, start_duration=start_duration)
+        if not (isinstance(frame_relevance, (int, float)) and np.isfinite(frame_relevance)
+                and frame_relevance >= 0):
+            raise ValueError(f'frame_relevance must be a number >= 0, got {frame_relevance!r}')
+        self.frame_relevance = float(frame_relevance)
+
+    def products(self, A: ArrayLike, b: ArrayLike, *, validate: bool = True) -> Any:
+        return self.model.product(A, b, validate=validate, frame_relevance=self.frame_relevance)
 
     @property
     def description(self) -> str:
@@ -167,12 +182,12 @@ class ProductGMR(_GMRRetriever):
     def _retrieve(self, t: NDArray[np.float64], A: ArrayLike, b: ArrayLike, products: Any,
                   ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         if products is None and np.ndim(A) == 3:                        # constant frames
-            products = self.model.product(A, b)
+            products = self.products(A, b)
         if products is not None:
             return products.condition([0], t, covariance=self.covariance)
         A_arr, b_arr = per_step_frames(self.model, t, A, b)
         run, A_runs, b_runs = frame_runs(A_arr, b_arr)
-        mix = self.model.product(A_runs, b_runs, validate=False)
+        mix = self.products(A_runs, b_runs, validate=False)
         if isinstance(mix, ManifoldGaussianMixture):
             per_step: Any = ManifoldGaussianMixture(mix.weights, mix.means[run],
                                                     mix.covariances[run], mix.n_euclidean,

@@ -37,7 +37,8 @@ from ..lqt import SpeedBound, track
 from .base import Retriever, check_method, check_times
 from .trajectory import RobotState, Trajectory
 
-__all__ = ['DEFAULT_CONTROL_WEIGHT', 'DEFAULT_ROTATION_CONTROL_WEIGHT', 'LQTRetriever', 'Plan']
+__all__ = ['DEFAULT_CONTROL_WEIGHT', 'DEFAULT_RATE', 'DEFAULT_REPLAN_INTERVAL',
+           'DEFAULT_ROTATION_CONTROL_WEIGHT', 'LQTRetriever', 'Plan']
 
 DEFAULT_CONTROL_WEIGHT = 3000.0
 """``r`` of the position coordinates (s^4 per 1/m^2, order 2): chosen by ``make bench-place``
@@ -50,6 +51,9 @@ RELINEARISE_ABOVE = 0.05
 """A plan departing from its chart's base path by more than this (rad) is solved again in the
 chart of its own orientations (a Gauss-Newton step on the manifold)."""
 MAX_RELINEARISATIONS = 3
+DEFAULT_REPLAN_INTERVAL = 0.04
+"""Seconds of movement time between two re-plans at most (a plan costs milliseconds: at 25 Hz a
+moving frame bends the plan within 40 ms, and the control loop keeps its period)."""
 
 
 @dataclass(frozen=True)
@@ -108,8 +112,13 @@ class LQTRetriever(Retriever):
     duration : float, optional
         End of the movement (s) for :meth:`step` (default: the model's
         ``movement_duration``).
+    replan_interval : float
+        :meth:`step` re-plans at most once per this many seconds of movement time (new
+        products meanwhile wait for the next re-plan; 0: at every change).
     covariance : {'eq3', 'total'}
         Covariance of the source's GMR.
+    **source_options
+        Further keywords of the source retrieval (e.g. ``frame_relevance``).
     """
 
     method = 'lqt'
@@ -120,14 +129,15 @@ class LQTRetriever(Retriever):
                  rotation_control_weight: float = DEFAULT_ROTATION_CONTROL_WEIGHT,
                  max_speed: float | None = None, max_angular_speed: float | None = None,
                  rate: float = DEFAULT_RATE, duration: float | None = None,
-                 covariance: str = 'eq3') -> None:
+                 replan_interval: float = DEFAULT_REPLAN_INTERVAL, covariance: str = 'eq3',
+                 **source_options: Any) -> None:
         super().__init__(model)
         gmr = [m for m in model.retrievals if m != 'lqt']
         source = gmr[0] if source is None else source
         if source == 'lqt' or check_method(model, source) != source:
             raise ValueError(f'the source of an LQT retrieval must be one of {gmr}, '
                              f'got {source!r}')
-        self.source = model.retriever(source, covariance=covariance)
+        self.source = model.retriever(source, covariance=covariance, **source_options)
         if order not in (2, 3):
             raise ValueError(f'order must be 2 (double integrator) or 3 (triple), got {order!r}')
         for name, value in (('control_weight', control_weight),
@@ -141,6 +151,12 @@ class LQTRetriever(Retriever):
         self.max_speed = _optional_positive(max_speed, 'max_speed')
         self.max_angular_speed = _optional_positive(max_angular_speed, 'max_angular_speed')
         self._duration = None if duration is None else _optional_positive(duration, 'duration')
+        if not (isinstance(replan_interval, (int, float)) and math.isfinite(replan_interval)
+                and replan_interval >= 0):
+            raise ValueError(f'replan_interval must be a number of seconds >= 0, got '
+                             f'{replan_interval!r}')
+        self.replan_interval = float(replan_interval)
+        self._planned_at = -math.inf
         self.plan: Plan | None = None
         self._planned_for: Any = None
 
@@ -191,10 +207,12 @@ class LQTRetriever(Retriever):
     def step(self, t: float, h: float, A: ArrayLike, b: ArrayLike, *,
              state: RobotState | None = None, products: Any = None) -> Trajectory:
         key = products if products is not None else (id(A), id(b))
-        if self.plan is None or key is not self._planned_for and key != self._planned_for:
+        changed = key is not self._planned_for and key != self._planned_for
+        due = t - self._planned_at >= self.replan_interval
+        if self.plan is None or (changed and due):
             end = max(self.duration, t + (self.order + 3) / self.rate)
             self.plan = self.solve(t, end, A, b, start=state, products=products)
-            self._planned_for = key
+            self._planned_for, self._planned_at = key, t
         return self.plan.sample(np.array([t, t + h]))
 
     def solve(self, t0: float, t1: float, A: ArrayLike, b: ArrayLike, *,
