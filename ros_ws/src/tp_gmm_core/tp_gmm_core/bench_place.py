@@ -14,7 +14,8 @@ Each model is reproduced by its retrievals (:data:`ROWS`, :mod:`tp_gmm_core.retr
 time (``product-gmr``, the paper; ``gmr-product`` for TP-GMM), from the retrieved start as in
 the paper, and optimal control (``lqt``: the GMR Gaussians tracked by a double integrator with
 the reproducer's speed bounds, starting at the demonstrations' nominal start pose), with and
-without frame relevance. Situations: the demonstrated ones, new ones
+without frame relevance (``lqt eq5``: the paper's Eq. 5 products tracked). Situations: the
+demonstrated ones, new ones
 (:func:`~tp_gmm_core.tasks.new_place_situations`: object and target beyond the demonstrated
 positions by 8-20 cm, yaws beyond the demonstrated ones by 14-57 deg, the turn from object to
 target within the demonstrated 90 deg), a second new set whose turns reach 180 deg (never
@@ -79,12 +80,14 @@ RETRIEVALS: dict[str, tuple[str, dict[str, Any]]] = {
     'product-gmr': ('product-gmr', {}),
     'gmr-product': ('gmr-product', {}),
     'lqt': ('lqt', {'max_speed': MAX_SPEED, 'max_angular_speed': MAX_ANGULAR_SPEED}),
-    'lqt relevance': ('lqt', {'max_speed': MAX_SPEED, 'max_angular_speed': MAX_ANGULAR_SPEED,
-                              'frame_relevance': 0.5}),
+    'lqt eq5': ('lqt', {'max_speed': MAX_SPEED, 'max_angular_speed': MAX_ANGULAR_SPEED,
+                        'frame_relevance': 0.0}),
 }
-"""Name -> (retrieval method, its options)."""
+"""Name -> (retrieval method, its options): ``'lqt'`` with its defaults (frame relevance
+:data:`~tp_gmm_core.retrieval.lqt.DEFAULT_FRAME_RELEVANCE`), ``'lqt eq5'`` tracking the
+paper's Eq. 5 products (no frame relevance)."""
 ROWS = (('PoseTPGMM time-coupled', 'product-gmr'), ('PoseTPGMM time-coupled', 'lqt'),
-        ('PoseTPGMM time-coupled', 'lqt relevance'), ('PoseTPGMM full', 'product-gmr'),
+        ('PoseTPGMM time-coupled', 'lqt eq5'), ('PoseTPGMM full', 'product-gmr'),
         ('PoseTPGMM full', 'lqt'), ('robot frame only', 'product-gmr'),
         ('TP-GMM position only', 'product-gmr'), ('TP-GMM position only', 'gmr-product'),
         ('TP-GMM position only', 'lqt'))
@@ -498,7 +501,7 @@ def _tool_axes(ax: Any, path: np.ndarray, colour: str, every: int = 12) -> None:
               scale_units='xy', scale=25, width=0.004, alpha=0.9)
 
 
-_STYLES = {'product-gmr': '--', 'gmr-product': ':', 'lqt': '-', 'lqt relevance': '-.'}
+_STYLES = {'product-gmr': '--', 'gmr-product': ':', 'lqt': '-', 'lqt eq5': '-.'}
 
 
 def _row_colour(name: str) -> str:

@@ -37,14 +37,19 @@ from ..lqt import SpeedBound, track
 from .base import Retriever, check_method, check_times
 from .trajectory import RobotState, Trajectory
 
-__all__ = ['DEFAULT_CONTROL_WEIGHT', 'DEFAULT_RATE', 'DEFAULT_REPLAN_INTERVAL',
+__all__ = ['DEFAULT_CONTROL_WEIGHT', 'DEFAULT_FRAME_RELEVANCE', 'DEFAULT_RATE',
+           'DEFAULT_REPLAN_INTERVAL',
            'DEFAULT_ROTATION_CONTROL_WEIGHT', 'LQTRetriever', 'Plan']
 
 DEFAULT_CONTROL_WEIGHT = 3000.0
 """``r`` of the position coordinates (s^4 per 1/m^2, order 2): chosen by ``make bench-place``
 and ``make bench-paper`` (README)."""
-DEFAULT_ROTATION_CONTROL_WEIGHT = 100.0
+DEFAULT_ROTATION_CONTROL_WEIGHT = 300.0
 """``r`` of the rotation coordinates (s^4 per 1/rad^2, order 2): chosen by ``make bench-place``."""
+DEFAULT_FRAME_RELEVANCE = 0.5
+"""Frame relevance of the tracked products (:func:`~tp_gmm_core.products.frame_relevance`):
+chosen by ``make bench-place`` (closer to the nominal motion and to the placement in new
+situations than Eq. 5's own weights)."""
 DEFAULT_RATE = 50.0
 """Knots per second of the plan (the control loop interpolates between them)."""
 RELINEARISE_ABOVE = 0.05
@@ -118,7 +123,8 @@ class LQTRetriever(Retriever):
     covariance : {'eq3', 'total'}
         Covariance of the source's GMR.
     **source_options
-        Further keywords of the source retrieval (e.g. ``frame_relevance``).
+        Further keywords of the source retrieval (``'product-gmr'``: ``frame_relevance``,
+        default :data:`DEFAULT_FRAME_RELEVANCE`).
     """
 
     method = 'lqt'
@@ -137,6 +143,8 @@ class LQTRetriever(Retriever):
         if source == 'lqt' or check_method(model, source) != source:
             raise ValueError(f'the source of an LQT retrieval must be one of {gmr}, '
                              f'got {source!r}')
+        if source == 'product-gmr':
+            source_options.setdefault('frame_relevance', DEFAULT_FRAME_RELEVANCE)
         self.source = model.retriever(source, covariance=covariance, **source_options)
         if order not in (2, 3):
             raise ValueError(f'order must be 2 (double integrator) or 3 (triple), got {order!r}')
