@@ -96,7 +96,8 @@ PIP_ONLY = {'pybullet', 'rosbags', 'lz4', 'backports', 'compression', 'ruamel'}
 # Python modules whose rosdep key is not their name; any other non-stdlib import is a ROS
 # package of that name (rclpy, std_msgs, launch, launch_ros, ...).
 ROSDEP_KEYS = {'numpy': 'python3-numpy', 'scipy': 'python3-scipy', 'cv2': 'python3-opencv',
-               'matplotlib': 'python3-matplotlib', 'yaml': 'python3-yaml'}
+               'matplotlib': 'python3-matplotlib', 'yaml': 'python3-yaml',
+               'joblib': 'python3-joblib'}
 
 
 def _imported_modules(pkg: str) -> dict[str, str]:

@@ -1,12 +1,19 @@
-"""BIC and the choice of K."""
+"""BIC and the choice of K: cross-validation of positions and poses, folds, parallel fits."""
 from __future__ import annotations
 
+import joblib
 import numpy as np
 import pytest
 
-from tp_gmm_core import TPGMM, select_n_components
+from tp_gmm_core import TPGMM, PoseTPGMM, load_model, select_n_components
+from tp_gmm_core import quaternion as quat
 from tp_gmm_core.retrieval import RobotState
-from tp_gmm_core.selection import cross_validate
+from tp_gmm_core.selection import cross_validate, cv_splits, n_folds
+from tp_gmm_core.tasks import (
+    approach_place_demo,
+    demonstration_place_situations,
+    place_dataset_from_demos,
+)
 
 
 def test_bic_counts_the_free_parameters(dough_data):
@@ -87,8 +94,10 @@ def test_cross_validation_finds_the_right_number_of_components():
 
 def test_cross_validation_reproduces_each_left_out_demonstration_from_its_start(dough_data):
     X, A, b, lengths = dough_data
-    errors = cross_validate(lambda: TPGMM(4), X, A, b, lengths)
-    assert errors.shape == (4,) and np.all(errors > 0)
+    cv = cross_validate(lambda: TPGMM(4), X, A, b, lengths)
+    errors = cv.scores
+    assert errors.shape == (4,) and np.all(errors > 0) and cv.scheme == 'leave-one-out'
+    assert cv.orientation is None and np.array_equal(cv.position, errors)
     # By hand for the first fold: train on demonstrations 2-4, reproduce the first one.
     n0 = lengths[0]
     model = TPGMM(4).fit(X[n0:], A[n0:], b[n0:], lengths=lengths[1:])
@@ -98,7 +107,7 @@ def test_cross_validation_reproduces_each_left_out_demonstration_from_its_start(
     # The retrieval of the served model is the one cross-validated.
     for other_method in ('gmr-product', 'product-gmr'):
         other = cross_validate(lambda: TPGMM(4), X, A, b, lengths, retrieval=other_method)
-        assert not np.allclose(other, errors)
+        assert not np.allclose(other.scores, errors)
 
 
 def test_cv_keeps_the_lowest_mean_score_or_applies_the_one_standard_error_rule(dough_data):
@@ -203,3 +212,177 @@ def test_noisy_demonstrations_still_get_enough_components_to_roll_in_new_situati
                                start=nominal.x[0])
         ratios.append(elongation_score(mu, dough) / elongation_score(nominal.x, dough))
     assert np.mean(ratios) > 0.8, (best.n_components, ratios)
+
+
+# ------------------------------------------------------------- poses (issue 21)
+@pytest.fixture(scope='module')
+def place_data():
+    """4 demonstrations of the three-frame place task, 6 s at 5 Hz: X (124, 8), P = 3."""
+    rng = np.random.default_rng(3)
+    demos = [approach_place_demo(s, rng=rng, duration=6.0, rate=5.0)
+             for s in demonstration_place_situations(rng, 4)]
+    return place_dataset_from_demos(demos)
+
+
+TURN = quat.exp(np.array([0.3, 0.0, 0.0]))
+"""A 0.3 rad turn about the tool's x axis."""
+
+
+class _TurnedPoseModel:
+    """A pose model fitted on orientations all turned by :data:`TURN` in the tool frame: the
+    same EM (a body-frame turn leaves the likelihood unchanged), so the same positions, and
+    orientations off by about 0.3 rad in every situation."""
+
+    def __init__(self, k):
+        self.model = PoseTPGMM(k, covariance_type='time_coupled')
+
+    def fit(self, X, A, b, *, lengths=None):
+        turned = X.copy()
+        turned[:, 4:] = quat.multiply(X[:, 4:], TURN)
+        return self.model.fit(turned, A, b, lengths=lengths)
+
+
+def test_pose_cross_validation_scores_orientation_against_the_held_out_demonstration(place_data):
+    X, A, b, lengths = place_data
+    right = cross_validate(lambda: PoseTPGMM(3, covariance_type='time_coupled'), X, A, b, lengths)
+    turned = cross_validate(lambda: _TurnedPoseModel(3), X, A, b, lengths)
+    # Positions alike, orientations wrong: the turned model scores worse.
+    np.testing.assert_allclose(turned.position, right.position, rtol=0.2)
+    assert np.all(turned.orientation > 0.2)
+    assert np.all(turned.orientation > 1.5 * right.orientation)
+    assert np.all(turned.scores > right.scores)
+    # By hand for the first demonstration: fit on the others, retrieve with the served
+    # retrieval from its start pose, RMS over its samples of sqrt(|dp|^2 + (0.1 theta)^2).
+    n0 = lengths[0]
+    model = PoseTPGMM(3, covariance_type='time_coupled').fit(X[n0:], A[n0:], b[n0:],
+                                                             lengths=lengths[1:])
+    traj = model.retriever().path(X[:n0, 0], A[:n0], b[:n0],
+                                  start=RobotState(X[0, 1:4], orientation=X[0, 4:]))
+    dp2 = np.sum((traj.positions - X[:n0, 1:4]) ** 2, axis=1)
+    theta = quat.angle_between(traj.orientations, X[:n0, 4:])
+    assert right.scores[0] == pytest.approx(np.sqrt(np.mean(dp2 + 0.01 * theta ** 2)))
+    assert right.position[0] == pytest.approx(np.sqrt(np.mean(dp2)))
+    assert right.orientation[0] == pytest.approx(np.sqrt(np.mean(theta ** 2)))
+    # The weight of the orientation is the length scale L (m per rad).
+    coarse = cross_validate(lambda: PoseTPGMM(3, covariance_type='time_coupled'), X, A, b,
+                            lengths, orientation_scale=1.0)
+    np.testing.assert_allclose(coarse.scores, np.hypot(right.position, right.orientation))
+
+
+def test_a_pose_selection_reports_both_parts_and_stores_them(place_data, tmp_path):
+    X, A, b, lengths = place_data
+    lines = []
+    best, scores = select_n_components(X, A, b, lengths=lengths, candidates=[2, 3],
+                                       estimator=lambda k: PoseTPGMM(k), progress=lines.append)
+    sel = best.selection_
+    assert isinstance(best, PoseTPGMM) and sel.criterion == 'cv'
+    assert set(sel.position_scores) == set(sel.orientation_scores) == {2, 3}
+    for k in (2, 3):
+        assert sel.position_scores[k] < scores[k]
+        assert lines[k - 2].startswith(f'K={k}: leave-one-out pose RMSE {scores[k]:.4f} +- ')
+        assert (f'(position {sel.position_scores[k]:.4f} m, orientation '
+                f'{np.degrees(sel.orientation_scores[k]):.2f} deg; 4 folds)') in lines[k - 2]
+    assert sel.rule == 'lowest mean leave-one-out pose RMSE (orientation at 0.1 m/rad)'
+    stored = load_model(best.save(tmp_path / 'pose.npz')).selection_
+    assert stored['orientation_scale'] == 0.1 and stored['cv_scheme'] == 'leave-one-out'
+    assert stored['orientation_scores'] == {str(k): v for k, v in sel.orientation_scores.items()}
+    assert stored['position_scores'] == {str(k): v for k, v in sel.position_scores.items()}
+
+
+# ------------------------------------------------------------- folds (issue 21)
+def test_k_fold_splits_partition_the_demonstrations_into_consecutive_folds():
+    for m in range(2, 25):
+        for folds in (None, 0, 2, 3, 5, 7, 'auto', 100):
+            split = cv_splits(m, folds)
+            assert np.array_equal(np.concatenate(split), np.arange(m))   # each once, in order
+            assert all(np.all(np.diff(f) == 1) for f in split)            # consecutive
+            sizes = [len(f) for f in split]
+            assert min(sizes) >= 1 and max(sizes) - min(sizes) <= 1
+            assert len(split) == n_folds(folds, m)
+        assert n_folds(None, m) == n_folds(0, m) == n_folds(m + 3, m) == m
+        assert n_folds('auto', m) == (m if m <= 10 else 5)
+    for bad in (1, -1, 2.5, True, 'loo'):
+        with pytest.raises(ValueError, match="cv_folds must be None or 0 .*'auto'"):
+            cv_splits(6, bad)
+    with pytest.raises(ValueError, match='at least 2 demonstrations'):
+        cv_splits(1, 'auto')
+
+
+def test_k_fold_cross_validation_holds_each_fold_out_of_its_fit(dough_data):
+    X, A, b, lengths = dough_data
+    cv = cross_validate(lambda: TPGMM(4), X, A, b, lengths, cv_folds=2)
+    assert cv.scheme == '2-fold' and [list(f) for f in cv.folds] == [[0, 1], [2, 3]]
+    # Demonstrations 0 and 1 are reproduced by a model fitted on 2 and 3 alone.
+    n01 = lengths[0] + lengths[1]
+    model = TPGMM(4).fit(X[n01:], A[n01:], b[n01:], lengths=lengths[2:])
+    for m, rows in ((0, slice(0, lengths[0])), (1, slice(lengths[0], n01))):
+        mu = model.retriever().path(X[rows, 0], A[rows], b[rows],
+                                    start=RobotState(X[rows][0, 1:])).positions
+        assert cv.scores[m] == pytest.approx(np.sqrt(np.mean(np.sum((mu - X[rows, 1:]) ** 2,
+                                                                    axis=1))))
+    loo = cross_validate(lambda: TPGMM(4), X, A, b, lengths, cv_folds=None)
+    assert not np.allclose(loo.scores, cv.scores)
+    best, _ = select_n_components(X, A, b, lengths=lengths, candidates=[3, 5], cv_folds=2)
+    assert best.selection_.cv_scheme == '2-fold' and best.selection_.n_folds == 2
+    assert best.selection_.rule == 'lowest mean 2-fold RMSE'
+
+
+# ---------------------------------------------------------- parallel fits (issue 21)
+def test_parallel_fits_give_exactly_the_same_scores_and_choice(dough_data):
+    X, A, b, lengths = dough_data
+    options = dict(lengths=lengths, candidates=[2, 4, 6], retrieval='product-gmr')
+    one, scores_one = select_n_components(X, A, b, n_jobs=1, **options)
+    two, scores_two = select_n_components(X, A, b, n_jobs=2, **options)      # two processes
+    assert scores_two == scores_one
+    assert two.selection_.standard_errors == one.selection_.standard_errors
+    assert two.n_components == one.n_components
+    np.testing.assert_array_equal(two.means_, one.means_)
+
+
+def test_batches_of_candidates_stop_where_one_at_a_time_stops(dough_data):
+    """Four fits at once over 2 folds: two K per batch; the K fitted past the early stop are
+    dropped, so the scan is the sequential one."""
+    X, A, b, lengths = dough_data
+    options = dict(lengths=lengths, candidates=range(2, 12), patience=2, cv_folds=2,
+                   retrieval='product-gmr')
+    lines_one, lines_four, fits = [], [], []
+    _, sequential = select_n_components(X, A, b, progress=lines_one.append, **options)
+    with joblib.parallel_config(backend='threading'):
+        _, batched = select_n_components(X, A, b, n_jobs=4, progress=lines_four.append,
+                                         poll=lambda: fits.append(1), **options)
+    assert batched == sequential and len(sequential) < 10
+    assert lines_four == lines_one
+    assert len(fits) == 2 * (len(sequential) + 1)     # the last batch's second K was dropped
+
+
+def test_a_poll_that_raises_cancels_the_parallel_fits(dough_data):
+    X, A, b, lengths = dough_data
+
+    class Cancelled(Exception):
+        pass
+
+    fits, lines = [], []
+
+    def poll():
+        fits.append(1)
+        if len(fits) == 2:
+            raise Cancelled('stop')
+
+    with pytest.raises(Cancelled):
+        select_n_components(X, A, b, lengths=lengths, candidates=[2, 4], n_jobs=2, poll=poll,
+                            progress=lines.append)
+    assert len(fits) == 2 and lines == []      # stopped inside the first K's folds
+
+
+def test_a_dask_cluster_gives_the_same_choice(dough_data):
+    """joblib's Dask backend (a local cluster of worker threads here; the benchmark runs
+    worker processes): the fits go to the cluster, the result is the same."""
+    distributed = pytest.importorskip('dask.distributed')
+    X, A, b, lengths = dough_data
+    options = dict(lengths=lengths, candidates=[2, 4], retrieval='product-gmr')
+    _, local = select_n_components(X, A, b, **options)
+    with distributed.LocalCluster(n_workers=1, threads_per_worker=2, processes=False,
+                                  dashboard_address=None) as cluster, \
+            distributed.Client(cluster), joblib.parallel_config(backend='dask'):
+        best, on_dask = select_n_components(X, A, b, **options)
+    assert on_dask == local and best.n_components == min(local, key=local.get)
