@@ -177,16 +177,34 @@ def test_learn_orientation_trains_a_pose_model_whose_header_has_the_task(place_r
     assert load_model(full.path).covariance_type == 'full'
 
 
-def test_a_pose_model_chooses_k_by_bic_and_says_why(place_root):
+def test_a_pose_model_chooses_k_by_cross_validation_of_poses(place_root):
+    """Issue 21: no longer BIC (which depends on the resampling rate): each held-out
+    demonstration is reproduced from its start pose and scored on positions and
+    orientations; both parts are in the log, the answer and the header."""
     lines = []
     result = train(TrainingConfig(data_root=str(place_root), **FRAMES, learn_orientation=True,
                                   k_candidates=[2, 3], resample_rate=5.0), log=lines.append)
-    assert result.selection.criterion == 'bic' and result.n_components in (2, 3)
-    assert (f'\nK={result.n_components} chosen by bic among 2, 3 (BIC ' in result.message)
-    assert ('(bic for a pose model: cross-validation scores positions reproduced from a '
-            'start, not poses)') in result.message
-    assert any(line.startswith('choosing K by bic among 2, 3 (cross-validation') for line in lines)
-    assert read_header(result.path)['fit']['selection']['criterion'] == 'bic'
+    sel = result.selection
+    k = result.n_components
+    assert sel.criterion == 'cv' and k in (2, 3) and set(sel.orientation_scores) == {2, 3}
+    assert sel.cv_scheme == 'leave-one-out' and sel.n_folds == 6
+    assert (f'\nK={k} chosen by cv among 2, 3 (leave-one-out pose RMSE {sel.scores[k]:.3f} +- '
+            f'{sel.standard_errors[k]:.3f} m: position {sel.position_scores[k]:.3f} m, '
+            f'orientation {np.degrees(sel.orientation_scores[k]):.1f} deg x 0.1 m/rad'
+            ) in result.message
+    assert 'bic' not in result.message
+    assert 'choosing K by cv among 2, 3 (reproducing with retrieval lqt)' in lines
+    assert sum(line.startswith('cv: K=') and 'pose RMSE' in line and 'orientation' in line
+               for line in lines) == 2
+    header = read_header(result.path)['fit']['selection']
+    assert header['criterion'] == 'cv' and header['orientation_scale'] == 0.1
+    assert header['orientation_scores'] == {str(kk): v for kk, v in
+                                            sel.orientation_scores.items()}
+    # BIC stays available for a pose model.
+    bic = train(TrainingConfig(data_root=str(place_root), **FRAMES, learn_orientation=True,
+                               k_candidates=[2, 3], resample_rate=5.0, selection_criterion='bic',
+                               output_path='models/bic.npz'))
+    assert bic.selection.criterion == 'bic' and set(bic.selection.scores) == {2, 3}
 
 
 def test_a_position_model_header_has_the_task_too(place_root):

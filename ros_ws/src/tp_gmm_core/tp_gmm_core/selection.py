@@ -71,6 +71,7 @@ is skipped and scored ``inf``.
 from __future__ import annotations
 
 import math
+import warnings
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any, Literal
@@ -358,10 +359,18 @@ def _run(tasks: list[Any], n_jobs: int | None, poll: Poll | None) -> list[Any]:
     import joblib
 
     results = []
-    for result in joblib.Parallel(n_jobs=n_jobs, return_as='generator')(tasks):
-        results.append(result)
-        if poll is not None:
-            poll()
+    outputs = joblib.Parallel(n_jobs=n_jobs, return_as='generator')(tasks)
+    try:
+        for result in outputs:
+            results.append(result)
+            if poll is not None:
+                poll()
+    except BaseException:
+        with warnings.catch_warnings():     # joblib's advice for a cancel we asked for
+            warnings.filterwarnings('ignore', '.*tasks which were still being processed',
+                                    UserWarning)
+            outputs.close()
+        raise
     return results
 
 

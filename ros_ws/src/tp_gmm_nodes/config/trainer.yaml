@@ -9,7 +9,9 @@ trainer:
     output_path: models/tp_gmm_model.npz   # relative to data_root, or absolute (inside data_root)
     model_type: TPGMM                      # TPGMM | GPRTrajectoryModels | MultiStreamGMR | ParametricGMM
     n_components: 0                        # K; 0 = choose K by selection_criterion among k_candidates
-    selection_criterion: cv                # cv (leave-one-demonstration-out) | bic (TPGMM only)
+    selection_criterion: cv                # cv (cross-validation, poses too) | bic (TPGMM, poses)
+    cv_folds: -1                           # -1 auto (leave-one-out up to 10 demos, 5 folds above) | 0 leave-one-out | k
+    n_jobs: 1                              # fits at once (joblib processes); -1 one per core
     k_candidates: [2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15, 16, 17, 18, 19, 20]
     retrieval_order: gmr-product           # the order cv reproduces with (serve with the same)
     # Task frames, in the model's frame order: '' = the fixed robot base; modes start | latest.

@@ -5,21 +5,28 @@
 validation (:mod:`tp_gmm_nodes.demonstrations`: the task frames of ``frame_names`` /
 ``frame_topics`` / ``frame_modes``), fitting any of the four model types of ``tp_gmm_core``
 with a fixed K or K chosen by :func:`tp_gmm_core.select_n_components`
-(``selection_criterion`` over ``k_candidates``: leave-one-demonstration-out
-cross-validation for every model type, reproducing in ``retrieval_order``; BIC for
-TP-GMM), an atomic write of the model file (:func:`tp_gmm_core.model_io.save_model`, its
-header's ``training`` holding the task (``training['task']``: frames and datapoint
-dimensions, :class:`tp_gmm_nodes.task_layout.TaskLayout`), the demonstrations' durations and
-``t_max``) and its bytes for the model topic.
+(``selection_criterion`` over ``k_candidates``: cross-validation over the demonstrations for
+every model type, reproducing with ``retrieval``, ``cv_folds`` folds, ``n_jobs`` fits at once;
+BIC for TP-GMM and pose models), an atomic write of the model file
+(:func:`tp_gmm_core.model_io.save_model`, its header's ``training`` holding the task
+(``training['task']``: frames and datapoint dimensions,
+:class:`tp_gmm_nodes.task_layout.TaskLayout`), the demonstrations' durations and ``t_max``)
+and its bytes for the model topic.
 
 With ``learn_orientation`` the datapoints are ``[t, x, y, z, qx, qy, qz, qw]`` and the model
 is a :class:`tp_gmm_core.PoseTPGMM` (``model_type`` TPGMM; ``covariance_type``, default
 ``'time_coupled'``: 4.1 deg against 6.4 deg for ``'full'`` in new situations of the
-three-frame task, ``make bench-place``). Its K, when chosen, is chosen by BIC whatever
-``selection_criterion`` says: the cross-validation of :func:`tp_gmm_core.select_n_components`
-reproduces each left-out demonstration from its start position and scores metres, which a
-pose model's ``reproduce`` (no start, quaternions in its output) does not fit. The baselines
-learn positions only: ``learn_orientation`` is refused for them before any bag is read.
+three-frame task, ``make bench-place``). Its K is chosen as a position model's: by default
+by cross-validation, which scores poses (each held-out demonstration reproduced from its
+start pose, position and orientation errors together; :mod:`tp_gmm_core.selection`), so
+that K no longer depends on ``resample_rate`` as BIC's does (``make bench-selection``). The
+baselines learn positions only: ``learn_orientation`` is refused for them before any bag is
+read.
+
+The selection's fits run ``n_jobs`` at once in worker processes (joblib). A stop request
+(``should_stop``) is seen after every finished fit, then the fits still running are
+cancelled (their processes stopped); with ``n_jobs = 1`` the fits run in this process and
+also stop inside EM.
 
 Every problem raises :class:`TrainingError` whose message says what is wrong and, for a
 bag, which one (``'bags/demo_003: no messages on /dough/pose'``). Bags that cannot be used
@@ -49,10 +56,12 @@ from tp_gmm_core import (
 )
 from tp_gmm_core.retrieval import METHODS, SERVED_METHOD
 from tp_gmm_core.selection import (
+    AUTO_FOLDS,
     CRITERIA,
     DEFAULT_CANDIDATES,
     DEFAULT_CRITERION,
     DEFAULT_PATIENCE,
+    LEAVE_ONE_OUT_MAX,
     Selection,
 )
 
@@ -109,6 +118,14 @@ def _candidates(value: list[int]) -> str | None:
     return None if value else 'be a non-empty list of integers >= 1'
 
 
+def _folds(value: int) -> str | None:
+    return None if value != 1 else 'not be 1 (a fold needs demonstrations to fit on)'
+
+
+def _jobs(value: int) -> str | None:
+    return None if value != 0 else 'not be 0 (1: one fit at a time, -1: one per core)'
+
+
 @dataclass(frozen=True)
 class TrainingConfig(DemoOptions):
     """Every input of a training: how bags become demonstrations, then the model and its fit."""
@@ -138,15 +155,24 @@ class TrainingConfig(DemoOptions):
         0, 'Number of Gaussian components K; 0 chooses K by selection_criterion among '
         'k_candidates.', ge=0, runtime=True)
     selection_criterion: str = parameter(
-        DEFAULT_CRITERION, "How K is chosen when n_components is 0: 'cv' (leave-one-"
-        'demonstration-out cross-validation: the K with the lowest mean RMSE of the left-out '
-        "reproductions; every model type) or 'bic' (TPGMM only). With learn_orientation K is "
-        'chosen by BIC (cross-validation scores positions only).', choices=CRITERIA,
-        runtime=True)
+        DEFAULT_CRITERION, "How K is chosen when n_components is 0: 'cv' (cross-validation "
+        'over the demonstrations: the K with the lowest mean RMSE of the held-out '
+        'reproductions, position and orientation (x 0.1 m/rad) for learn_orientation; every '
+        "model type) or 'bic' (TPGMM and learn_orientation; depends on resample_rate).",
+        choices=CRITERIA, runtime=True)
     k_candidates: list[int] = parameter(
         list(DEFAULT_CANDIDATES), 'Values of K tried when n_components is 0 (those above the '
         'number of datapoints are skipped; cv stops 4 candidates after the best).', ge=1,
         check=_candidates, rule='not empty', runtime=True)
+    cv_folds: int = parameter(
+        -1, 'Folds of the cross-validation: 0 leave-one-demonstration-out, k >= 2 k folds of '
+        'consecutive demonstrations (leave-one-out when k >= their number), -1 automatic '
+        f'(leave-one-out up to {LEAVE_ONE_OUT_MAX} demonstrations, {AUTO_FOLDS} folds above).',
+        ge=-1, check=_folds, rule='not 1', runtime=True)
+    n_jobs: int = parameter(
+        1, 'Fits of the selection run at once (joblib worker processes): 1 one at a time in '
+        'the trainer, k > 1 k processes, -1 one per core, -2 all cores but one; same K and '
+        'scores whatever the value.', check=_jobs, rule='not 0', runtime=True)
     retrieval: str = parameter(
         SERVED_METHOD, "Retrieval the model is meant to be served with and the cross-"
         "validation reproduces with (the reproducer's retrieval): 'lqt' (optimal control, "
@@ -179,8 +205,8 @@ class TrainingConfig(DemoOptions):
 
     @property
     def criterion(self) -> str:
-        """The selection criterion used: BIC for a pose model (see the module docstring)."""
-        return 'bic' if self.learn_orientation else self.selection_criterion
+        """The selection criterion (``selection_criterion``), for every model class."""
+        return self.selection_criterion
 
     @property
     def layout(self) -> TaskLayout:
@@ -198,7 +224,9 @@ class TrainingConfig(DemoOptions):
 
     def selection_options(self) -> dict[str, Any]:
         """Keyword options of :func:`tp_gmm_core.select_n_components` beyond the estimator."""
-        return {'criterion': self.criterion, 'retrieval': self.retrieval}
+        return {'criterion': self.criterion, 'retrieval': self.retrieval,
+                'cv_folds': 'auto' if self.cv_folds < 0 else self.cv_folds,
+                'n_jobs': self.n_jobs}
 
 
 # ------------------------------------------------------------------ models
@@ -227,8 +255,8 @@ def fit_model(X: np.ndarray, A: np.ndarray, b: np.ndarray, lengths: np.ndarray,
         K larger than the number of datapoints, no candidate K left, BIC asked for a
         baseline, learn_orientation for a baseline, or a failed fit.
     TrainingCancelled
-        If ``should_stop()`` turned true (polled at every EM iteration of TP-GMM fits and
-        after every candidate K).
+        If ``should_stop()`` turned true (polled at every EM iteration of TP-GMM fits in
+        this process, and after every fit of the selection, see the module notes).
     """
     _check_cancel(should_stop)
     check_orientation(config)
@@ -301,6 +329,30 @@ class _StoppableFit:
                                callback=lambda it, ll: _check_cancel(self._should_stop))
 
 
+class _Estimator:
+    """``estimator(k)`` of the selection: ``model_class(k, **model_options)``, whose fits poll
+    ``should_stop`` at every EM iteration when the class reports them.
+
+    Pickled for a worker process (``n_jobs``) it leaves ``should_stop`` behind: a stop flag
+    of this process means nothing there (and a ``threading.Event`` cannot be pickled); the
+    selection then sees a stop request after every finished fit (its ``poll``).
+    """
+
+    def __init__(self, cls: type, options: dict[str, Any], dims: Sequence[str],
+                 should_stop: Callable[[], bool] | None) -> None:
+        self.cls, self.options, self.dims, self.should_stop = cls, options, list(dims), \
+            should_stop
+
+    def __call__(self, k: int) -> Any:
+        model = self.cls(k, **self.options)
+        if 'fit_progress' in self.cls.capabilities:
+            return _StoppableFit(model, self.should_stop, self.dims)
+        return model
+
+    def __getstate__(self) -> dict[str, Any]:
+        return {**self.__dict__, 'should_stop': None}
+
+
 def _select(X: np.ndarray, A: np.ndarray, b: np.ndarray, lengths: np.ndarray,
             config: TrainingConfig, should_stop: Callable[[], bool] | None,
             log: Callable[[str], None]) -> tuple[Any, Selection]:
@@ -312,31 +364,23 @@ def _select(X: np.ndarray, A: np.ndarray, b: np.ndarray, lengths: np.ndarray,
         raise TrainingError(f'every K in k_candidates={candidates} is larger than the '
                             f'{n} datapoints; refused (give smaller candidates)')
     criterion = config.criterion
-    options = config.selection_options()
     log(f'choosing K by {criterion} among {_span(usable)}'
         + (f' (reproducing with retrieval {config.retrieval})' if criterion == 'cv' else '')
-        + (f' ({POSE_SELECTION})' if criterion != config.selection_criterion else ''))
-    dims = config.layout.dims
-
-    def estimator(k: int) -> Any:
-        model = cls(k, **config.model_options())
-        return (_StoppableFit(model, should_stop, dims) if 'fit_progress' in cls.capabilities
-                else model)
+        + (f'; {config.n_jobs} fits at once' if config.n_jobs != 1 else ''))
 
     def report(line: str) -> None:          # after every K: log it, and a way to stop
         log(f'{criterion}: {line}')
         _check_cancel(should_stop)
 
     try:
-        model, _ = select_n_components(X, A, b, lengths=lengths, candidates=usable,
-                                       estimator=estimator, progress=report, **options)
+        model, _ = select_n_components(
+            X, A, b, lengths=lengths, candidates=usable,
+            estimator=_Estimator(cls, config.model_options(), config.layout.dims, should_stop),
+            progress=report, poll=lambda: _check_cancel(should_stop),
+            **config.selection_options())
     except ValueError as exc:
         raise TrainingError(f'choosing K failed: {exc}') from None
     return model, model.selection_
-
-
-POSE_SELECTION = 'cross-validation scores positions reproduced from a start, not poses'
-"""Why a pose model's K is chosen by BIC (said in the log and the answer)."""
 
 
 def _span(ks: Sequence[int]) -> str:
@@ -360,7 +404,7 @@ def selection_summary(selection: Selection, candidates: Sequence[int]) -> str:
             parts.append(f'next best K={runner}: {finite[runner]:.1f}')
     else:
         se = selection.standard_errors
-        parts = [f'leave-one-out RMSE {scores[k]:.3f} +- {se[k]:.3f} m']
+        parts = [_cv_score_text(selection)]
         if runner is not None and finite[runner] < scores[k]:   # the one-standard-error rule
             parts.append(f'best K={runner}: {finite[runner]:.3f} +- {se[runner]:.3f} m, within '
                          'one standard error')
@@ -374,6 +418,17 @@ def selection_summary(selection: Selection, candidates: Sequence[int]) -> str:
         parts.append('skipped K=' + ', '.join(map(str, sorted(selection.skipped)))
                      + ' (a component emptied)')
     return f'{head} ({"; ".join(parts)})'
+
+
+def _cv_score_text(selection: Selection) -> str:
+    """``'leave-one-out RMSE 0.028 +- 0.001 m'``; a pose model's with its two parts."""
+    k, scheme = selection.n_components, selection.cv_scheme or 'leave-one-out'
+    score = f'{selection.scores[k]:.3f} +- {selection.standard_errors[k]:.3f} m'
+    if k not in selection.orientation_scores:
+        return f'{scheme} RMSE {score}'
+    return (f'{scheme} pose RMSE {score}: position {selection.position_scores[k]:.3f} m, '
+            f'orientation {math.degrees(selection.orientation_scores[k]):.1f} deg '
+            f'x {selection.orientation_scale:g} m/rad')
 
 
 # ------------------------------------------------------------------ result
@@ -508,8 +563,6 @@ def train(config: TrainingConfig, *, progress: Progress | None = None,
     if selection is not None:
         result.selection_text = selection_summary(
             selection, [k for k in sorted(set(config.k_candidates)) if k <= n])
-        if selection.criterion != config.selection_criterion:
-            result.selection_text += f' (bic for a pose model: {POSE_SELECTION})'
     result.message = _answer(result, demos, config.layout)
     return result
 
