@@ -16,7 +16,7 @@ NOBLE_VENV := .venv-noble
 NOBLE_PY := $(NOBLE_VENV)/bin/python
 NOBLE_STAMP := $(NOBLE_VENV)/.installed
 
-.PHONY: help venv venv-noble lint test test-noble test-faults demo example-place train reproduce bench-core bench-paper bench-place bench-sim bench-detector bench-reproducer build clean
+.PHONY: help venv venv-noble lint test test-noble test-faults demo example-place train reproduce bench-core bench-paper bench-place bench-selection bench-sim bench-detector bench-reproducer build clean
 
 # Shipped demonstrations (recorded by `make demo` itself) and the model `make train` makes from them.
 BAGS ?= bags/sample
@@ -40,6 +40,7 @@ help:
 	@echo "make bench-core       core library benchmark (EM, Eq. 5 products, GMR)"
 	@echo "make bench-paper      the paper's Fig. 5 comparison into results/"
 	@echo "make bench-place      learned orientation on the three-frame approach-and-place task into results/"
+	@echo "make bench-selection  choosing K: n_jobs speed-up, a Dask cluster, k folds, pose CV vs resampling (results/)"
 	@echo "make bench-sim        real-time factor of the simulator, with and without the camera"
 	@echo "make bench-detector   dough detection accuracy and time per frame"
 	@echo "make bench-reproducer frame-to-products latency of the reproducer at 1 kHz (BENCH_ARGS='--load 2 ...')"
@@ -100,6 +101,9 @@ bench-paper: $(STAMP)
 
 bench-place: $(STAMP)
 	$(VENV)/bin/tp-gmm-bench-place
+
+bench-selection: $(STAMP)
+	PYTHONPATH=tests/support $(PY) -m bench_selection $(BENCH_ARGS)
 
 bench-sim: $(STAMP)
 	$(PY) -m wam_sim_bridge.bench_sim
