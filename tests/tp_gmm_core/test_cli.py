@@ -110,6 +110,11 @@ def test_cv_selection_order_and_start_from_the_command_line(tmp_path, dough_data
     assert 'smallest K within one standard error' in one_se.stderr
     model = TPGMM.load(tmp_path / 'model.npz')
     assert model.selection_['criterion'] == 'cv' and model.n_components in (3, 5)
+    (tmp_path / 'folds').mkdir()
+    folds = _fit(tmp_path / 'folds', dough_data, '--select', '3,5', '--cv-folds', '2',
+                 '--n-jobs', '2')
+    assert 'lowest mean 2-fold RMSE' in folds.stderr
+    assert TPGMM.load(tmp_path / 'folds' / 'model.npz').selection_['cv_scheme'] == '2-fold'
 
     A_new, b_new = task_frames(Dough(0.8, 0.3, 1.2), 1)
     t = np.linspace(0, 8, 50)

@@ -32,7 +32,14 @@ from pathlib import Path
 import numpy as np
 
 from .retrieval import METHODS, RobotState
-from .selection import CRITERIA, CV_RULES, DEFAULT_CRITERION, DEFAULT_CV_RULE
+from .selection import (
+    CRITERIA,
+    CV_RULES,
+    DEFAULT_CRITERION,
+    DEFAULT_CV_FOLDS,
+    DEFAULT_CV_RULE,
+    n_folds,
+)
 from .start import DEFAULT_START_DURATION
 
 __all__ = ['main']
@@ -60,6 +67,18 @@ def _parse_candidates(text: str) -> list[int]:
         return [int(v) for v in text.split(',')]
     except ValueError:
         raise argparse.ArgumentTypeError(f'expected "2..10" or "2,4,6", got {text!r}') from None
+
+
+def _parse_folds(text: str) -> int | str:
+    """``'auto'`` or a number of folds (0: leave-one-out), checked as select_n_components
+    does."""
+    try:
+        folds = text if text == 'auto' else int(text)
+        n_folds(folds, 2)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected auto, 0 or an integer >= 2, got {text!r}") \
+            from None
+    return folds
 
 
 def _parse_vector(text: str) -> list[float]:
@@ -91,7 +110,8 @@ def _cmd_fit(args: argparse.Namespace) -> int:
         print(f'selecting K by {args.criterion} over {args.select}', file=sys.stderr)
         model, scores = select_n_components(data['X'], data['A'], data['b'], lengths=lengths,
                                             candidates=args.select, criterion=args.criterion,
-                                            cv_rule=args.cv_rule,
+                                            cv_rule=args.cv_rule, cv_folds=args.cv_folds,
+                                            n_jobs=args.n_jobs,
                                             retrieval=args.retrieval, **options)
         label = 'BIC' if args.criterion == 'bic' else 'CV RMSE'
         for k, v in scores.items():
@@ -223,6 +243,13 @@ def build_parser() -> argparse.ArgumentParser:
                      help='which K cross-validation keeps: the lowest mean score (best) or the '
                           'smallest within one standard error of it (one-se; default '
                           f'{DEFAULT_CV_RULE})')
+    fit.add_argument('--cv-folds', type=_parse_folds, default=DEFAULT_CV_FOLDS, metavar='K',
+                     help='folds of the cross-validation: 0 leave-one-demonstration-out, k >= 2 '
+                          'k folds of consecutive demonstrations, auto (default: leave-one-out '
+                          'up to 10 demonstrations, 5 folds above)')
+    fit.add_argument('--n-jobs', type=int, default=1,
+                     help='fits of --select run at once (joblib processes; -1: every core; '
+                          'default 1); the choice does not depend on it')
     fit.add_argument('--retrieval', '--order', choices=list(METHODS), default=None,
                      help="retrieval the cross-validation reproduces with (default: the model's "
                           'served one, lqt)')

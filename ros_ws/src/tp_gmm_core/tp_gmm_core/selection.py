@@ -74,7 +74,7 @@ import math
 import warnings
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import Any, Literal
+from typing import Any, Literal, NamedTuple
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -245,9 +245,10 @@ def cv_splits(n_demonstrations: int, cv_folds: CVFolds = DEFAULT_CV_FOLDS,
 
 
 # ------------------------------------------------------------ one fold's fit
-@dataclass(frozen=True)
-class _FoldData:
-    """What every fit of a cross-validation shares (sent once per task to a worker)."""
+class _FoldData(NamedTuple):
+    """What every fit of a cross-validation shares: the trailing arguments of
+    :func:`_fold_errors`, each its own argument so that joblib's backends send the arrays
+    once per batch (loky memory-maps them, Dask scatters them) rather than with every task."""
 
     X: NDArray[np.float64]
     A: NDArray[np.float64]
@@ -257,14 +258,16 @@ class _FoldData:
     retrieval_options: Mapping[str, Any]
 
 
-def _fold_errors(build: Estimator, args: tuple, data: _FoldData, held: NDArray[np.intp],
+def _fold_errors(build: Estimator, args: tuple, held: NDArray[np.intp], *shared: Any,
                  ) -> tuple[NDArray[np.float64], NDArray[np.float64] | None] | str:
-    """Fit ``build(*args)`` without the demonstrations ``held`` and reproduce each of them.
+    """Fit ``build(*args)`` without the demonstrations ``held`` and reproduce each of them
+    (``shared``: the fields of :class:`_FoldData`).
 
     Returns the mean squared position error (m^2) and, for a pose model, the mean squared
     orientation angle (rad^2) over each held-out demonstration's samples, each (h,); or the
     reason the fit failed (a component emptied), so that one fold does not abort the others.
     """
+    data = _FoldData(*shared)
     lengths = data.lengths
     bounds = np.concatenate(([0], np.cumsum(lengths)))
     out_of_fold = np.ones(lengths.shape[0], dtype=bool)
@@ -428,7 +431,7 @@ def cross_validate(estimator: Estimator, X: NDArray[np.float64], A: NDArray[np.f
     from joblib import delayed
 
     data = _FoldData(X, A, b, lengths, retrieval, dict(retrieval_options or {}))
-    results = _run([delayed(_fold_errors)(estimator, (), data, f) for f in folds], n_jobs, poll)
+    results = _run([delayed(_fold_errors)(estimator, (), f, *data) for f in folds], n_jobs, poll)
     scores = CVScores.from_folds(results, folds, scale)
     if isinstance(scores, str):
         raise EmptyComponentError(scores)
@@ -493,7 +496,7 @@ def _scan(estimator: Estimator, ks: list[int], data: _FoldData, folds: list[NDAr
         if scan.stopped:
             break
         batch = ks[first:first + per_batch]
-        tasks = [delayed(_fold_errors)(estimator, (k,), data, f) for k in batch for f in folds]
+        tasks = [delayed(_fold_errors)(estimator, (k,), f, *data) for k in batch for f in folds]
         results = _run(tasks, n_jobs, poll)
         for i, k in enumerate(batch):
             if scan.stopped:            # K fitted past the stop are dropped (same as n_jobs=1)
