@@ -13,9 +13,10 @@
    (deg) and final-position error (mm) against the nominal motion, in the demonstrated
    situations and in new ones, retrieved with the served retrieval from the nominal start.
 
-Writes ``selection.json`` (default ``results/``). Lives in tests/support because Dask is a
-test and benchmark dependency only (the library needs joblib alone). Wall times depend on
-what else runs on the machine: the load average is recorded with them.
+Writes ``selection.json`` (default ``results/``); about 75 min on the loaded 2-core machine.
+Lives in tests/support because Dask is a test and benchmark dependency only (the library
+needs joblib alone). Wall times depend on what else runs on the machine: the load average is
+recorded with them.
 """
 from __future__ import annotations
 
@@ -50,7 +51,7 @@ PLACE_DURATION = 10.0
 """Seconds of a place demonstration (the task's default)."""
 PLACE_RATES = {'100 points': 99 / PLACE_DURATION, '20 Hz': 20.0, '50 Hz': 50.0}
 """Resampling rates of the place demonstrations (Hz): 100 points per demonstration, 20 Hz,
-and the trainer's 50 Hz (the issue: BIC chose K = 20 at 50 Hz, K = 7 at 100 points)."""
+and the trainer's 50 Hz (issue 21 saw BIC choose K = 20 at 50 Hz and K = 7 at 100 points)."""
 EVALUATION_RATE = 20.0
 """Samples per second at which the retrieved place motions are compared with the nominal."""
 

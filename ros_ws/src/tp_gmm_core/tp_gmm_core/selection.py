@@ -21,8 +21,9 @@ Two criteria:
   cross-validation does, with worse reproductions far from the demonstrations (``make
   bench-paper``). And it depends on how densely the demonstrations are resampled (the
   log-likelihood grows with the number of datapoints N, the penalty with log N): on the
-  three-frame place task it chose K = 20 at 50 Hz and K = 7 at 100 points per
-  demonstration, 8-13 deg off at the final orientation (``make bench-selection``).
+  three-frame place task it chose K = 9, 10 and 19 at 100 points per demonstration, 20 Hz
+  and 50 Hz, where the cross-validation scores at every K agreed within 1 mm (``make
+  bench-selection``).
 
 **The score.** Position models: the RMSE (m) of the reproduced positions over the
 held-out demonstration's samples. Pose models (``'poses'`` in the capabilities): the RMS,
