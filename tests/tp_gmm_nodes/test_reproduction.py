@@ -1,4 +1,5 @@
-"""Reproduction logic without ROS: frames, stiffness policy, movement time, message layouts."""
+"""Reproduction logic without ROS: frames, stiffness policy, movement time, message layouts,
+the control tick, the retrievals the reproducer serves and how a movement starts."""
 from __future__ import annotations
 
 import math
@@ -8,6 +9,7 @@ import pytest
 
 from tp_gmm_core import TPGMM
 from tp_gmm_core.frames import quaternion_to_rotation, rotation_to_quaternion, yaw_rotation
+from tp_gmm_core.retrieval import GMR_METHODS, Retriever, Trajectory
 from tp_gmm_core.tasks import Dough, dataset_from_demos, dough_rolling_demo
 from tp_gmm_nodes.messages import (
     decode_impedance,
@@ -20,6 +22,7 @@ from tp_gmm_nodes.messages import (
 from tp_gmm_nodes.reproduction import (
     ImpedancePolicy,
     Movement,
+    ReproducerConfig,
     TaskFrames,
     check_model,
     model_duration,
@@ -211,23 +214,23 @@ def test_reproducer_process_exits_2_with_the_reason_on_a_bad_parameter(ros_env):
 
 
 # ---------------------------------------------------------------- the control tick, without DDS
-class _Line:
-    """Stands for a :class:`Retrieval` in the tick-logic tests: a straight path, means
-    ``start + velocity * t``, an isotropic covariance."""
+class _Line(Retriever):
+    """Stands for a retrieval in the tick-logic tests: a straight path, positions
+    ``start + velocity * t``, an isotropic covariance; no products, no plan."""
 
-    description = 'a straight line'
+    method = 'line'
 
-    def __init__(self, start, velocity, sd=0.003):
+    def __init__(self, start, velocity, sd=0.003):      # no model to check
+        self.model = object()        # frame_products keeps the products by model
         self.start, self.velocity, self.sd = np.asarray(start), np.asarray(velocity), sd
 
-    def path(self, t, frames):
-        t = np.atleast_1d(np.asarray(t, dtype=float))
-        means = self.start + np.outer(t, self.velocity)
-        return means, np.broadcast_to(np.eye(3) * self.sd ** 2, (len(t), 3, 3))
+    def products(self, A, b, *, validate=True):
+        return None
 
-    def step(self, t, h, frames):
-        means, covs = self.path([t, t + h], frames)
-        return means[0], means[1], covs[0]
+    def path(self, t, A, b, *, start=None, products=None):
+        t = np.atleast_1d(np.asarray(t, dtype=float))
+        return Trajectory.from_samples(t, self.start + np.outer(t, self.velocity),
+                                       np.broadcast_to(np.eye(3) * self.sd ** 2, (len(t), 3, 3)))
 
 
 def _config(**options):
@@ -301,6 +304,7 @@ def test_tick_bounds_the_attractor_speed_over_the_real_time_since_the_last_comma
     early = _tick(ctl, 10.222, frames)                                      # 2 ms after: 1 mm
     np.testing.assert_allclose(early.command.position, [0.556, 0.0, 0.2])
     assert ctl.peak_speed == pytest.approx(0.5)
+    assert ctl.speed_clips == 0                # a GMR retrieval is clipped by design: not counted
 
 
 def test_tick_ends_the_movement_done_or_on_an_error():
@@ -316,11 +320,14 @@ def test_tick_ends_the_movement_done_or_on_an_error():
     assert 'movement done (2.00 s; fastest attractor step 0.000 m/s)' == end.events[-1].text
 
     class Broken(_Line):
-        def step(self, t, h, frames):
-            return np.zeros(3), np.zeros(3), np.full((3, 3), np.nan)
+        def path(self, t, A, b, *, start=None, products=None):
+            t = np.atleast_1d(np.asarray(t, dtype=float))
+            return Trajectory.from_samples(t, np.zeros((len(t), 3)),
+                                           np.full((len(t), 3, 3), np.nan))
 
     broken = _tick(_controller(Broken([0, 0, 0], [0, 0, 0])), 10.01, frames)
     assert broken.command is None and broken.finished.startswith('error: ')
+    assert 'not finite' in broken.finished
 
 
 def test_a_silent_dough_is_reported_once_and_again_when_it_is_back():
@@ -333,7 +340,7 @@ def test_a_silent_dough_is_reported_once_and_again_when_it_is_back():
     assert [e.text for e in back.events] == ['dough frames are updated again']
 
 
-# ------------------------------------------------- retrieval orders, fast path, start blend
+# ------------------------------------------------- retrievals, their step, the start
 @pytest.fixture(scope='module')
 def dough_model():
     rng = np.random.default_rng(4)
@@ -343,54 +350,97 @@ def dough_model():
     return TPGMM(5).fit(X, A, b, lengths=lengths)
 
 
-@pytest.mark.parametrize('order', ['gmr-product', 'product-gmr'])
-def test_retrieval_serves_the_order_and_its_fast_path_equals_reproduce(dough_model, order):
-    from tp_gmm_nodes.reproduction import Retrieval
-    retrieval, frames = Retrieval(dough_model, order), _frames(0.75, 0.25, 1.1)
-    assert retrieval.order == order and order in retrieval.description
+def _first(retriever, frames):
+    """The retrieved first position (3,) of ``retriever``'s GMR for ``frames`` (TaskFrames)."""
+    return retriever.reference.path([0.0], frames.A, frames.b).positions[0]
+
+
+@pytest.mark.parametrize('method', GMR_METHODS)
+def test_a_gmr_retrieval_serves_its_method_and_its_step_equals_reproduce(dough_model, method):
+    from tp_gmm_nodes.reproduction import frame_products, make_retriever
+    retriever, frames = make_retriever(dough_model, _config(retrieval=method)), \
+        _frames(0.75, 0.25, 1.1)
+    assert retriever.method == method and not retriever.plans
+    assert retriever.reference is retriever and method in retriever.description
     t = np.linspace(0.0, 4.0, 41)
-    means, covs = retrieval.path(t, frames.current)
-    ref_means, ref_covs = dough_model.reproduce(t, frames.A, frames.b, order=order)
-    np.testing.assert_allclose(means, ref_means, atol=1e-12)
-    np.testing.assert_allclose(covs, ref_covs, atol=1e-15)
-    other = 'product-gmr' if order == 'gmr-product' else 'gmr-product'
-    assert np.abs(means - dough_model.reproduce(t, frames.A, frames.b, order=other)[0]).max() \
-        > 1e-4                                 # the two orders differ: the parameter matters
+    path = retriever.path(t, frames.A, frames.b,
+                          products=frame_products(retriever, frames.current))
+    ref_means, ref_covs = dough_model.reproduce(t, frames.A, frames.b, order=method)
+    np.testing.assert_allclose(path.positions, ref_means, atol=1e-12)
+    np.testing.assert_allclose(path.covariances, ref_covs, atol=1e-15)
+    assert path.orientations is None                           # a position-only model
+    other = next(m for m in GMR_METHODS if m != method)
+    assert np.abs(path.positions - dough_model.reproduce(t, frames.A, frames.b,
+                                                         order=other)[0]).max() \
+        > 1e-4                                 # the two retrievals differ: the parameter matters
     h = 0.005
     for t0 in (0.3, 0.305, 2.0):               # frames fixed, then moved (new products)
-        mean, ahead, cov, quaternion, _ = retrieval.step(t0, h, frames.current)
-        assert quaternion is None                # a position-only model
+        step = retriever.step(t0, h, frames.A, frames.b, state=None,
+                              products=frame_products(retriever, frames.current))
         ref, ref_cov = dough_model.reproduce(np.array([t0, t0 + h]), frames.A, frames.b,
-                                             order=order)
-        np.testing.assert_allclose(mean, ref[0], atol=1e-12)
-        np.testing.assert_allclose(ahead, ref[1], atol=1e-12)
-        np.testing.assert_allclose(cov, ref_cov[0], atol=1e-15)
+                                             order=method)
+        np.testing.assert_allclose(step.positions, ref, atol=1e-12)
+        np.testing.assert_allclose(step.velocities[0], (ref[1] - ref[0]) / h, atol=1e-9)
+        np.testing.assert_allclose(step.position_covariances[0], ref_cov[0], atol=1e-15)
         frames.update([0.55, -0.2, 0.02], _q(-0.6 + t0))
 
 
-def test_baselines_keep_their_own_retrieval(rng):
+def test_lqt_is_served_by_default_with_the_parameters_bounds(dough_model):
+    from tp_gmm_nodes.reproduction import make_retriever
+    assert ReproducerConfig().retrieval == 'lqt' == dough_model.retrievals[0]
+    default = make_retriever(dough_model, ReproducerConfig())
+    assert default.plans and default.max_speed == ReproducerConfig().max_attractor_speed
+    assert default.reference.method == 'product-gmr'        # it tracks the published products
+    assert default.duration == dough_model.movement_duration
+    retriever = make_retriever(dough_model, _config(lqt_order=3, lqt_control_weight=500.0,
+                                                    lqt_rate=40.0, max_attractor_speed=0.3,
+                                                    max_angular_speed=2.0), duration=3.5)
+    assert (retriever.order, retriever.control_weight, retriever.rate, retriever.max_speed,
+            retriever.max_angular_speed, retriever.duration) == (3, 500.0, 40.0, 0.3, 2.0, 3.5)
+    assert retriever.description == ('retrieval lqt (triple integrator tracking product-gmr, '
+                                      'speed <= 0.3 m/s)')
+
+
+def test_baselines_are_served_with_lqt_or_their_own_retrieval(rng):
     from tp_gmm_core import MultiStreamGMR
-    from tp_gmm_nodes.reproduction import Retrieval
+    from tp_gmm_nodes.reproduction import frame_products, make_retriever
     demos = [dough_rolling_demo(Dough(0.6, y, yaw), rng=rng, duration=4.0, rate=10)
              for y, yaw in [(-0.1, 0.2), (0.1, -0.4), (0.0, 0.9)]]
     X, A, b, lengths = dataset_from_demos(demos)
     model = MultiStreamGMR(3).fit(X, A, b, lengths=lengths)
-    retrieval, frames = Retrieval(model, 'product-gmr'), _frames()
-    assert retrieval.order is None
+    check_model(model)                                               # 'lqt', the default
+    with pytest.raises(ValueError, match="retrieval is 'product-gmr' but a MultiStreamGMR "
+                                         'serves lqt, model: set retrieval'):
+        check_model(model, _config(retrieval='product-gmr'))
+    own, frames = make_retriever(model, _config(retrieval='model')), _frames()
     t = np.linspace(0.0, 4.0, 9)
-    np.testing.assert_allclose(retrieval.path(t, frames.current)[0],
+    np.testing.assert_allclose(own.path(t, frames.A, frames.b).positions,
                                model.reproduce(t, frames.A, frames.b)[0], atol=1e-12)
-    mean, ahead = retrieval.step(1.0, 0.01, frames.current)[:2]
-    np.testing.assert_allclose([mean, ahead], model.reproduce([1.0, 1.01], frames.A, frames.b)[0],
-                               atol=1e-12)
+    step = own.step(1.0, 0.01, frames.A, frames.b)
+    np.testing.assert_allclose(step.positions, model.reproduce([1.0, 1.01], frames.A,
+                                                               frames.b)[0], atol=1e-12)
+    # With 'lqt' it has no products to publish, and still re-plans when the dough moves.
+    lqt = make_retriever(model, _config(control_rate=200.0), duration=4.0)
+    assert lqt.reference.method == 'model' and frame_products(lqt, frames.current) is None
+    ctl = _controller(lqt, duration=4.0, control_rate=200.0)
+    _run(ctl, frames, 0.5)
+    before = lqt.plan
+    assert before is not None and frames.update([0.7, 0.2, 0.02], _q(1.0))
+    _tick(ctl, 10.505, frames)
+    assert lqt.plan is not before and lqt.plan.t[0] == pytest.approx(ctl.movement.elapsed)
 
 
-def _run(ctl, frames, until, dt=0.005, t0=10.0):
-    """Ticks every ``dt`` from ``t0``; returns the times and the commands."""
+def _run(ctl, frames, until, dt=0.005, t0=10.0, moves=None):
+    """Ticks every ``dt`` from ``t0``, the dough moved by ``moves`` ({clock time: (x, y,
+    yaw)}) just before the tick at that time; returns the times and the commands."""
     times, commands = [], []
     now = t0
+    pending = dict(moves or {})
     while True:
         now += dt
+        for at in [at for at in pending if at <= now + 1e-9]:
+            x, y, yaw = pending.pop(at)
+            frames.update([x, y, 0.02], _q(yaw))
         tick = _tick(ctl, now, frames)
         times.append(now)
         commands.append(tick.command)
@@ -398,44 +448,52 @@ def _run(ctl, frames, until, dt=0.005, t0=10.0):
             return np.array(times), commands
 
 
-def test_a_movement_starts_at_the_measured_position_without_a_step_above_the_bound(dough_model):
-    from tp_gmm_nodes.reproduction import Retrieval, plan_start
+def _steps(start, commands, times, t0=10.0):
+    """Length (m) of each commanded step from ``start`` on, and the clock time of each."""
+    positions = np.array([c.position for c in commands])
+    return (np.linalg.norm(np.diff(np.vstack([start, positions]), axis=0), axis=1),
+            np.diff(np.concatenate([[t0], times])))
+
+
+@pytest.mark.parametrize('method', GMR_METHODS)
+def test_a_movement_starts_at_the_measured_position_without_a_step_above_the_bound(dough_model,
+                                                                                  method):
+    from tp_gmm_nodes.reproduction import make_retriever, plan_start
     frames = _frames(0.8, 0.3, 1.3)                           # outside the demonstrated area
-    retrieval = Retrieval(dough_model, 'gmr-product')
-    retrieved = retrieval.path([0.0], frames.current)[0][0]
-    robot = retrieved + np.array([0.12, -0.09, 0.10])         # 18 cm away
-    config = _config(control_rate=200.0, max_attractor_speed=0.5)
+    config = _config(control_rate=200.0, max_attractor_speed=0.5, retrieval=method)
+    retrieval = make_retriever(dough_model, config)
+    robot = _first(retrieval, frames) + np.array([0.12, -0.09, 0.10])         # 18 cm away
     plan = plan_start(retrieval, frames.current, robot, config, 4.0)
     assert plan.distance == pytest.approx(np.linalg.norm([0.12, -0.09, 0.10]))
-    assert 'robot 0.180 m from the retrieved start' in plan.summary()
+    assert 'robot 0.180 m from the retrieved start, blended out over' in plan.summary()
     ctl = _controller(retrieval, plan, duration=4.0, control_rate=200.0, max_attractor_speed=0.5)
     times, commands = _run(ctl, frames, 5.0)
     positions = np.array([c.position for c in commands])
     assert np.linalg.norm(positions[0] - robot) < 1e-3       # the first command: where it is
-    steps = np.linalg.norm(np.diff(np.vstack([robot, positions]), axis=0), axis=1)
-    dts = np.diff(np.concatenate([[10.0], times]))
+    steps, dts = _steps(robot, commands, times)
     assert np.all(steps <= 0.5 * dts + 1e-12)                  # no step above the bound
     assert 0.0 < ctl.peak_speed <= 0.5 + 1e-9
-    end, _ = retrieval.path([4.0], frames.current)
+    end = retrieval.path([4.0], frames.A, frames.b).positions
     # It ends where the learned motion ends (a few mm behind where the bound slowed it down).
     assert np.linalg.norm(positions[-1] - end[0]) < 0.01
 
 
-def test_the_command_is_the_learned_motion_plus_the_blend(dough_model):
-    from tp_gmm_nodes.reproduction import Retrieval, plan_start
+@pytest.mark.parametrize('method', GMR_METHODS)
+def test_the_command_is_the_learned_motion_plus_the_blend(dough_model, method):
+    from tp_gmm_nodes.reproduction import make_retriever, plan_start
     frames = _frames(0.7, -0.2, -0.8)
-    retrieval = Retrieval(dough_model, 'product-gmr')
-    robot = retrieval.path([0.0], frames.current)[0][0] + np.array([0.05, 0.03, 0.04])
-    config = _config(control_rate=200.0, max_attractor_speed=100.0)     # never binding
+    bounds = {'max_attractor_speed': 100.0, 'floor_frame': ''}     # never binding
+    config = _config(control_rate=200.0, retrieval=method, **bounds)
+    retrieval = make_retriever(dough_model, config)
+    robot = _first(retrieval, frames) + np.array([0.05, 0.03, 0.04])
     plan = plan_start(retrieval, frames.current, robot, config, 4.0)
     assert plan.blend.duration == config.start_blend_duration and not plan.events
-    ctl = _controller(retrieval, plan, duration=4.0, control_rate=200.0,
-                      max_attractor_speed=100.0)
+    ctl = _controller(retrieval, plan, duration=4.0, control_rate=200.0, **bounds)
     times, commands = _run(ctl, frames, 2.0)
     t = times - times[0]                           # movement time: 0 at the first tick
     h = 0.005
-    mu, _ = dough_model.reproduce(t, frames.A, frames.b)
-    ahead, _ = dough_model.reproduce(t + h, frames.A, frames.b)
+    mu, _ = dough_model.reproduce(t, frames.A, frames.b, order=method)
+    ahead, _ = dough_model.reproduce(t + h, frames.A, frames.b, order=method)
     correction, correction_velocity = plan.blend.at(t)
     np.testing.assert_allclose([c.position for c in commands], mu + correction, atol=1e-9)
     np.testing.assert_allclose([c.velocity for c in commands],
@@ -447,35 +505,37 @@ def test_the_command_is_the_learned_motion_plus_the_blend(dough_model):
     np.testing.assert_allclose(ctl.planned_path(t, frames.current), mu + correction, atol=1e-9)
     # Given the positions it would retrieve (the visualisation has them), it adds the blend
     # only: the same path without a second GMR over it.
-    retrieved = retrieval.path(t, frames.current)[0]
+    retrieved = retrieval.path(t, frames.A, frames.b).positions
     np.testing.assert_array_equal(ctl.planned_path(t, frames.current, retrieved=retrieved),
                                   ctl.planned_path(t, frames.current))
 
 
-def test_a_moved_dough_changes_the_learned_motion_but_not_the_start_offset(dough_model):
-    from tp_gmm_nodes.reproduction import Retrieval, plan_start
+@pytest.mark.parametrize('method', GMR_METHODS)
+def test_a_moved_dough_changes_the_learned_motion_but_not_the_start_offset(dough_model, method):
+    from tp_gmm_nodes.reproduction import make_retriever, plan_start
     frames = _frames(0.6, 0.0, 0.0)
-    retrieval = Retrieval(dough_model, 'product-gmr')
-    robot = retrieval.path([0.0], frames.current)[0][0] + np.array([0.0, 0.06, 0.05])
-    config = _config(max_attractor_speed=100.0)
+    config = _config(max_attractor_speed=100.0, retrieval=method)
+    retrieval = make_retriever(dough_model, config)
+    robot = _first(retrieval, frames) + np.array([0.0, 0.06, 0.05])
     plan = plan_start(retrieval, frames.current, robot, config, 4.0)
     ctl = _controller(retrieval, plan, duration=4.0, max_attractor_speed=100.0)
     before = _tick(ctl, 10.3, frames)
     assert frames.update([0.7, 0.2, 0.02], _q(1.0))                       # the dough moved
     after = _tick(ctl, 10.31, frames)
     t = ctl.movement.elapsed
-    mu, _ = dough_model.reproduce(np.array([t]), frames.A, frames.b)
+    mu, _ = dough_model.reproduce(np.array([t]), frames.A, frames.b, order=method)
     np.testing.assert_allclose(after.command.position, mu[0] + plan.blend.at(t)[0][0], atol=1e-9)
     assert np.linalg.norm(after.command.position - before.command.position) > 0.05
     np.testing.assert_allclose(after.command.quaternion, tool_orientation(yaw_rotation(1.0)))
 
 
-def test_the_start_blend_is_lengthened_for_a_big_offset_and_can_be_switched_off(dough_model):
-    from tp_gmm_nodes.reproduction import Retrieval, plan_start
+@pytest.mark.parametrize('method', GMR_METHODS)
+def test_the_start_blend_is_lengthened_for_a_big_offset_and_can_be_switched_off(dough_model,
+                                                                               method):
+    from tp_gmm_nodes.reproduction import make_retriever, plan_start
     frames = _frames()
-    retrieval = Retrieval(dough_model, 'gmr-product')
-    retrieved = retrieval.path([0.0], frames.current)[0][0]
-    robot = retrieved + np.array([0.0, 0.5, 0.0])                            # 0.5 m away
+    retrieval = make_retriever(dough_model, _config(retrieval=method))
+    robot = _first(retrieval, frames) + np.array([0.0, 0.5, 0.0])              # 0.5 m away
     plan = plan_start(retrieval, frames.current, robot, _config(max_attractor_speed=0.5), 4.0)
     # 1.875 x 0.5 m / (0.5 / 2 m/s) = 3.75 s instead of the default 1.5 s
     assert plan.blend.duration == pytest.approx(3.75)
@@ -493,35 +553,91 @@ def test_the_start_blend_is_lengthened_for_a_big_offset_and_can_be_switched_off(
     assert unknown.blend is None and 'unknown' in unknown.summary()
 
 
-def test_a_model_cross_validated_for_another_order_is_named(dough_model):
-    import copy
-
-    from tp_gmm_nodes.reproduction import order_mismatch
-    model = copy.copy(dough_model)
-    model.selection_ = {'criterion': 'cv', 'n_components': 5}
-    model.training_metadata_ = {'retrieval_order': 'product-gmr'}
-    assert order_mismatch(model, 'product-gmr') is None
-    text = order_mismatch(model, 'gmr-product')
-    assert 'cross-validated for retrieval product-gmr' in text
-    assert 'retrieval_order:=product-gmr' in text
-    model.selection_ = {'criterion': 'bic', 'n_components': 5}
-    assert order_mismatch(model, 'gmr-product') is None
+# --------------------------------------------------------- 'lqt': planned from the robot
+def _lqt_reference(model, config, duration):
+    """An independent 'lqt' retriever of ``model`` with the node's options (not the
+    controller's: its plans are the expected commands)."""
+    return model.retriever('lqt', **config.retriever_options('lqt', duration))
 
 
-def test_realtime_priority_is_checked_before_it_is_asked_for():
-    from tp_gmm_nodes.scheduling import set_realtime_priority
-    with pytest.raises(ValueError, match='1 to 99'):
-        set_realtime_priority(120)
+def test_lqt_starts_exactly_at_the_measured_position_and_its_plan_is_never_clipped(dough_model):
+    from tp_gmm_core.retrieval import RobotState
+    from tp_gmm_nodes.reproduction import make_retriever, plan_start
+    frames = _frames(0.8, 0.3, 1.3)                           # outside the demonstrated area
+    config = _config(control_rate=200.0, max_attractor_speed=0.5)
+    retrieval = make_retriever(dough_model, config, duration=4.0)
+    robot = _first(retrieval, frames) + np.array([0.12, -0.09, 0.10])         # 18 cm away
+    plan = plan_start(retrieval, frames.current, robot, config, 4.0)
+    assert plan.planned and plan.blend is None and not plan.events   # no blend to lengthen
+    assert plan.summary() == 'robot 0.180 m from the retrieved start, planned from there'
+    ctl = _controller(retrieval, plan, duration=4.0, control_rate=200.0, max_attractor_speed=0.5)
+    ctl.prepare(frames.current)                  # the start plans: the first tick samples it
+    planned = retrieval.plan
+    assert planned is not None and planned.t[0] == 0.0
+    times, commands = _run(ctl, frames, 5.0)
+    assert retrieval.plan is planned             # the frames stood still: no re-plan
+    positions = np.array([c.position for c in commands])
+    np.testing.assert_array_equal(positions[0], robot)        # the measured start, exactly
+    steps, dts = _steps(robot, commands, times)
+    assert np.all(steps <= 0.5 * dts * (1 + 1e-9))             # within the bound ...
+    assert ctl.speed_clips == 0                                # ... by the plan, not clipped
+    assert 0.4 < ctl.peak_speed <= 0.5
+    assert 'clipped' not in ctl._done_text()
+    # The commands are the plan of an independent 'lqt' retrieval from the robot's position
+    # (above the floor), and the path /tp_gmm/path shows is that plan.
+    t = np.minimum(times - times[0], 4.0)     # movement times (the plan's knots end at 4 s)
+    expected = _lqt_reference(dough_model, config, 4.0).path(
+        t, frames.A, frames.b, start=RobotState(robot)).positions
+    floor = 0.02 + config.pin_radius - config.max_penetration
+    assert expected[:, 2].min() > floor
+    np.testing.assert_allclose(positions, expected, atol=1e-9)
+    np.testing.assert_allclose(ctl.planned_path(t, frames.current), expected, atol=1e-9)
 
 
-def test_the_tool_orientation_starts_at_the_measured_one_and_turns_smoothly(dough_model):
+def test_lqt_replans_from_the_last_command_when_the_dough_moves(dough_model):
+    from tp_gmm_core.retrieval import RobotState
+    from tp_gmm_nodes.reproduction import make_retriever, plan_start
+    frames = _frames(0.8, 0.3, 1.3)
+    config = _config(control_rate=200.0, max_attractor_speed=0.5)
+    retrieval = make_retriever(dough_model, config, duration=4.0)
+    robot = _first(retrieval, frames) + np.array([0.12, -0.09, 0.10])
+    ctl = _controller(retrieval, plan_start(retrieval, frames.current, robot, config, 4.0),
+                      duration=4.0, control_rate=200.0, max_attractor_speed=0.5)
+    times, commands = _run(ctl, frames, 1.0)
+    last, t_last, first_plan = commands[-1], ctl.movement.elapsed, retrieval.plan
+    more, after = _run(ctl, frames, 5.0, t0=times[-1], moves={times[-1] + 0.005: (0.7, 0.1, 0.5)})
+    t_move = t_last + 0.005
+    assert retrieval.plan is not first_plan and retrieval.plan.t[0] == pytest.approx(t_move)
+    # The new plan starts from the last command carried on at its velocity: what an
+    # independent retrieval plans from that state for the new frames.
+    state = RobotState(last.position + last.velocity * (retrieval.plan.t[0] - t_last),
+                       last.velocity)
+    reference = _lqt_reference(dough_model, config, 4.0)
+    replanned = reference.step(retrieval.plan.t[0], config.period, frames.A, frames.b,
+                               state=state)
+    np.testing.assert_allclose(after[0].position, replanned.positions[0], atol=1e-12)
+    t = more - times[0]
+    floor = 0.02 + config.pin_radius - config.max_penetration
+    expected = reference.planned(t).positions
+    assert expected[:, 2].min() < floor - 1e-3              # the new plan dips into the dough,
+    expected[:, 2] = np.maximum(expected[:, 2], floor)          # the rolling height holds
+    np.testing.assert_allclose([c.position for c in after], expected, atol=1e-9)
+    # No jump at the move, nor after it: every step within max_attractor_speed * dt, and the
+    # speed bound never clipped the plan (the floor is no speed clip).
+    steps, dts = _steps(robot, commands + after, np.concatenate([times, more]))
+    assert np.all(steps <= 0.5 * dts * (1 + 1e-9)) and ctl.speed_clips == 0
+    assert after[-1] is not None and ctl.movement.done
+
+
+@pytest.mark.parametrize('method', ['lqt', *GMR_METHODS])
+def test_the_tool_orientation_starts_at_the_measured_one_and_turns_smoothly(dough_model, method):
     from tp_gmm_core import quaternion as quat
-    from tp_gmm_nodes.reproduction import Retrieval, plan_start
+    from tp_gmm_nodes.reproduction import make_retriever, plan_start
     frames = _frames(0.7, 0.3, np.radians(80))        # a dough turned far from the home pose
-    retrieval = Retrieval(dough_model, 'gmr-product')
-    robot = retrieval.path([0.0], frames.current)[0][0]
+    config = _config(control_rate=200.0, retrieval=method)
+    retrieval = make_retriever(dough_model, config, duration=4.0)
+    robot = _first(retrieval, frames)
     measured = np.array([1.0, 0.0, 0.0, 0.0])         # the tool z down, pin along y
-    config = _config(control_rate=200.0)
     plan = plan_start(retrieval, frames.current, robot, config, 4.0, orientation=measured)
     target = tool_orientation(frames.rotation)
     assert plan.angle == pytest.approx(float(quat.angle_between(measured, target)))
@@ -539,3 +655,33 @@ def test_the_tool_orientation_starts_at_the_measured_one_and_turns_smoothly(doug
     assert turn.max() <= 1.875 * 80.0 / plan.blend.duration + 1e-6
     with pytest.raises(ValueError, match='not unit length'):
         plan_start(retrieval, frames.current, robot, config, 4.0, orientation=[0, 0, 0, 2])
+
+
+def test_a_model_cross_validated_for_another_retrieval_is_named(dough_model):
+    import copy
+
+    from tp_gmm_nodes.reproduction import retrieval_mismatch
+    model = copy.copy(dough_model)
+    model.selection_ = {'criterion': 'cv', 'n_components': 5}
+    model.training_metadata_ = {'retrieval': 'product-gmr'}
+    assert retrieval_mismatch(model, 'product-gmr') is None
+    text = retrieval_mismatch(model, 'lqt')
+    assert 'cross-validated for retrieval product-gmr, it is served with lqt' in text
+    assert 'set retrieval:=product-gmr, or train again with retrieval:=lqt' in text
+    model.selection_ = {'criterion': 'bic', 'n_components': 5}
+    assert retrieval_mismatch(model, 'lqt') is None
+
+
+def test_the_former_retrieval_order_parameter_is_refused_with_its_new_name():
+    # rcl ignores an override of an undeclared name: without this, a launch file that set
+    # retrieval_order would silently be served with the default retrieval.
+    from tp_gmm_nodes.config import ParameterError
+    with pytest.raises(ParameterError, match='^retrieval_order was renamed: retrieval_order -> '
+                                             'retrieval '):
+        ReproducerConfig.from_mapping({'retrieval_order': 'gmr-product'})
+
+
+def test_realtime_priority_is_checked_before_it_is_asked_for():
+    from tp_gmm_nodes.scheduling import set_realtime_priority
+    with pytest.raises(ValueError, match='1 to 99'):
+        set_realtime_priority(120)

@@ -1,9 +1,10 @@
 """The reproducer's logic for any task (issue 14): configured frames, pose models, refusals.
 
 Plain modules, no DDS: :class:`TaskFrames` for P = 1 and 3 with the fixed frame anywhere,
-:func:`check_model` against the model header's task layout, :class:`Retrieval` and the
-controller serving a :class:`~tp_gmm_core.PoseTPGMM` (the commanded orientation is the
-retrieved one), and the generic products layout.
+:func:`check_model` against the model header's task layout, the retrievals
+(:func:`make_retriever`) and the controller serving a :class:`~tp_gmm_core.PoseTPGMM` (the
+commanded orientation is the retrieved one, or planned from the measured one with 'lqt'),
+and the generic products layout.
 """
 from __future__ import annotations
 
@@ -29,11 +30,11 @@ from tp_gmm_nodes.messages import decode_products, encode_products
 from tp_gmm_nodes.reproduction import (
     MovementController,
     ReproducerConfig,
-    Retrieval,
     TaskFrames,
     ToolOrientation,
     check_model,
     frame_products,
+    make_retriever,
     plan_start,
 )
 from tp_gmm_nodes.task_layout import POSE_DIMS, POSITION_DIMS, FrameSpec, TaskLayout
@@ -148,42 +149,52 @@ def test_reproducer_refuses_frame_settings_it_cannot_run_with(change, match):
 
 
 # ------------------------------------------------------------------------- pose models
+def _ticks(ctl, frames, n, dt):
+    """``n`` ticks ``dt`` apart from clock time 0, the driver and both frames alive."""
+    return [ctl.tick(dt * i, frames=frames, last_tool_pose=dt * i,
+                     last_frame_poses={'object': dt * i, 'target': dt * i}) for i in range(n)]
+
+
 def test_a_pose_model_is_retrieved_per_tick_as_its_reproduce(place_model):
-    retrieval, frames = Retrieval(place_model), _place_frames(SITUATION)
-    assert retrieval.pose and retrieval.order is None and 'R^3 x S^3' in retrieval.description
+    retrieval = make_retriever(place_model, ReproducerConfig(**PLACE, retrieval='product-gmr'))
+    frames = _place_frames(SITUATION)
+    assert retrieval.pose and retrieval.method == 'product-gmr'
+    assert 'R^3 x S^3' in retrieval.description
     h = 0.005
     # After a move the tick computes the products of the new frame set (frame_products).
     for t0 in (0.5, 0.505, 6.0):              # frames fixed, then moved (products again)
-        step = retrieval.step(t0, h, frames.current)
+        step = retrieval.step(t0, h, frames.A, frames.b,
+                              products=frame_products(retrieval, frames.current))
         ref, ref_cov = place_model.reproduce([t0, t0 + h], frames.A, frames.b)
-        np.testing.assert_allclose(step.mean, ref[0, :3], atol=1e-9)
-        np.testing.assert_allclose(step.ahead, ref[1, :3], atol=1e-9)
-        np.testing.assert_allclose(step.covariance, ref_cov[0, :3, :3], atol=1e-9)
-        assert quat.angle_between(step.quaternion, ref[0, 3:]) < 1e-6
-        np.testing.assert_allclose(step.rotation_covariance, ref_cov[0, 3:, 3:], rtol=1e-5,
+        np.testing.assert_allclose(step.positions, ref[:, :3], atol=1e-9)
+        np.testing.assert_allclose(step.position_covariances[0], ref_cov[0, :3, :3], atol=1e-9)
+        assert np.all(quat.angle_between(step.orientations, ref[:, 3:]) < 1e-6)
+        np.testing.assert_allclose(step.rotation_covariances[0], ref_cov[0, 3:, 3:], rtol=1e-5,
                                    atol=1e-9)
+        turn = quat.log(quat.relative(ref[0, 3:], ref[1, 3:])) / h
+        np.testing.assert_allclose(step.angular_velocities[0], turn, atol=1e-6)
         frames.update([0.52, 0.27, 0.03], _q(0.1 + t0), 'object')
-    positions, quaternions, _ = retrieval.poses([0.0, 5.0], frames.current)
-    assert positions.shape == (2, 3) and quaternions.shape == (2, 4)
+    path = retrieval.path([0.0, 5.0], frames.A, frames.b)
+    assert path.positions.shape == (2, 3) and path.orientations.shape == (2, 4)
 
 
 def test_the_commanded_orientation_is_the_retrieved_one_after_the_start_blend(place_model):
-    config = ReproducerConfig(**PLACE, control_rate=100.0, start_blend_duration=1.0)
+    config = ReproducerConfig(**PLACE, control_rate=100.0, start_blend_duration=1.0,
+                              retrieval='product-gmr')
     served = check_model(place_model, config)
     tool = ToolOrientation.of(config, served)
-    retrieval, frames = Retrieval(place_model), _place_frames(SITUATION)
+    retrieval, frames = make_retriever(place_model, config), _place_frames(SITUATION)
     start_q = quat.multiply(_q(0.5), np.array([1.0, 0.0, 0.0, 0.0]))   # 30 deg off, tool down
-    start_p = retrieval.path([0.0], frames.current)[0][0] + [0.02, 0.0, 0.0]
+    start_p = retrieval.path([0.0], frames.A, frames.b).positions[0] + [0.02, 0.0, 0.0]
     plan = plan_start(retrieval, frames.current, start_p, config, 10.0, orientation=start_q,
                       tool=tool)
-    retrieved0 = retrieval.poses([0.0], frames.current)[1][0]
+    retrieved0 = retrieval.path([0.0], frames.A, frames.b).orientations[0]
     assert plan.angle == pytest.approx(quat.angle_between(retrieved0, start_q), abs=1e-9)
     ctl = MovementController(config, 10.0, 0.0, retrieval, plan, tool)
-    ticks = [ctl.tick(0.01 * i, frames=frames, last_tool_pose=0.01 * i,
-                      last_frame_poses={'object': 0.01 * i, 'target': 0.01 * i})
-             for i in range(201)]
+    ticks = _ticks(ctl, frames, 201, 0.01)
     assert quat.angle_between(ticks[0].command.quaternion, start_q) < 1e-9    # where it is
-    expected = retrieval.poses([ctl.movement.elapsed], frames.current)[1][0]   # after the blend
+    expected = retrieval.path([ctl.movement.elapsed], frames.A,
+                              frames.b).orientations[0]                       # after the blend
     assert quat.angle_between(ticks[-1].command.quaternion, expected) < 1e-6
     # Two seconds in, the tool approaches the object: the target's axes are far from it.
     axis = ToolOrientation('frame_axis', 2).quaternion(frames.current, None)
@@ -191,9 +202,43 @@ def test_the_commanded_orientation_is_the_retrieved_one_after_the_start_blend(pl
     assert not any(e.level == 'warning' for tick in ticks for e in tick.events)
 
 
+def test_lqt_plans_the_pose_from_the_measured_one_within_both_speed_bounds(place_model):
+    config = ReproducerConfig(**PLACE, control_rate=100.0, max_angular_speed=1.0)   # binding
+    served = check_model(place_model, config)
+    tool = ToolOrientation.of(config, served)
+    retrieval, frames = make_retriever(place_model, config, duration=10.0), \
+        _place_frames(SITUATION)
+    reference = retrieval.reference.path(np.linspace(0.0, 10.0, 1001), frames.A, frames.b)
+    start_q = quat.multiply(_q(0.5), np.array([1.0, 0.0, 0.0, 0.0]))   # 36 deg off, tool down
+    start_p = reference.positions[0] + [0.02, 0.0, 0.0]
+    plan = plan_start(retrieval, frames.current, start_p, config, 10.0, orientation=start_q,
+                      tool=tool)
+    assert plan.planned and plan.blend is None          # planned from there: nothing to blend
+    assert plan.angle == pytest.approx(quat.angle_between(reference.orientations[0], start_q))
+    assert plan.summary() == 'robot 0.020 m and 36 deg from the retrieved start, planned ' \
+                             'from there'
+    ctl = MovementController(config, 10.0, 0.0, retrieval, plan, tool)
+    ticks = _ticks(ctl, frames, 1001, 0.01)
+    q = np.array([tick.command.quaternion for tick in ticks])
+    p = np.array([tick.command.position for tick in ticks])
+    np.testing.assert_array_equal(p[0], start_p)                       # where the tool is,
+    assert quat.angle_between(q[0], start_q) < 1e-9                    # as it is turned
+    assert np.max(quat.angle_between(q[1:], q[:-1])) / 0.01 <= 1.0 * (1 + 1e-6)
+    assert np.max(np.linalg.norm(np.diff(p, axis=0), axis=1)) / 0.01 <= 0.5 * (1 + 1e-9)
+    assert ctl.speed_clips == 0 and ticks[-1].finished == 'done'
+    # Then it follows the retrieved pose (measured here: after the first two seconds at most
+    # 5.1 deg and 34 mm off), and ends there (0.015 deg, 0.6 mm).
+    off = np.degrees(quat.angle_between(q, reference.orientations))
+    assert off[200:].max() < 8.0 and off[-1] < 0.1
+    away = np.linalg.norm(p - reference.positions, axis=1)
+    assert away[200:].max() < 0.05 and away[-1] < 0.002
+    assert not any(e.level == 'warning' for tick in ticks for e in tick.events)
+
+
 def test_each_stale_frame_is_named_and_its_return_reported(place_model):
     config = ReproducerConfig(**PLACE, frame_timeout=1.0)
-    retrieval, frames = Retrieval(place_model), _place_frames(SITUATION)
+    retrieval, frames = make_retriever(place_model, config, duration=10.0), \
+        _place_frames(SITUATION)
     ctl = MovementController(config, 10.0, 0.0, retrieval, None,
                              ToolOrientation.of(config, check_model(place_model, config)))
     tick = ctl.tick(2.0, frames=frames, last_tool_pose=2.0,
@@ -205,14 +250,14 @@ def test_each_stale_frame_is_named_and_its_return_reported(place_model):
     assert [e.text for e in back.events] == ['target frames are updated again']
 
 
-def test_no_floor_frame_keeps_the_attractor_above_z_min_only(place_model):
-    config = ReproducerConfig(**PLACE, z_min=0.2)
-    retrieval, frames = Retrieval(place_model), _place_frames(SITUATION)
+@pytest.mark.parametrize('method', ['lqt', 'product-gmr'])
+def test_no_floor_frame_keeps_the_attractor_above_z_min_only(place_model, method):
+    config = ReproducerConfig(**PLACE, z_min=0.2, retrieval=method)
+    retrieval, frames = make_retriever(place_model, config, duration=10.0), \
+        _place_frames(SITUATION)
     ctl = MovementController(config, 10.0, 0.0, retrieval, None,
                              ToolOrientation.of(config, check_model(place_model, config)))
-    ticks = [ctl.tick(0.005 * i, frames=frames, last_tool_pose=0.005 * i,
-                      last_frame_poses={'object': 0.005 * i, 'target': 0.005 * i})
-             for i in range(800)]
+    ticks = _ticks(ctl, frames, 800, 0.005)
     assert min(t.command.position[2] for t in ticks) == pytest.approx(0.2)   # grasp is lower
     texts = [e.text for t in ticks for e in t.events]
     assert sum('below z_min' in text for text in texts) == 1
@@ -254,8 +299,9 @@ def test_former_dough_parameter_names_are_refused_with_the_new_one(old, new):
         ReproducerConfig.from_mapping({old: '/x' if 'topic' in old else 1.0})
 
 
+@pytest.mark.parametrize('method', ['lqt', 'product-gmr'])
 def test_the_products_of_a_frame_set_are_computed_once_for_publishing_ticks_and_paths(
-        place_model, monkeypatch):
+        place_model, monkeypatch, method):
     # The node publishes the products of each new frame set; the control tick and the planned
     # path retrieve from the same frames. A Gauss-Newton product costs ~0.3 ms (K = 12,
     # P = 3): it must run once per frame set, not once per caller.
@@ -264,15 +310,22 @@ def test_the_products_of_a_frame_set_are_computed_once_for_publishing_ticks_and_
     product = place_model.product
     monkeypatch.setattr(place_model, 'product',
                         lambda *a, **k: calls.append(1) or product(*a, **k))
-    tick, path = Retrieval(place_model), Retrieval(place_model)
-    published = frame_products(place_model, frames.current)
-    step = tick.step(0.5, 0.005, frames.current)
-    tick.step(0.505, 0.005, frames.current)
-    positions, _, _ = path.poses([0.5, 1.0], frames.current)
+    config = ReproducerConfig(**PLACE, retrieval=method)
+    tick = make_retriever(place_model, config, duration=10.0)       # the controller's
+    path = make_retriever(place_model, config)                      # the visualisation's
+    ctl = MovementController(config, 10.0, 0.0, tick, None,
+                             ToolOrientation.of(config, check_model(place_model, config)))
+    published = frame_products(path, frames.current)                # the node publishes them
+    commands = [t.command for t in _ticks(ctl, frames, 2, 0.005)]
+    shown = path.reference.path([0.0, 0.5], frames.A, frames.b,
+                                products=frame_products(path, frames.current))
+    ctl.planned_path(np.array([0.0, 0.5]), frames.current)
     assert len(calls) == 1
     ref = product(frames.A, frames.b)
     np.testing.assert_array_equal(published.means, ref.means)
-    np.testing.assert_allclose(step.mean, positions[0], atol=1e-12)
+    if method == 'product-gmr':       # the command is the retrieval of the published products
+        np.testing.assert_allclose(commands[0].position, shown.positions[0], atol=1e-12)
     frames.update([0.52, 0.27, 0.03], _q(0.2), 'object')      # a new frame set: new products
-    tick.step(0.51, 0.005, frames.current)
+    ctl.tick(0.51, frames=frames, last_tool_pose=0.51,
+             last_frame_poses={'object': 0.51, 'target': 0.51})
     assert len(calls) == 2

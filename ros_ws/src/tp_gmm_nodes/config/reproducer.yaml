@@ -16,18 +16,23 @@ reproducer:
     command_topic: "/wam/impedance_command" # impedance command to the driver (19-value layout)
     mode_topic: "/wam/mode"                 # driver mode switch ('impedance' / 'hold')
     base_frame: "wam_base"                  # frame of every published pose, path and marker
-    control_rate: 200.0                     # rate of GMR steps and impedance commands while moving (Hz)
+    control_rate: 200.0                     # rate of retrieval steps and impedance commands while moving (Hz)
     duration: 0.0                           # movement duration (s); 0 = from the model (longest demonstration)
-    retrieval_order: "gmr-product"          # how TP-GMM models retrieve the movement: 'gmr-product' (GMR in each frame, then the product) or 'product-gmr' (the paper's Eq. 5 products, then GMR); the baselines and pose models have one way
+    retrieval: "lqt"                        # how the movement is retrieved: 'lqt' (optimal control: the products' Gaussians tracked with a double or triple integrator and max_attractor_speed inside the optimisation, re-planned when a frame moves; every model), 'product-gmr' (the paper's Eq. 5 products, then GMR), 'gmr-product' (GMR in each frame, then the product; TP-GMM) or 'model' (a baseline's own GMR)
+    lqt_order: 2                            # 'lqt': 2 (double integrator, acceleration cost) or 3 (triple, jerk cost)
+    lqt_control_weight: 3000.0              # 'lqt': weight of the control cost of the position against the tracking of the retrieved precision (s^4 per 1/m^2 for order 2): larger is smoother and follows imprecise phases less
+    lqt_rotation_control_weight: 100.0      # 'lqt': the same for the orientation of pose models (s^4 per 1/rad^2)
+    lqt_rate: 50.0                          # 'lqt': knots per second of the plan (the control loop interpolates)
+    max_angular_speed: 3.0                  # 'lqt' with a pose model: the planned tool orientation turns at most this fast (rad/s)
     orientation: "auto"                     # commanded tool orientation: 'model' (the retrieved one: pose models only), 'frame_axis' (orientation_frame turned by pi about its x axis: tool z down, tool y along the frame's y, the rolling pin along the dough's major axis) or 'auto' ('model' for pose models, 'frame_axis' for position-only ones)
     orientation_frame: "dough"              # task frame the 'frame_axis' orientation follows ('' = none: then only pose models are served)
     floor_frame: "dough"                    # task frame whose origin height sets a floor: the attractor stays pin_radius - max_penetration above it (the dough's top); '' = no floor but z_min
     z_min: 0.0                              # the attractor never goes below this height in base_frame (m): the worktop
-    start_blend_duration: 1.5               # a movement starts at the measured tool pose; the offset to the retrieved start is blended out over this many seconds (lengthened so that the blend adds at most half of max_attractor_speed); 0 = no blend, start at the retrieved start
+    start_blend_duration: 1.5               # a movement starts at the measured tool pose: with a GMR retrieval the offset to the retrieved start is blended out over this many seconds (lengthened so that the blend adds at most half of max_attractor_speed; 0 = no blend, start at the retrieved start); 'lqt' plans from the measured position, and blends only an orientation taken from a frame's axes over this time (0 = none)
     stiffness_scale: 0.01                   # stiffness per unit of retrieved precision (N/m per 1/m^2)
     stiffness_min: 300.0                    # lower bound of the stiffness eigenvalues (N/m): keeps the pin tracking along directions the demonstrations varied in (friction on the dough)
     stiffness_max: 2000.0                   # upper bound of the stiffness eigenvalues (N/m)
-    max_attractor_speed: 0.5                # the commanded attractor moves at most this fast (m/s)
+    max_attractor_speed: 0.5                # the commanded attractor moves at most this fast (m/s): 'lqt' plans within it, a GMR retrieval is clipped to it
     pin_radius: 0.03                        # rolling-pin radius (m): with a floor_frame, the tool point rolls this high above its origin (the dough surface)
     max_penetration: 0.005                  # the attractor never goes more than this (m) below the floor_frame height
     driver_timeout: 0.3                     # no tool pose for this long (s): stop commanding, pause the movement

@@ -11,7 +11,7 @@ trainer:
     n_components: 0                        # K; 0 = choose K by selection_criterion among k_candidates
     selection_criterion: cv                # cv (leave-one-demonstration-out) | bic (TPGMM only)
     k_candidates: [2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15, 16, 17, 18, 19, 20]
-    retrieval_order: gmr-product           # the order cv reproduces with (serve with the same)
+    retrieval: lqt                         # lqt | product-gmr | gmr-product | model: cv reproduces with it (serve with the same)
     # Task frames, in the model's frame order: '' = the fixed robot base; modes start | latest.
     # The dough task; a task of your own, e.g. frame_names: [robot, object, target],
     # frame_topics: ["", /object/pose, /target/pose], frame_modes: [start, start, start].

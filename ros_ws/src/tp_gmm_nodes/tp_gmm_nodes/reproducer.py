@@ -29,6 +29,10 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+# The 'lqt' plans' banded solver: the core imports it where a plan is first solved, which
+# took 1.4-1.8 s on a loaded host inside the first start; the node pays it at start-up.
+import scipy.linalg  # noqa: F401
 from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Path as PathMsg
 from std_msgs.msg import Float64MultiArray, String, UInt8MultiArray
@@ -362,18 +366,18 @@ class Reproducer(ConfiguredNode, name='reproducer', config=ReproducerConfig):
         frames = self.frames.current
         problem = self._start_problem(now)
         if problem is None and frames is not None:
-            retrieval = make_retriever(self.model, c, duration=self._duration()) \
-                if c.retrieval == 'lqt' else make_retriever(self.model, c)
             duration = self._duration()
+            retrieval = make_retriever(self.model, c, duration=duration)   # this movement's
             tool = ToolOrientation.of(c, self.served)
             try:
                 plan = plan_start(retrieval, frames, self.tool_position, c, duration,
                                   orientation=self.tool_orientation, tool=tool)
+                controller = MovementController(c, duration, now, retrieval, plan, tool)
+                controller.prepare(frames)       # a plan is made here, not in the first tick
             except ValueError as exc:
                 problem = str(exc)
             else:
-                return self._started(response, MovementController(c, duration, now, retrieval,
-                                                                  plan, tool), frames)
+                return self._started(response, controller, frames)
         response.success, response.message = False, f'cannot start: {problem}'
         self.get_logger().warning(response.message)
         return response

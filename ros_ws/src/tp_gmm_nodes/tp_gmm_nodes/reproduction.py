@@ -78,8 +78,8 @@ __all__ = [
     'frame_products',
     'make_retriever',
     'model_duration',
-    'retrieval_mismatch',
     'plan_start',
+    'retrieval_mismatch',
     'safe_attractor',
     'tool_orientation',
 ]
@@ -114,7 +114,7 @@ class ReproducerConfig(task_frame_config(runtime=False)):          # type: ignor
     mode_topic: str = parameter('/wam/mode', "driver mode switch ('impedance' / 'hold')")
     base_frame: str = parameter('wam_base', 'frame of every published pose, path and marker')
     control_rate: float = parameter(
-        200.0, 'rate of GMR steps and impedance commands while moving (Hz)', gt=0)
+        200.0, 'rate of retrieval steps and impedance commands while moving (Hz)', gt=0)
     duration: float = parameter(
         0.0, 'movement duration (s); 0 = from the model (longest demonstration)', ge=0)
     retrieval: str = parameter(
@@ -153,10 +153,11 @@ class ReproducerConfig(task_frame_config(runtime=False)):          # type: ignor
     z_min: float = parameter(
         0.0, 'the attractor never goes below this height in base_frame (m): the worktop')
     start_blend_duration: float = parameter(
-        DEFAULT_START_DURATION, 'a movement starts at the measured tool pose; the offset '
-        'to the retrieved start is blended out over this many seconds (lengthened so that '
-        'the blend adds at most half of max_attractor_speed); 0 = no blend, start at the '
-        'retrieved start', ge=0)
+        DEFAULT_START_DURATION, 'a movement starts at the measured tool pose: with a GMR '
+        'retrieval the offset to the retrieved start is blended out over this many seconds '
+        '(lengthened so that the blend adds at most half of max_attractor_speed; 0 = no '
+        "blend, start at the retrieved start); 'lqt' plans from the measured position, and "
+        'blends only an orientation taken from a frame\'s axes over this time (0 = none)', ge=0)
     stiffness_scale: float = parameter(
         0.01, 'stiffness per unit of retrieved precision (N/m per 1/m^2)', gt=0)
     stiffness_min: float = parameter(
@@ -165,7 +166,8 @@ class ReproducerConfig(task_frame_config(runtime=False)):          # type: ignor
     stiffness_max: float = parameter(
         2000.0, 'upper bound of the stiffness eigenvalues (N/m)', gt=0)
     max_attractor_speed: float = parameter(
-        0.5, 'the commanded attractor moves at most this fast (m/s)', gt=0)
+        0.5, "the commanded attractor moves at most this fast (m/s): 'lqt' plans within it, "
+        'a GMR retrieval is clipped to it', gt=0)
     pin_radius: float = parameter(
         0.03, 'rolling-pin radius (m): with a floor_frame, the tool point rolls this high '
         'above its origin (the dough surface)', gt=0)
@@ -205,14 +207,16 @@ class ReproducerConfig(task_frame_config(runtime=False)):          # type: ignor
         if self.orientation == 'frame_axis' and not self.orientation_frame:
             self._fail('orientation_frame', "name a task frame when orientation is 'frame_axis'")
 
-    def retriever_options(self, method: str) -> dict[str, Any]:
-        """Keywords of the core retriever of ``method`` from these parameters."""
-        if method == 'lqt':
-            return {'order': self.lqt_order, 'control_weight': self.lqt_control_weight,
-                    'rotation_control_weight': self.lqt_rotation_control_weight,
-                    'rate': self.lqt_rate, 'max_speed': self.max_attractor_speed,
-                    'max_angular_speed': self.max_angular_speed}
-        return {}
+    def retriever_options(self, method: str, duration: float | None = None) -> dict[str, Any]:
+        """Keywords of the core retriever of ``method`` from these parameters; ``duration``
+        (s) is the movement's, the end a plan is made to (default: the model's)."""
+        if method != 'lqt':
+            return {}
+        options = {'order': self.lqt_order, 'control_weight': self.lqt_control_weight,
+                   'rotation_control_weight': self.lqt_rotation_control_weight,
+                   'rate': self.lqt_rate, 'max_speed': self.max_attractor_speed,
+                   'max_angular_speed': self.max_angular_speed}
+        return options if duration is None else {**options, 'duration': float(duration)}
 
     @property
     def period(self) -> float:
@@ -527,11 +531,18 @@ def frame_products(retriever: Retriever, frames: FrameSet) -> Any:
     return mix
 
 
-def make_retriever(model: Any, config: ReproducerConfig, **options: Any) -> Retriever:
-    """The configured retrieval of ``model`` (:meth:`~ReproducerConfig.retriever_options`
-    and ``options``); one per movement and thread (a plan keeps state)."""
+def make_retriever(model: Any, config: ReproducerConfig, *,
+                   duration: float | None = None) -> Retriever:
+    """The configured retrieval of ``model`` (:meth:`~ReproducerConfig.retriever_options`;
+    ``duration``: the movement's, in s); one per movement and thread (a plan keeps state).
+
+    Raises
+    ------
+    ValueError
+        If the model does not serve the configured retrieval.
+    """
     return model.retriever(config.retrieval,
-                           **{**config.retriever_options(config.retrieval), **options})
+                           **config.retriever_options(config.retrieval, duration))
 
 
 def retrieval_mismatch(model: Any, method: str) -> str | None:
@@ -768,7 +779,10 @@ class StartPlan:
             text += f' and {math.degrees(self.angle):.0f} deg'
         text += ' from the retrieved start'
         if self.planned:
-            return text + ', planned from there'
+            text += ', planned from there'
+            if self.blend is not None:
+                text += f' (the orientation blended out over {self.blend.duration:.2f} s)'
+            return text
         if self.blend is None:
             return text + ', no start blend'
         return text + f', blended out over {self.blend.duration:.2f} s'
@@ -928,6 +942,20 @@ class MovementController:
     def blend(self) -> StartBlend | None:
         return None if self.plan is None else self.plan.blend
 
+    def prepare(self, frames: FrameSet) -> None:
+        """Plan the movement for ``frames`` from the start state before the first tick (a
+        retrieval that plans; nothing otherwise), so that the first tick only samples it.
+
+        Raises
+        ------
+        ValueError
+            If no plan can be made (the node then refuses the start with the reason).
+        """
+        if self.retrieval.plans:
+            self.retrieval.step(0.0, self.config.period, frames.A, frames.b,
+                                state=self._state(0.0),
+                                products=frame_products(self.retrieval, frames))
+
     def planned_path(self, t: NDArray[np.float64], frames: FrameSet, *,
                      retrieved: NDArray[np.float64] | None = None) -> NDArray[np.float64]:
         """The attractor path (T, 3) at movement times ``t`` for ``frames``, blend included.
@@ -1052,11 +1080,14 @@ class MovementController:
         # The speed bound uses the clock time since the last command (a late tick may move
         # further, up to 10 periods; an early one less): no step is faster than the bound.
         dt = min(max(now - self.last_command_time, 0.0), 10 * h)
+        z_floor = self._z_floor(frames)
         target, velocity, clamped = safe_attractor(mean, velocity, self.last_attractor, dt=dt,
                                                    max_speed=c.max_attractor_speed,
-                                                   z_floor=self._z_floor(frames))
-        if self.retrieval.plans and not np.allclose(target, mean):
-            self.speed_clips += 1          # the plan's own bound should make this never happen
+                                                   z_floor=z_floor)
+        if self.retrieval.plans:    # the plan's own bound should make a clip never happen
+            floored = safe_attractor(mean, velocity, None, dt=dt, max_speed=c.max_attractor_speed,
+                                     z_floor=z_floor)[0]
+            self.speed_clips += int(not np.array_equal(target, floored))
         assert self.tool is not None
         quaternion = self.tool.quaternion(
             frames, None if step.orientations is None else step.orientations[0])
