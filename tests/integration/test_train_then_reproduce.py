@@ -46,15 +46,15 @@ def test_demonstrations_of_5_s_give_a_5_s_movement(processes, ros_context, tmp_p
 
         assert wait_for(lambda: status.last is not None
                         and status.last.data == 'idle: model loaded', 30), reproducer.output()
-        assert reproducer.wait_for_output(f'TPGMM, K={k}, duration 5.00 s, retrieval '
-                                          'gmr-product', 10)
+        assert reproducer.wait_for_output(f'TPGMM, K={k}, duration 5.00 s, retrieval lqt '
+                                          '(double integrator tracking product-gmr', 10)
         assert wait_for(lambda: (dough_pub.publish(dough_pose(0.62, 0.05, 0.4)),
                                  len(products) > 0)[1], 10)
         assert driver.wait_matched()
         res = start_reproducer(client)
         assert res.success, res.message
         assert res.message.startswith(f'started: 5.00 s movement, TPGMM K={k}, '
-                                      'retrieval gmr-product'), res.message
+                                      'retrieval lqt (double integrator'), res.message
         assert client.call(Trigger, '/reproducer/stop').success
     finally:
         driver.stop()

@@ -91,16 +91,20 @@ def test_products_commands_driver_loss_and_bad_frames(processes, ros_context, mo
 
         res = start_reproducer(client)
         assert res.success, res.message
-        # It starts where the (fake) driver says the tool is, and says how far that was.
-        retrieved, _ = model.reproduce([0.0], A[0], b[0], order='gmr-product')
+        # It plans from where the (fake) driver says the tool is (the default retrieval,
+        # 'lqt', tracks the published products), and says how far that was.
+        reference = model.retriever().reference            # what 'lqt' tracks: product-gmr
+        retrieved = reference.path([0.0], A[0], b[0]).positions
         away = np.linalg.norm(retrieved[0] - [0.4, 0.0, 0.4])
-        assert 'retrieval gmr-product' in res.message
+        assert ('retrieval lqt (double integrator tracking product-gmr, speed <= 0.5 m/s)'
+                in res.message), res.message
         assert f'robot {away:.3f} m and ' in res.message
-        assert 'deg from the retrieved start, blended out over' in res.message
+        assert ('deg from the retrieved start, planned from there (the orientation blended out '
+                'over 1.50 s)') in res.message
         assert wait_for(lambda: len(commands) > 30, 60)
         assert modes.messages[0].data == 'impedance'
         cmds = [decode_impedance(m) for m in list(commands.messages)]
-        assert np.linalg.norm(cmds[0].position - [0.4, 0.0, 0.4]) < 1e-3
+        np.testing.assert_allclose(cmds[0].position, [0.4, 0.0, 0.4], atol=1e-9)   # exactly
         assert abs(cmds[0].quaternion @ [1.0, 0.0, 0.0, 0.0]) > 1 - 1e-9   # and as it is turned
         for c in cmds:
             assert np.all(np.isfinite(c.position)) and np.all(np.isfinite(c.stiffness))
@@ -137,8 +141,9 @@ def test_products_commands_driver_loss_and_bad_frames(processes, ros_context, mo
         assert wait_for(lambda: modes.last.data == 'hold', 60)
         assert wait_for(lambda: quiet(commands, 1.0), 60)   # the last command has landed
         final = decode_impedance(commands.last)
-        expected, _ = model.reproduce([3.0], A2[0], b2[0], order='gmr-product')
+        expected = reference.path([3.0], A2[0], b2[0]).positions
         assert np.linalg.norm(final.position - expected[0]) < 0.05
+        assert 'fastest attractor step' in proc.output() and '(clipped)' not in proc.output()
         assert proc.running
     finally:
         driver.stop()
@@ -230,8 +235,8 @@ def test_the_planned_path_shows_the_last_frames_once_they_stop_moving(processes,
     from tp_gmm_core import load_model
     from tp_gmm_nodes.reproduction import (
         ReproducerConfig,
-        Retrieval,
         TaskFrames,
+        make_retriever,
         model_duration,
     )
     path, model = model_file
@@ -248,7 +253,8 @@ def test_the_planned_path_shows_the_last_frames_once_they_stop_moving(processes,
         frames.update([0.55 + 0.004 * (n - 1), 0.0, 0.02],
                       rotation_to_quaternion(yaw_rotation(0.02 * (n - 1))))
         t = np.linspace(0.0, model_duration(load_model(path)), config.path_steps)
-        want = Retrieval(model, config.retrieval_order).path(t, frames.current)[0]
+        # Idle, it shows the retrieval its plans track (a plan needs the robot's start).
+        want = make_retriever(model, config).reference.path(t, frames.A, frames.b).positions
 
         def shown():
             msg = paths.last

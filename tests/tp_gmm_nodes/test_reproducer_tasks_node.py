@@ -3,8 +3,9 @@
 Three frames (robot, object, target) from their own topics and a
 :class:`~tp_gmm_core.PoseTPGMM` of the approach-and-place task: a model of other frames is
 refused with the reason (log, status, start answer), the pose model is served, the products
-follow the frames with their dims in the header, and the commanded orientation is the
-retrieved one while the object moves during the movement.
+follow the frames with their dims in the header, and the commanded pose, planned ('lqt', the
+default) from the measured one, follows the products while the object moves during the
+movement.
 """
 from __future__ import annotations
 
@@ -106,12 +107,13 @@ def test_a_three_frame_pose_model_is_served_with_the_frames_moving(processes, ro
         np.testing.assert_allclose(got.covariances, ref.covariances, rtol=1e-6, atol=1e-12)
 
         res = start_reproducer(client)
-        assert res.success and 'orientation learned' in res.message, res.message
+        assert res.success and 'on R^3 x S^3' in res.message, res.message     # the pose model
         assert 'object at (0.500, 0.250, 0.030), target at (0.550, -0.250, 0.030)' in res.message
         assert wait_for(lambda: len(commands) > 20, 60)
-        start_q = model.reproduce([0.0], A, b)[0][0, 3:]
-        assert quat.angle_between(decode_impedance(commands.messages[0]).quaternion,
-                                  start_q) < 1e-6              # no start blend: retrieved
+        first_command = decode_impedance(commands.messages[0])
+        np.testing.assert_allclose(first_command.position, [0.4, 0.0, 0.4], atol=1e-9)
+        assert quat.angle_between(first_command.quaternion,
+                                  [1.0, 0.0, 0.0, 0.0]) < 1e-6   # planned from the measured
 
         # The object turns during the approach: new products, the orientation follows them.
         seq = decode_products(products.last).frames_seq
@@ -124,10 +126,11 @@ def test_a_three_frame_pose_model_is_served_with_the_frames_moving(processes, ro
         assert wait_for(lambda: status.last.data == 'done', 60), status.last.data
         assert wait_for(lambda: quiet(commands, 1.0), 60)
         final = decode_impedance(commands.last)                  # at t = duration = 3 s
-        end_q = model.reproduce([3.0], A2, b2)[0][0, 3:]
-        assert quat.angle_between(final.quaternion, end_q) < 1e-4
+        end_q = model.reproduce([3.0], A2, b2)[0][0, 3:]         # what the plan tracks
         old_q = model.reproduce([3.0], A, b)[0][0, 3:]
-        assert quat.angle_between(old_q, end_q) > 1e-2             # the move mattered
+        assert quat.angle_between(old_q, end_q) > 1e-2             # the move mattered,
+        # and the re-planned orientation followed the new products (end within a degree).
+        assert quat.angle_between(final.quaternion, end_q) < np.radians(1.0)
         assert proc.running
     finally:
         client.node.destroy_timer(timer)

@@ -73,7 +73,7 @@ def test_training_writes_a_loadable_model_and_says_what_it_did(root, demos):
     assert training['lengths'] == [101] * 4 and training['tool_pose_topic'] == '/wam/tool_pose'
     # The movement's duration for the reproducer: the demonstrations' (4.00 s each).
     assert training['durations'] == pytest.approx([4.0] * 4) and training['t_max'] == 4.0
-    assert training['retrieval_order'] == 'gmr-product'
+    assert training['retrieval'] == 'lqt'          # what it is meant to be served with
     assert 'selection' not in read_header(result.path)['fit']          # K was given
     demo = demos[2]
     A, b = demo.dough.frame()
@@ -93,31 +93,30 @@ def test_by_default_k_is_cross_validated_and_the_answer_says_how(root):
     assert re.search(rf'\nK={k} chosen by cv among 2\.\.20 \(leave-one-out RMSE '
                      rf'{sel.scores[k]:.3f} \+- {sel.standard_errors[k]:.3f} m', result.message)
     assert f'trained TPGMM: K={k},' in result.message
-    # Progress went to the log, one line per K, for the order it will be served with.
-    assert 'choosing K by cv among 2..20 (reproducing with retrieval gmr-product)' in lines
+    # Progress went to the log, one line per K, for the retrieval it will be served with.
+    assert 'choosing K by cv among 2..20 (reproducing with retrieval lqt)' in lines
     assert sum(line.startswith('cv: K=') for line in lines) == len(sel.scores)
     header = read_header(result.path)
     assert header['fit']['selection']['criterion'] == 'cv'
     assert header['fit']['selection']['n_components'] == k
-    assert header['training']['retrieval_order'] == 'gmr-product'
+    assert header['training']['retrieval'] == 'lqt'
 
 
-def test_cross_validation_follows_the_retrieval_order(root):
+def test_cross_validation_follows_the_retrieval(root):
     from tp_gmm_core import TPGMM, select_n_components
     from tp_gmm_nodes.bag_io import find_bags
     from tp_gmm_nodes.demonstrations import build_dataset, load_demonstrations
     from tp_gmm_nodes.training import fit_model
     config = _cfg(root, resample_rate=20.0, k_candidates=[3, 5, 7],
-                  retrieval_order='product-gmr')
+                  retrieval='product-gmr')
     demos = load_demonstrations(find_bags(root / 'bags')[0], config).demos
     X, A, b, lengths = build_dataset(demos)
     _, sel = fit_model(X, A, b, lengths, config)
     scores = {}
-    for order in ('product-gmr', 'gmr-product'):
-        _, scores[order] = select_n_components(
+    for method in ('product-gmr', 'gmr-product'):
+        _, scores[method] = select_n_components(
             X, A, b, lengths=lengths, candidates=[3, 5, 7],
-            estimator=lambda k: TPGMM(k, **config.model_options()),
-            reproduce_options={'order': order})
+            estimator=lambda k: TPGMM(k, **config.model_options()), retrieval=method)
     assert sel.scores == pytest.approx(scores['product-gmr'])
     assert sel.scores != pytest.approx(scores['gmr-product'])
 
@@ -138,10 +137,14 @@ def test_the_baselines_choose_k_by_cross_validation_not_by_bic(root):
                         resample_rate=10.0, output_path='models/ms.npz'))
     assert result.selection.criterion == 'cv' and set(result.selection.scores) <= {2, 3, 4}
     assert f'K={result.n_components} chosen by cv among 2..4' in result.message
-    assert 'retrieval_order' not in read_header(result.path)['training']
-    with pytest.raises(TrainingError, match="selection_criterion='bic' works for TPGMM only; "
-                                            'MultiStreamGMR has no likelihood'):
+    assert read_header(result.path)['training']['retrieval'] == 'lqt'     # served with it
+    with pytest.raises(TrainingError, match="selection_criterion='bic' needs a model with a "
+                                            'likelihood; MultiStreamGMR has none to compare'):
         train(_cfg(root, model_type='MultiStreamGMR', selection_criterion='bic'))
+    # A retrieval it does not serve is refused before any work, naming those it serves.
+    with pytest.raises(TrainingError, match=r"retrieval 'product-gmr' is not served by a "
+                                            r'MultiStreamGMR \(it serves lqt, model\)'):
+        train(_cfg(root, model_type='MultiStreamGMR', retrieval='product-gmr'))
 
 
 def test_a_stop_request_cancels_the_selection_inside_em(root):
@@ -356,7 +359,9 @@ def test_parameters_say_what_to_change():
         ({'model_type': 'GMM'}, 'must be one of'),
         ({'k_candidates': []}, 'non-empty'),
         ({'selection_criterion': 'aic'}, "selection_criterion must be 'cv' or 'bic'"),
-        ({'retrieval_order': 'gmr'}, 'retrieval_order must be'),
+        ({'retrieval': 'gmr'}, "retrieval must be one of 'lqt', "),
+        ({'retrieval_order': 'gmr-product'}, 'retrieval_order was renamed: retrieval_order -> '
+                                             'retrieval'),
         ({'n_components': True}, 'integer'),
         ({'pose_type': 'Odometry'}, 'not supported'),
         ({'max_duration_ratio': 0.5}, '0 \\(off\\) or a factor'),

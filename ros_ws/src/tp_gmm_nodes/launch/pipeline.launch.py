@@ -24,6 +24,8 @@ from launch.substitutions import LaunchConfiguration, PathJoinSubstitution
 from launch_ros.actions import Node
 from launch_ros.substitutions import FindPackageShare
 
+from tp_gmm_nodes.launching import NODE_ENVIRONMENT
+
 
 def _config(name):
     """``share/tp_gmm_nodes/config/<name>``, looked up when the node starts."""
@@ -53,7 +55,8 @@ def generate_launch_description():
     def node(executable, config, extra=None):
         return Node(package='tp_gmm_nodes', executable=executable, name=executable,
                     output='screen', emulate_tty=True,
-                    parameters=[_config(config), sim_time, extra or {}], sigterm_timeout='10')
+                    parameters=[_config(config), sim_time, extra or {}], sigterm_timeout='10',
+                    additional_env=NODE_ENVIRONMENT)      # one BLAS thread (see launching)
 
     nodes = [
         node('dough_detector', 'dough_detector.yaml'),

@@ -7,7 +7,11 @@ stamp to the arrival of the products computed for it (``/tp_gmm/products`` carri
 stamp in ``data[0]``). Also reports how many poses were served (with a depth-1 subscription
 the reproducer skips stale poses instead of building a backlog), the latency at the start
 and at the end of the run (a growing backlog would show as a growing latency), and whether
-the last products are those of the last pose.
+the last products are those of the last pose. In this process it then times what the node's
+executor thread does with the served retrieval (default ``'lqt'``; ``--param retrieval=...``):
+one Eq. 5 product, one control tick on the same products, one control tick right after a
+frame moved (``'lqt'`` re-plans the rest of the movement from the last command), and one new
+frame set as the node takes it.
 
     python -m tp_gmm_nodes.bench_reproducer --rate 1000 --seconds 30
     python -m tp_gmm_nodes.bench_reproducer --rate 100 --seconds 20 --load 2
@@ -44,8 +48,8 @@ import numpy as np
 
 from .task_layout import POSE_DIMS, FrameSpec, TaskLayout
 
-__all__ = ['TASKS', 'BenchResult', 'BenchTask', 'busy_processes', 'main', 'parse_params',
-           'pose_of', 'run']
+__all__ = ['TASKS', 'BenchResult', 'BenchTask', 'InProcessCosts', 'busy_processes',
+           'in_process_costs', 'main', 'parse_params', 'pose_of', 'run']
 
 # Longest wait (s) for the products of a given pose (the warm-up's, the last one's): events
 # with a deadline fit for a loaded host, not a fixed sleep.
@@ -178,9 +182,7 @@ class BenchResult:
     final_is_last_pose: bool  # the last products carry the last pose's stamp
     alive: bool                                         # the reproducer still runs at the end
     output: str = field(repr=False)
-    product_ms: float | None = None                     # in-process: one model.product
-    step_ms: float | None = None                        # in-process: one Retrieval.step
-    frame_set_ms: float | None = None                   # in-process: one new frame set
+    costs: InProcessCosts | None = None                 # in-process: the executor's work
 
     def window(self, first: bool, fraction: float = 0.1) -> np.ndarray:
         """Latencies (ms) of the products that arrived in the first (or last) ``fraction`` of the
@@ -216,14 +218,42 @@ class BenchResult:
                        f'{self.final_error:.2e} m '
                        f'({"the last pose" if self.final_is_last_pose else "NOT the last pose"})')
         out.append(f'  reproducer still running: {self.alive}')
-        if self.product_ms is not None and self.step_ms is not None:
-            out.append(f'  in this process, medians of 200 calls: model.product '
-                       f'{self.product_ms:.3f} ms, Retrieval.step (one control tick) '
-                       f'{self.step_ms:.3f} ms')
-        if self.frame_set_ms is not None:
-            out.append(f'  a new frame set as the node takes it (pose check, products, message, '
-                       f'a control tick on them): {self.frame_set_ms:.3f} ms')
+        if self.costs is not None:
+            out.extend(self.costs.lines())
         return out
+
+
+@dataclass(frozen=True)
+class InProcessCosts:
+    """What the reproducer's executor thread does, timed in this process (medians, ms).
+
+    ``tick_ms``: one control tick on the same products (:meth:`MovementController.tick`);
+    ``replan_ms``: one control tick right after a frame moved, its products already computed
+    as the node computes them when the pose comes (``'lqt'``: the re-plan of the rest of the
+    movement from the last command; a GMR retrieval: GMR on the new products), with
+    ``replan_max_ms`` the largest; ``product_ms``: one Eq. 5 product; ``frame_set_ms``: one
+    new frame set as the node takes it (pose check, products, message, then a control tick).
+    """
+
+    retrieval: str
+    product_ms: float
+    tick_ms: float
+    replan_ms: float
+    replan_max_ms: float
+    frame_set_ms: float
+    n_ticks: int
+    n_replans: int
+
+    def lines(self) -> list[str]:
+        return [f'  in this process, {self.retrieval}:',
+                f'    one control tick on the same products: {self.tick_ms:.3f} ms (median of '
+                f'{self.n_ticks})',
+                f'    one control tick right after a frame moved (re-plan): '
+                f'{self.replan_ms:.3f} ms (median of {self.n_replans}, max '
+                f'{self.replan_max_ms:.3f} ms)',
+                f'    model.product {self.product_ms:.3f} ms; a new frame set as the node takes '
+                f'it (pose check, products, message, a control tick on them) '
+                f'{self.frame_set_ms:.3f} ms']
 
 
 class _Probe:
@@ -349,69 +379,108 @@ def run(rate: float = 100.0, seconds: float = 10.0, *, task: str = 'dough', load
     n, sent_for, last_stamp, rec, final = measured
     model = load_model(model_path)
     final_error, final_is_last = _final_check(final, n, last_stamp, model, bench)
-    product_ms, step_ms, frame_set_ms = _in_process_costs(model, bench, params)
     return BenchResult(rate=rate, seconds=seconds, task=task, load=load, moving=moving,
                        n_poses=n,
                        sent_for=sent_for,
                        latency_ms=rec[:, 1] * 1e3, arrival=rec[:, 0], frames_seq=rec[:, 2],
                        final_error=final_error, final_is_last_pose=final_is_last, alive=alive,
-                       output=output, product_ms=product_ms, step_ms=step_ms,
-                       frame_set_ms=frame_set_ms)
+                       output=output, costs=in_process_costs(model, bench, params))
 
 
-def _in_process_costs(model: Any, bench: BenchTask,
-                      params: dict[str, Any]) -> tuple[float, float, float]:
-    """Median ms of one ``model.product`` (frames moving), one ``Retrieval.step`` (a control
-    tick, frames fixed, the node's retrieval order), each over 200 calls, and of one new
-    frame set as the node's executor thread takes it (:func:`_frame_set_cost`)."""
-    from .reproduction import ReproducerConfig, Retrieval, TaskFrames
-    config = ReproducerConfig(**{k: v for k, v in params.items()
-                                 if k in ('frame_names', 'frame_topics', 'frame_modes',
-                                          'orientation_frame', 'floor_frame',
-                                          'retrieval_order')})
+def in_process_costs(model: Any, bench: BenchTask, params: dict[str, Any], *,
+                     n_ticks: int = 200, n_replans: int = 50) -> InProcessCosts:
+    """Time the executor thread's work for ``model`` served as the reproducer configured by
+    ``params`` serves it (:class:`InProcessCosts`): a movement from a measured tool pose
+    40 mm from the retrieved start, ticked at ``control_rate``."""
+    from .reproduction import ReproducerConfig, TaskFrames
+    config = ReproducerConfig.from_mapping(params, ignore_unknown=True)
     frames = TaskFrames(frames=config.frames)
+    names = {f.topic: f.name for f in config.frames}
     for i in range(2):
         topic, position, quaternion = bench.pose(i)
-        frames.update(position, quaternion, next(f.name for f in config.frames
-                                                 if f.topic == topic))
-    retrieval = Retrieval(model, config.retrieval_order)
-    snapshot = frames.current
-    assert snapshot is not None
-    product, step = [], []
-    for i in range(200):
+        frames.update(position, quaternion, names[topic])
+    product = []
+    for i in range(n_ticks):
         A, b = bench.frames(i + 2)
         t0 = time.perf_counter()
         model.product(A, b, validate=False)
-        t1 = time.perf_counter()
-        retrieval.step(0.01 * i, 0.005, snapshot)
-        t2 = time.perf_counter()
-        product.append(t1 - t0)
-        step.append(t2 - t1)
-    return (1e3 * float(np.median(product)), 1e3 * float(np.median(step)),
-            _frame_set_cost(model, bench, config, frames))
+        product.append(time.perf_counter() - t0)
+    ctl = _movement(model, config, frames)
+    ticks = _timed_ticks(ctl, frames, n_ticks, lambda i: None)
+    replans = _timed_ticks(ctl, frames, n_replans,
+                           lambda i: _moved(frames, bench, names, i + 2, ctl.retrieval))
+    taking = _movement(model, config, frames)
+    frame_set = _timed_ticks(taking, frames, n_ticks, lambda i: None,
+                             before=lambda i: _moved(frames, bench, names, i + 100,
+                                                     taking.retrieval, message=True))
+    return InProcessCosts(ctl.retrieval.description, _ms(product), _ms(ticks), _ms(replans),
+                          1e3 * max(replans), _ms(frame_set), n_ticks, n_replans)
 
 
-def _frame_set_cost(model: Any, bench: BenchTask, config: Any, frames: Any) -> float:
-    """Median ms over 200 poses of what the reproducer's executor thread does for each: take
-    the pose (:meth:`TaskFrames.update`), the products (:func:`frame_products`) and their
-    message, then a control tick on the new frames (``Retrieval.step``)."""
+def _ms(seconds: list[float]) -> float:
+    return 1e3 * float(np.median(seconds))
+
+
+def _movement(model: Any, config: Any, frames: Any) -> Any:
+    """A movement of ``model`` as the start service makes one, from a tool pose 40 mm off."""
+    from .reproduction import (
+        MovementController,
+        ToolOrientation,
+        check_model,
+        make_retriever,
+        model_duration,
+        plan_start,
+    )
+    duration = config.duration if config.duration > 0 else model_duration(model)
+    served = check_model(model, config)
+    retriever = make_retriever(model, config, duration=duration)
+    tool = ToolOrientation.of(config, served)
+    current = frames.current
+    first = retriever.reference.path([0.0], current.A, current.b)
+    start = first.positions[0] + np.array([0.04, 0.0, 0.0])
+    orientation = None if first.orientations is None else first.orientations[0]
+    plan = plan_start(retriever, current, start, config, duration, orientation=orientation,
+                      tool=tool)
+    ctl = MovementController(config, duration, 0.0, retriever, plan, tool)
+    ctl.prepare(current)
+    return ctl
+
+
+def _moved(frames: Any, bench: BenchTask, names: dict[str, str], i: int, retriever: Any, *,
+           message: bool = False) -> None:
+    """The ``i``-th pose of ``bench`` taken as the node takes it: the frames, their products
+    (and with ``message`` the products message)."""
     from .messages import encode_products
-    from .reproduction import Retrieval, frame_products
-    names = {f.topic: f.name for f in config.frames}
-    retrieval = Retrieval(model, config.retrieval_order)
-    kind = 'pose' if retrieval.pose else 'position'
-    costs = []
-    for i in range(200):
-        topic, position, quaternion = bench.pose(i + 2)
-        t0 = time.perf_counter()
-        frames.update(position, quaternion, names[topic])
-        current = frames.current
-        mix = frame_products(model, current)
+    from .reproduction import frame_products
+    topic, position, quaternion = bench.pose(i)
+    frames.update(position, quaternion, names[topic])
+    current = frames.current
+    mix = frame_products(retriever, current)
+    if message and mix is not None:
         encode_products(mix.weights, mix.means, mix.covariances, frames_stamp=0.0,
-                        frames_seq=current.seq, n_frames=len(current.A), kind=kind)
-        retrieval.step(0.01 * i, 0.005, current)
+                        frames_seq=current.seq, n_frames=len(current.A),
+                        kind='pose' if retriever.pose else 'position')
+
+
+def _timed_ticks(ctl: Any, frames: Any, n: int, between: Any, *, before: Any = None,
+                 ) -> list[float]:
+    """Seconds of each of ``n`` control ticks one period apart (``between(i)`` untimed before
+    tick ``i``, ``before(i)`` timed with it)."""
+    period = ctl.config.period
+    names = [f.name for f in frames.pose_frames]
+    costs = []
+    for i in range(n):
+        between(i)
+        now = ctl.last_command_time + period
+        t0 = time.perf_counter()
+        if before is not None:
+            before(i)
+        tick = ctl.tick(now, frames=frames, last_tool_pose=now,
+                        last_frame_poses=dict.fromkeys(names, now))
         costs.append(time.perf_counter() - t0)
-    return 1e3 * float(np.median(costs))
+        if tick.finished is not None:
+            raise RuntimeError(f'the timed movement ended: {tick.finished}')
+    return costs
 
 
 _DRIVER = """

@@ -21,8 +21,16 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
-__all__ = ['NodeProcess', 'ProcessGroup', 'acquire_domain', 'log_text', 'node_command',
-           'ros_environment']
+__all__ = ['NODE_ENVIRONMENT', 'NodeProcess', 'ProcessGroup', 'acquire_domain', 'log_text',
+           'node_command', 'ros_environment']
+
+NODE_ENVIRONMENT = {'OPENBLAS_NUM_THREADS': '1'}
+"""Environment every node process runs with (unless set otherwise): one BLAS thread. The
+nodes' matrices are small, and OpenBLAS's own threads on a host whose cores are busy with other
+work made one 'lqt' plan of the place task's pose model (a banded solve of bandwidth 17,
+``scipy.linalg.solveh_banded``) take 50 ms to 10 s instead of 1.5-2 ms with one thread (2
+cores, load average 20), which stalled the control loop for that long. The launch files give
+it to every node of this package too."""
 
 
 def acquire_domain(first: int = 1, last: int = 100) -> tuple[int, object]:
@@ -59,6 +67,8 @@ def ros_environment(domain_id: int, log_dir: str | os.PathLike[str] | None = Non
         Environment to start from (default: ``os.environ``).
     """
     env = dict(os.environ if base is None else base)
+    for name, value in NODE_ENVIRONMENT.items():
+        env.setdefault(name, value)
     env['ROS_DOMAIN_ID'] = str(int(domain_id))
     env.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
     env['PYTHONUNBUFFERED'] = '1'
