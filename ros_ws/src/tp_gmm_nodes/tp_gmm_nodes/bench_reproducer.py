@@ -46,6 +46,7 @@ from typing import Any
 
 import numpy as np
 
+from .launching import NODE_ENVIRONMENT
 from .task_layout import POSE_DIMS, FrameSpec, TaskLayout
 
 __all__ = ['TASKS', 'BenchResult', 'BenchTask', 'InProcessCosts', 'busy_processes',
@@ -243,9 +244,11 @@ class InProcessCosts:
     frame_set_ms: float
     n_ticks: int
     n_replans: int
+    blas_threads: str = ''
 
     def lines(self) -> list[str]:
-        return [f'  in this process, {self.retrieval}:',
+        return [f'  in this process (OPENBLAS_NUM_THREADS {self.blas_threads}; the node runs '
+                f'with {NODE_ENVIRONMENT["OPENBLAS_NUM_THREADS"]}), {self.retrieval}:',
                 f'    one control tick on the same products: {self.tick_ms:.3f} ms (median of '
                 f'{self.n_ticks})',
                 f'    one control tick right after a frame moved (re-plan): '
@@ -414,7 +417,8 @@ def in_process_costs(model: Any, bench: BenchTask, params: dict[str, Any], *,
                              before=lambda i: _moved(frames, bench, names, i + 100,
                                                      taking.retrieval, message=True))
     return InProcessCosts(ctl.retrieval.description, _ms(product), _ms(ticks), _ms(replans),
-                          1e3 * max(replans), _ms(frame_set), n_ticks, n_replans)
+                          1e3 * max(replans), _ms(frame_set), n_ticks, n_replans,
+                          os.environ.get('OPENBLAS_NUM_THREADS', 'unset: one per core'))
 
 
 def _ms(seconds: list[float]) -> float:
@@ -651,6 +655,16 @@ def parse_params(items: list[str]) -> dict[str, Any]:
     return params
 
 
+def _with_node_environment(argv: list[str]) -> None:
+    """Run this command again with the nodes' environment (:data:`NODE_ENVIRONMENT`) where it
+    is not set: the in-process costs are those of the node's work, and BLAS reads its thread
+    count when it loads."""
+    missing = {k: v for k, v in NODE_ENVIRONMENT.items() if k not in os.environ}
+    if missing:
+        os.execve(sys.executable, [sys.executable, '-m', 'tp_gmm_nodes.bench_reproducer', *argv],
+                  {**os.environ, **missing})
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
     parser.add_argument('--task', choices=sorted(TASKS), default='dough',
@@ -675,6 +689,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument('--domain', type=int, default=None,
                         help='ROS_DOMAIN_ID (default: a free one, file-locked)')
     args = parser.parse_args(argv)
+    _with_node_environment(sys.argv[1:] if argv is None else argv)
     try:
         params = parse_params(args.param)
         result = run(args.rate, args.seconds, task=args.task, load=args.load, nice=args.nice,

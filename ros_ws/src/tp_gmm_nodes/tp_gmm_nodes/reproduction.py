@@ -17,11 +17,12 @@
 * :class:`ImpedancePolicy` turns a GMR output (mean, covariance) into a stiffness:
   the scaled precision with its eigenvalues clipped.
 * :class:`Movement` advances the movement's time and pauses it while the driver is silent.
-* :class:`MovementController` is one movement: it starts where the robot is (the offset to
-  the retrieved start blended out, :class:`~tp_gmm_core.start.StartBlend`), and each
-  control tick gives movement time, GMR, the impedance command with its safety bounds
-  (speed, z floor), driver silence and stale frames, all returned as a :class:`Tick` (the
-  command to send and the events to log); the node only publishes and logs.
+* :class:`MovementController` is one movement: it starts where the robot is (``'lqt'``:
+  planned from there; a GMR retrieval: the offset to the retrieved start blended out,
+  :class:`~tp_gmm_core.start.StartBlend`), and each control tick gives movement time, the
+  retrieval's step, the impedance command with its safety bounds (speed, z floor), driver
+  silence and stale frames, all returned as a :class:`Tick` (the command to send and the
+  events to log); the node only publishes and logs.
 
 Everything raises :class:`ValueError` with a reason on bad input; the node logs the reason
 and tells the robot to hold.
