@@ -51,6 +51,7 @@ from .messages import (
     stamp_to_seconds,
 )
 from .node_runtime import ConfiguredNode, run_node
+from .planning import BackgroundPlanner
 from .reproduction import (
     Event,
     MovementController,
@@ -131,6 +132,9 @@ class Reproducer(ConfiguredNode, name='reproducer', config=ReproducerConfig):
         self.create_timer(c.period, self._on_tick)
 
     def _start_visualisation(self) -> None:
+        # Re-plans of a moving frame in a thread of their own: they cost milliseconds and must
+        # not delay the products or the control ticks on the executor thread.
+        self.planner = BackgroundPlanner()
         self._visual_due = threading.Event()
         self._closing = threading.Event()
         self._visual_thread = threading.Thread(target=self._visualise_loop,
@@ -138,9 +142,11 @@ class Reproducer(ConfiguredNode, name='reproducer', config=ReproducerConfig):
         self._visual_thread.start()
 
     def close(self) -> None:
-        """Stop the visualisation thread (before the node and its publishers go)."""
+        """Stop the planning and visualisation threads (before the node and its publishers
+        go)."""
         self._closing.set()
         self._visual_due.set()
+        self.planner.close()
         self._visual_thread.join(timeout=5.0)
 
     def _realtime(self, priority: int) -> None:
@@ -372,7 +378,8 @@ class Reproducer(ConfiguredNode, name='reproducer', config=ReproducerConfig):
             try:
                 plan = plan_start(retrieval, frames, self.tool_position, c, duration,
                                   orientation=self.tool_orientation, tool=tool)
-                controller = MovementController(c, duration, now, retrieval, plan, tool)
+                controller = MovementController(c, duration, now, retrieval, plan, tool,
+                                                planner=self.planner)
                 controller.prepare(frames)       # a plan is made here, not in the first tick
             except ValueError as exc:
                 problem = str(exc)

@@ -52,6 +52,7 @@ from tp_gmm_core.retrieval.lqt import (
 from tp_gmm_core.start import DEFAULT_START_DURATION, StartBlend, blend_weight
 
 from .config import parameter
+from .planning import BackgroundPlanner, PlanRequest
 from .task_layout import (
     DOUGH_FRAMES,
     POSE_DIMS,
@@ -889,6 +890,10 @@ class MovementController:
     tool : ToolOrientation, optional
         Where the commanded orientation comes from (default: from ``config`` for a
         position-only model, the ``orientation_frame``'s axes).
+    planner : BackgroundPlanner, optional
+        Re-plan a planning retrieval off the tick (:mod:`tp_gmm_nodes.planning`): the tick
+        asks for a plan when the products changed and samples the current plan meanwhile.
+        Without it the tick re-plans itself.
 
     Each :meth:`tick` gets the clock time, the frames and when the driver and each frame
     were last heard of, and returns a :class:`Tick`. The command is the retrieved mean plus
@@ -914,6 +919,7 @@ class MovementController:
     retrieval: Retriever
     plan: StartPlan | None = None
     tool: ToolOrientation | None = None
+    planner: BackgroundPlanner | None = None
     movement: Movement = field(init=False)
     policy: ImpedancePolicy = field(init=False)
     last_attractor: NDArray[np.float64] | None = field(default=None, init=False)
@@ -926,6 +932,7 @@ class MovementController:
     speed_clips: int = field(default=0, init=False)
     last_command: Command | None = field(default=None, init=False)
     _last_command_t: float = field(default=0.0, init=False)
+    _planner_error: str | None = field(default=None, init=False)
 
     def __post_init__(self) -> None:
         c = self.config
@@ -991,7 +998,7 @@ class MovementController:
             return Tick(events=(Event('error', f'robot driver silent (no {c.tool_pose_topic} for '
                                                f'{c.driver_timeout} s): commands stopped, '
                                                'movement paused', 'paused: robot driver silent'),))
-        events = self._liveness_events(now, frames, last_frame_poses)
+        events = self._liveness_events(now, frames, last_frame_poses) + self._planner_events()
         t = self.movement.advance(now, driver_alive=True)
         snapshot = frames.current
         assert snapshot is not None, 'a movement starts only with frames'
@@ -1009,6 +1016,16 @@ class MovementController:
             return Tick(command, tuple(events))
         events.append(Event('info', self._done_text()))
         return Tick(command, tuple(events), finished='done')
+
+    def _planner_events(self) -> list[Event]:
+        """A background re-plan that failed (once per reason; the current plan goes on)."""
+        error = None if self.planner is None else self.planner.error
+        if error == self._planner_error:
+            return []
+        self._planner_error = error
+        if error is None:
+            return [Event('info', 're-planning works again')]
+        return [Event('warning', f're-plan failed ({error}): following the current plan')]
 
     def _liveness_events(self, now: float, frames: TaskFrames,
                          last_frame_poses: Mapping[str, float]) -> list[Event]:
@@ -1071,8 +1088,14 @@ class MovementController:
 
     def _command(self, t: float, now: float, frames: FrameSet) -> tuple[Command, bool]:
         c, h = self.config, self.config.period
+        products = frame_products(self.retrieval, frames)
+        background = self.planner is not None and self.retrieval.plans
+        if background and self.retrieval.needs_plan(t, frames.A, frames.b, products):
+            assert self.planner is not None
+            self.planner.request(PlanRequest(self.retrieval, t, frames.A, frames.b,
+                                             self._state(t), products))
         step = self.retrieval.step(t, h, frames.A, frames.b, state=self._state(t),
-                                   products=frame_products(self.retrieval, frames))
+                                   products=products, replan=not background)
         mean, velocity = step.positions[0], step.velocities[0]
         if self.blend is not None and not self.retrieval.plans:
             correction, correction_velocity = self.blend.at(t)

@@ -119,12 +119,14 @@ class Retriever(ABC):
         """
 
     def step(self, t: float, h: float, A: ArrayLike, b: ArrayLike, *,
-             state: RobotState | None = None, products: Any = None) -> Trajectory:
+             state: RobotState | None = None, products: Any = None,
+             replan: bool = True) -> Trajectory:
         """The trajectory at ``t`` and ``t + h`` (2 rows) for the current frames.
 
         ``state`` is where the command comes from (the last command, or the robot at the
         start); a retriever that plans re-plans from it when the frames (the ``products``)
-        changed. The default retrieves the two times (velocities: their difference).
+        changed, unless ``replan`` is False (the caller re-plans elsewhere). The default
+        retrieves the two times (velocities: their difference).
         """
         traj = self.path([t, t + h], A, b, products=products)
         velocity = (traj.positions[1] - traj.positions[0]) / h

@@ -213,15 +213,50 @@ class LQTRetriever(Retriever):
         return self._plan(knots, target, start).sample(t)
 
     def step(self, t: float, h: float, A: ArrayLike, b: ArrayLike, *,
-             state: RobotState | None = None, products: Any = None) -> Trajectory:
-        key = products if products is not None else (id(A), id(b))
-        changed = key is not self._planned_for and key != self._planned_for
-        due = t - self._planned_at >= self.replan_interval
-        if self.plan is None or (changed and due):
-            end = max(self.duration, t + (self.order + 3) / self.rate)
-            self.plan = self.solve(t, end, A, b, start=state, products=products)
-            self._planned_for, self._planned_at = key, t
+             state: RobotState | None = None, products: Any = None,
+             replan: bool = True) -> Trajectory:
+        """The plan at ``t`` and ``t + h``, re-planned first from ``state`` when the frames'
+        products changed and :attr:`replan_interval` has passed (see :meth:`needs_plan`).
+
+        ``replan=False`` only samples the current plan (a caller that re-plans elsewhere,
+        e.g. a planning thread, with :meth:`plan_for` and :meth:`adopt`); the first call
+        plans anyway.
+        """
+        if self.plan is None or (replan and self.needs_plan(t, A, b, products)):
+            self.adopt(self.plan_for(t, A, b, state=state, products=products),
+                       self.frames_key(A, b, products), t)
+        assert self.plan is not None
         return self.plan.sample(np.array([t, t + h]))
+
+    @staticmethod
+    def frames_key(A: ArrayLike, b: ArrayLike, products: Any) -> Any:
+        """What identifies the frames a plan was made for: their products (one object per
+        frame set), or the frames' values for a model without products."""
+        if products is not None:
+            return products
+        return (np.asarray(A, dtype=np.float64).tobytes(),
+                np.asarray(b, dtype=np.float64).tobytes())
+
+    def needs_plan(self, t: float, A: ArrayLike, b: ArrayLike, products: Any = None) -> bool:
+        """Whether the frames changed since the current plan and it is due for a re-plan."""
+        if self.plan is None:
+            return True
+        key = self.frames_key(A, b, products)
+        changed = key is not self._planned_for and key != self._planned_for
+        return bool(changed and t - self._planned_at >= self.replan_interval)
+
+    def plan_for(self, t: float, A: ArrayLike, b: ArrayLike, *,
+                 state: RobotState | None = None, products: Any = None) -> Plan:
+        """A plan from movement time ``t`` to the end of the movement (not adopted)."""
+        end = max(self.duration, t + (self.order + 3) / self.rate)
+        return self.solve(t, end, A, b, start=state, products=products)
+
+    def adopt(self, plan: Plan, key: Any, t: float) -> None:
+        """Make ``plan`` the current one, planned at movement time ``t`` for the frames of
+        ``key`` (:meth:`frames_key`); one assignment, so a reader of :attr:`plan` in
+        another thread always sees a whole plan."""
+        self._planned_for, self._planned_at = key, t
+        self.plan = plan
 
     def solve(self, t0: float, t1: float, A: ArrayLike, b: ArrayLike, *,
               start: RobotState | None = None, products: Any = None) -> Plan:
