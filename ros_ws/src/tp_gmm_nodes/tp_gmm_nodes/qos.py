@@ -7,8 +7,8 @@ from __future__ import annotations
 
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-__all__ = ['COLLECT', 'COLLECT_BEST_EFFORT', 'COLLECT_LATCHED', 'LATCHED', 'LATEST', 'RELIABLE',
-           'SENSOR']
+__all__ = ['COLLECT', 'COLLECT_BEST_EFFORT', 'COLLECT_LATCHED', 'LATCHED', 'LATEST', 'OBSERVER',
+           'RELIABLE', 'SENSOR']
 
 
 def _keep_last(depth: int, reliability: ReliabilityPolicy,
@@ -30,6 +30,11 @@ depth of 1 means a busy node skips stale messages instead of working off a backl
 RELIABLE = _keep_last(10, ReliabilityPolicy.RELIABLE, DurabilityPolicy.VOLATILE)
 """Every message counts, at a modest rate: commands and mode switches to the driver, the
 detected dough poses and sizes."""
+
+OBSERVER = _keep_last(1, ReliabilityPolicy.BEST_EFFORT, DurabilityPolicy.VOLATILE)
+"""A watcher off the control path (the live view) of the robot's streams and commands: best
+effort (a reliable reader makes its writer keep and resend for it) and one deep (only the
+newest matters to a view)."""
 
 SENSOR = _keep_last(5, ReliabilityPolicy.BEST_EFFORT, DurabilityPolicy.VOLATILE)
 """Camera images and camera info: best effort (a late image is worthless)."""
