@@ -26,17 +26,17 @@ RUN apt-get update \
          ros-jazzy-rosbag2-storage-mcap ros-jazzy-ros2bag \
     && rm -rf /var/lib/apt/lists/*
 
-# Not packaged for apt: PyBullet (simulator) and rosbags (bag reading and writing without
-# rclpy), pinned as in requirements.txt. PyBullet has no wheel for CPython 3.12, so pip
-# compiles it. --no-build-isolation: its setup.py then imports the system numpy (from
-# rosdep) and builds numpy support in; in pip's isolated build environment it finds no numpy
-# and builds without, and a 640x480 camera frame costs ~4x (121 ms instead of 27 ms, the
-# simulator at 0.50x real time instead of 1.66x). The build fails here if numpy support is
-# missing. Expect ~4-5 min on 2 free cores, ~2 min on 8: the compile took 7 min of CPU
-# (measured, docker/README.md) and runs 2 compilers per core.
+# Not packaged for apt: PyBullet (simulator), rosbags (bag reading and writing without rclpy)
+# and foxglove-sdk (the live view), pinned as in requirements.txt. PyBullet has no wheel for
+# CPython 3.12, so pip compiles it. --no-build-isolation: its setup.py then imports the
+# system numpy (from rosdep) and builds numpy support in; in pip's isolated build environment
+# it finds no numpy and builds without, and a 640x480 camera frame costs ~4x (121 ms instead
+# of 27 ms, the simulator at 0.50x real time instead of 1.66x). The build fails here if numpy
+# support is missing. Expect ~4-5 min on 2 free cores, ~2 min on 8: the compile took 7 min of
+# CPU (measured, docker/README.md) and runs 2 compilers per core.
 RUN pip3 install --no-cache-dir --break-system-packages --no-build-isolation pybullet==3.2.7 \
     && python3 -c 'import pybullet; assert pybullet.isNumpyEnabled(), "PyBullet lacks numpy"' \
-    && pip3 install --no-cache-dir --break-system-packages rosbags==0.11.9
+    && pip3 install --no-cache-dir --break-system-packages rosbags==0.11.9 foxglove-sdk==0.30.3
 
 WORKDIR /ws
 RUN source /opt/ros/jazzy/setup.bash && colcon build --event-handlers console_direct+

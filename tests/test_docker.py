@@ -85,7 +85,7 @@ def test_dockerfile_builds_the_workspace_and_copies_what_exists():
             src = line.split()[1]
             assert (REPO / src).exists(), src
     req = (REPO / 'requirements.txt').read_text()
-    for pin in ('pybullet==', 'rosbags=='):
+    for pin in ('pybullet==', 'rosbags==', 'foxglove-sdk=='):
         version = next(line for line in req.splitlines() if line.startswith(pin))
         assert version in runs, f'{version} of requirements.txt is not what the image installs'
     cmd = json.loads(re.search(r'^CMD (.+)$', DOCKERFILE, flags=re.M).group(1))

@@ -88,11 +88,13 @@ def test_installed_executable_starts(colcon_install, pkg, exe, tmp_path):
     shutil.rmtree(tmp_path, ignore_errors=True)
 
 
-# Imports that are no rosdep key of their own: pip-only (the Dockerfile pip-installs pybullet
-# and rosbags, pinned; their rosdep keys would install them unpinned), or modules rosbags
-# brings along, which bag_io uses: lz4/zstd for compressed mcap chunks, ruamel.yaml for
-# metadata.yaml (the parser rosbags itself uses).
-PIP_ONLY = {'pybullet', 'rosbags', 'lz4', 'backports', 'compression', 'ruamel'}
+# Imports that are no rosdep key of their own: pip-only (the Dockerfile pip-installs pybullet,
+# rosbags and foxglove-sdk, pinned; their rosdep keys would install them unpinned), or modules
+# rosbags brings along, which bag_io uses: lz4/zstd for compressed mcap chunks, ruamel.yaml for
+# metadata.yaml (the parser rosbags itself uses). websockets, google.protobuf and mcap: the live
+# view's client, decoder and reader (tests, benchmark, README picture; requirements.txt).
+PIP_ONLY = {'pybullet', 'rosbags', 'lz4', 'backports', 'compression', 'ruamel', 'foxglove',
+            'websockets', 'google', 'mcap'}
 # Python modules whose rosdep key is not their name; any other non-stdlib import is a ROS
 # package of that name (rclpy, std_msgs, launch, launch_ros, ...).
 ROSDEP_KEYS = {'numpy': 'python3-numpy', 'scipy': 'python3-scipy', 'cv2': 'python3-opencv',

@@ -16,6 +16,7 @@
   <exec_depend>visualization_msgs</exec_depend>
   <exec_depend>builtin_interfaces</exec_depend>
   <exec_depend>rcl_interfaces</exec_depend>
+  <exec_depend>ament_index_python</exec_depend>
   <exec_depend>tp_gmm_core</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-opencv</exec_depend>
@@ -26,7 +27,9 @@
   <exec_depend>launch_ros</exec_depend>
   <exec_depend>ros2launch</exec_depend>
   <!-- rosbags (bag reading and writing, with its lz4 and zstd modules): from PyPI, pinned in
-       requirements.txt and docker/Dockerfile; its rosdep key would install it unpinned. -->
+       requirements.txt and docker/Dockerfile; its rosdep key would install it unpinned.
+       foxglove-sdk (the live view's WebSocket server and mcap writer): from PyPI the same way;
+       websockets, protobuf and mcap only for its client, the tests and the scene picture. -->
   <!-- wam_sim_bridge is no dependency: pipeline.launch.py includes it only with use_sim:=true
        (and demo_pipeline starts it only without attach), so a robot PC builds
        packages-up-to tp_gmm_nodes without the simulator. -->
