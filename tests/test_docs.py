@@ -46,6 +46,7 @@ NODES = [('tp_gmm_nodes.dough_detector', 'tp_gmm_nodes', 'tp_gmm_nodes.dough_vis
          ('tp_gmm_nodes.trainer', 'tp_gmm_nodes', 'tp_gmm_nodes.training', 'TrainingConfig'),
          ('tp_gmm_nodes.reproducer', 'tp_gmm_nodes', 'tp_gmm_nodes.reproduction',
           'ReproducerConfig'),
+         ('tp_gmm_nodes.live_view', 'tp_gmm_nodes', 'tp_gmm_nodes.live_scene', 'LiveViewConfig'),
          ('wam_sim_bridge.wam_sim', 'wam_sim_bridge', 'wam_sim_bridge.config', 'WamSimConfig')]
 
 
