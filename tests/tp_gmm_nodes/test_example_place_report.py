@@ -33,9 +33,10 @@ SITUATION = PlaceSituation(TablePose(0.5, 0.25, 0.3), TablePose(0.5, -0.25, -0.2
 
 def _node_configs():
     from tp_gmm_nodes.demo_recorder import DemoRecorder
+    from tp_gmm_nodes.live_view import LiveView
     from tp_gmm_nodes.reproducer import Reproducer
     from tp_gmm_nodes.trainer import Trainer
-    return {cls.NAME: cls.CONFIG for cls in (DemoRecorder, Trainer, Reproducer)}
+    return {cls.NAME: cls.CONFIG for cls in (DemoRecorder, Trainer, Reproducer, LiveView)}
 
 
 def test_every_parameter_of_the_task_file_is_declared_by_its_nodes_and_valid():

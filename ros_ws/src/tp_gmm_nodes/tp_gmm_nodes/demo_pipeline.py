@@ -171,6 +171,10 @@ class Pipeline(NodeOperator):
                 'model_path': (str(self.root / self.model_path)
                                if self.args.command == 'reproduce' else ''),
                 'use_sim_time': True, 'realtime_priority': 20}),
+            # The scene, live (Foxglove, Lichtblick) and into results/<prefix>_scene.mcap.
+            'live_view': ('tp_gmm_nodes.live_view', {
+                'data_root': str(self.root),
+                'mcap_path': str(self.results / f'{self.prefix}_scene.mcap')}),
         }
         for name in nodes:
             module, p = params[name]
@@ -536,13 +540,15 @@ def run(args: argparse.Namespace) -> int:
 def _simulate(pipeline: Pipeline, outcome: Outcome) -> None:
     """Steps 1-4 in the simulator: teach and train (``all``), a camera snapshot, reproductions."""
     command = pipeline.args.command
-    nodes = ['wam_sim', 'dough_detector', 'reproducer']
+    nodes = ['wam_sim', 'dough_detector', 'reproducer', 'live_view']
     if command == 'all':
         nodes[2:2] = ['demo_recorder', 'trainer']
     pipeline.start(nodes)
     pipeline.connect()
     pipeline.wait('the simulator and the detector',
                   lambda: pipeline.dough_status.last is not None and len(pipeline.truth) > 0, 60)
+    from .live_scene import live_view_line
+    _log(live_view_line(pipeline.group.nodes.get('live_view')))
     if command == 'all':
         if pipeline.args.attach:     # the running recorder decides where the bags go
             pipeline.bag_dir = pipeline.recorder_bag_dir()
@@ -614,6 +620,11 @@ def _write_results(pipeline: Pipeline, outcome: Outcome, seconds: float) -> None
         'bag_dir': str(pipeline.bag_dir), 'model': str(pipeline.model_path),
         'failed': outcome.failed, 'seconds': round(seconds, 1)})
     _log(f'metrics -> {_show(out)}')
+    if pipeline.args.command != 'train':
+        from .scene_picture import report
+        for line in report(Path(f'{prefix}_scene.mcap'), Path(f'{prefix}_scene_view.png'),
+                           _show, title=f'make demo ({pipeline.prefix}): the live view\'s scene'):
+            _log(line)
 
 
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:

@@ -72,6 +72,7 @@ DEFAULT_CONFIG = Path(__file__).resolve().parents[1] / 'config' / 'place' / 'pla
 TRACKER_RATE = 15.0     # Hz of the object and target poses, as a camera-based tracker
 DRIVER_RATE = 100.0     # Hz of the tool poses
 _PRODUCTS = '/tp_gmm/products'
+_NODES = ('demo_recorder', 'trainer', 'reproducer', 'live_view')   # the processes, each configured
 
 
 def _driver_qos() -> Any:
@@ -248,14 +249,21 @@ class PlaceExample(NodeOperator):
         common = {'data_root': str(self.root), 'bag_dir': str(self.bag_dir)}
         return {'demo_recorder': common,
                 'trainer': {**common, 'output_path': str(self.model_path)},
-                'reproducer': {}}[node]
+                'reproducer': {},
+                'live_view': {'data_root': str(self.root), 'mcap_path': str(self.scene_path)},
+                }[node]
+
+    @property
+    def scene_path(self) -> Path:
+        """The live view's mcap, next to the model and the pictures (relative to the root)."""
+        return self.model_path.with_name('example_place_scene.mcap')
 
     def params_file(self) -> Path:
         """The task's parameters file with :meth:`node_params` set in each node's section,
         written next to the logs (rcl lets a parameters file override ``-p`` values)."""
         import yaml
         raw = yaml.safe_load(self.config.path.read_text())
-        for node in ('demo_recorder', 'trainer', 'reproducer'):
+        for node in _NODES:
             section = raw.setdefault(node, {}).setdefault('ros__parameters', {})
             section.update(self.node_params(node))
         path = self.group.log_dir / f'params_{self.config.path.name}'
@@ -265,11 +273,11 @@ class PlaceExample(NodeOperator):
 
     def start(self) -> None:
         params = str(self.params_file())
-        for node in ('demo_recorder', 'trainer', 'reproducer'):
+        for node in _NODES:
             cmd = node_command(f'tp_gmm_nodes.{node}', extra_args=['--ros-args',
                                                                     '--params-file', params])
             self.group.start(node, cmd, cwd=self.root)
-        _log(f'started demo_recorder, trainer, reproducer with {self.config.path.name}, each '
+        _log(f'started {", ".join(_NODES)} with {self.config.path.name}, each '
              f'its own process (ROS_DOMAIN_ID={self.domain}, logs in {self.group.log_dir})')
 
     def connect(self) -> None:
@@ -557,6 +565,12 @@ def run(args: argparse.Namespace) -> Outcome:
         'training': outcome.training, 'failed': outcome.failed,
         'seconds': round(time.monotonic() - t0, 1)})
     _log('wrote ' + ', '.join(str(p.relative_to(root)) for p in written))
+    from .scene_picture import report
+    scene = root / model.with_name('example_place_scene.mcap')
+    for line in report(scene, scene.with_name('example_place_scene_view.png'),
+                       lambda p: str(Path(p).relative_to(root)),
+                       title="make example-place: the live view's scene"):
+        _log(line)
     return outcome
 
 

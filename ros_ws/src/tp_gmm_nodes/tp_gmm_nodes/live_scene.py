@@ -41,7 +41,8 @@ from .task_layout import task_frame_config
 from .urdf_model import RobotModel
 
 __all__ = ['FOXGLOVE_APP', 'Inbox', 'LiveViewConfig', 'SceneSinks', 'SceneState', 'app_url',
-           'demonstration_paths', 'open_hint', 'parse_serving_url', 'serving_line']
+           'demonstration_paths', 'live_view_line', 'open_hint', 'parse_serving_url',
+           'serving_line']
 
 FOXGLOVE_APP = 'https://app.foxglove.dev/'
 _SERVING = 'live view: serving on '
@@ -487,6 +488,16 @@ def parse_serving_url(text: str) -> str | None:
         if _SERVING in line:
             found = line.split(_SERVING, 1)[1].split()[0]
     return found
+
+
+def live_view_line(process: Any) -> str:
+    """What an operator prints about the live view it started (a ``NodeProcess``, or None when
+    it started none), from the node's output."""
+    output = process.output() if process is not None else ''
+    for line in reversed(output.splitlines()):
+        if _SERVING in line:
+            return 'live view of this run: ' + line.split(_SERVING, 1)[1]
+    return 'live view: not serving yet (see the live_view log)'
 
 
 def open_hint(mcap: Path | None, shown: str) -> str:

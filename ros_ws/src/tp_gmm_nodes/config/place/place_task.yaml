@@ -33,3 +33,9 @@ reproducer:
     orientation_frame: ""                    # no orientation computed from a frame (the dough's)
     floor_frame: ""                          # no dough to stay above; z_min (the worktop) holds
     frame_status_topic: ""                   # no detector reporting lost frames
+live_view:
+  ros__parameters:
+    command_topic: /arm/impedance_command
+    base_frame: arm_base
+    joint_states_topic: ""                   # no arm model: the view draws the tool only
+    object_size_topic: ""                    # the fixture and the target are frames only
