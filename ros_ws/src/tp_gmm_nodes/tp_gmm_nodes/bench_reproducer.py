@@ -12,6 +12,7 @@ the last products are those of the last pose.
     python -m tp_gmm_nodes.bench_reproducer --rate 1000 --seconds 30
     python -m tp_gmm_nodes.bench_reproducer --rate 100 --seconds 20 --load 2
     python -m tp_gmm_nodes.bench_reproducer --task place --rate 1000 --seconds 30
+    python -m tp_gmm_nodes.bench_reproducer --rate 100 --seconds 20 --moving --live-view 2
 
 ``--task dough`` (default): a TP-GMM (K = 6, P = 2, D = 4) of the dough task, the dough pose
 moving. ``--task place``: a :class:`~tp_gmm_core.PoseTPGMM` (K = 12, P = 3, D = 8, orientation
@@ -21,6 +22,10 @@ and the target, each moving every time it is published.
 
 ``--load N`` runs N busy processes (a Python loop each, default scheduling) from before the
 first pose to the end of the run: a machine whose cores are all taken by other work.
+``--moving`` also prints the reproducer's tick: the intervals between its impedance commands,
+from their DDS publication times. ``--live-view N`` makes N pairs of runs, without and then
+with a ``live_view`` process and a Foxglove client connected to it and subscribed to every
+channel: the latency and the tick with and without the view.
 
 :func:`run` does the same and returns a :class:`BenchResult` (the fault suite's load test
 uses it and checks the functional properties; the figures are only printed).
@@ -181,6 +186,8 @@ class BenchResult:
     product_ms: float | None = None                     # in-process: one model.product
     step_ms: float | None = None                        # in-process: one Retrieval.step
     frame_set_ms: float | None = None                   # in-process: one new frame set
+    tick_ms: np.ndarray | None = field(default=None, repr=False)  # --moving: command intervals
+    live_view: str = ''                  # with --live-view: the client's and the view's summary
 
     def window(self, first: bool, fraction: float = 0.1) -> np.ndarray:
         """Latencies (ms) of the products that arrived in the first (or last) ``fraction`` of the
@@ -215,6 +222,14 @@ class BenchResult:
             out.append(f'  last products vs. model.product(last pose): max |mean difference| = '
                        f'{self.final_error:.2e} m '
                        f'({"the last pose" if self.final_is_last_pose else "NOT the last pose"})')
+        if self.tick_ms is not None and self.tick_ms.size:
+            tick = self.tick_ms
+            out.append(f'  reproducer tick (intervals between its commands, as it published '
+                       f'them): p50 {np.percentile(tick, 50):.2f} ms   p99 '
+                       f'{np.percentile(tick, 99):.2f} ms   max {tick.max():.2f} ms '
+                       f'({tick.size} intervals)')
+        if self.live_view:
+            out.append(f'  live view: {self.live_view}')
         out.append(f'  reproducer still running: {self.alive}')
         if self.product_ms is not None and self.step_ms is not None:
             out.append(f'  in this process, medians of 200 calls: model.product '
@@ -248,6 +263,9 @@ class _Probe:
                                       lambda m: self.status.append(m.data), qos.LATCHED)
         self.pubs = {topic: self.node.create_publisher(PoseStamped, topic, 10)
                      for topic in topics}
+        self.commands: list[int] = []          # DDS source timestamps (ns) of the commands
+        self.node.create_subscription(Float64MultiArray, '/wam/impedance_command',
+                                      self._on_command, qos.COLLECT)
         self.executor = SingleThreadedExecutor(context=context)
         self.executor.add_node(self.node)
         threading.Thread(target=self.executor.spin, daemon=True).start()
@@ -258,6 +276,10 @@ class _Probe:
             self.records.append((time.monotonic(), now - msg.data[0], msg.data[1]))
             self.last = msg
             self.arrived.notify_all()
+
+    def _on_command(self, msg: Any, info: Any) -> None:
+        with self.lock:
+            self.commands.append(int(info['source_timestamp']))
 
     def wait_for_products(self, stamp: float, timeout: float) -> bool:
         """Wait until the latest products are those of the pose stamped ``stamp`` (s).
@@ -285,7 +307,8 @@ class _Probe:
 def run(rate: float = 100.0, seconds: float = 10.0, *, task: str = 'dough', load: int = 0,
         nice: int = 0, realtime: int = 0, moving: bool = False,
         params: dict[str, Any] | None = None, domain: int | None = None,
-        work: Path | None = None, model_path: Path | None = None) -> BenchResult:
+        work: Path | None = None, model_path: Path | None = None,
+        live_view: bool = False) -> BenchResult:
     """Start a reproducer, stream ``rate`` poses/s for ``seconds``, measure (see the module doc).
 
     Parameters
@@ -312,6 +335,10 @@ def run(rate: float = 100.0, seconds: float = 10.0, *, task: str = 'dough', load
         Folder for the model, logs and ROS logs (default: a new temporary folder).
     model_path : path, optional
         Model to serve, of ``task`` (default: one trained here on synthetic demonstrations).
+    live_view : bool
+        Run a ``live_view`` process beside it (its default niceness) and a Foxglove client
+        process connected to it and subscribed to every channel (reading what arrives, as a
+        remote browser's connection would; :func:`_start_live_view`).
     """
     os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')   # as the node (launching)
     import rclpy
@@ -337,16 +364,19 @@ def run(rate: float = 100.0, seconds: float = 10.0, *, task: str = 'dough', load
             proc = group.start('reproducer', _reproducer_command(params, nice))
             if moving:
                 group.start('driver', [sys.executable, '-c', _DRIVER])
+            if live_view:
+                _start_live_view(group, bench)
             rclpy.init(context=context, domain_id=domain)
             topics = {f.topic for f in _frames_of(bench)}
             measured = _measure(_Probe(context, topics), proc, bench, rate, seconds, load=load,
                                 realtime=realtime, moving=moving)
             alive, output = proc.running, proc.output()
+            view = _stop_live_view(group) if live_view else ''
     finally:
         rclpy.try_shutdown(context=context)
         if handle is not None:
             handle.close()
-    n, sent_for, last_stamp, rec, final = measured
+    n, sent_for, last_stamp, rec, final, ticks = measured
     model = load_model(model_path)
     final_error, final_is_last = _final_check(final, n, last_stamp, model, bench)
     product_ms, step_ms, frame_set_ms = _in_process_costs(model, bench, params)
@@ -356,7 +386,41 @@ def run(rate: float = 100.0, seconds: float = 10.0, *, task: str = 'dough', load
                        latency_ms=rec[:, 1] * 1e3, arrival=rec[:, 0], frames_seq=rec[:, 2],
                        final_error=final_error, final_is_last_pose=final_is_last, alive=alive,
                        output=output, product_ms=product_ms, step_ms=step_ms,
-                       frame_set_ms=frame_set_ms)
+                       frame_set_ms=frame_set_ms, tick_ms=ticks if moving else None,
+                       live_view=view)
+
+
+def _start_live_view(group: Any, bench: BenchTask) -> None:
+    """A ``live_view`` on a free port for the task's frames, and a client process connected to
+    it and subscribed to every channel, reading without decoding (the decoding of a remote
+    browser is not the robot's work); both run until :func:`_stop_live_view`."""
+    from .launching import node_command
+    from .live_scene import parse_serving_url
+    frames = {k: v for k, v in bench.params.items() if k.startswith('frame_')}
+    view = group.start('live_view', node_command('tp_gmm_nodes.live_view',
+                                                  params={'port': 0, **frames}))
+    if not view.wait_for_output('live view: serving on ', 60):
+        raise RuntimeError('the live view did not start:\n' + view.output())
+    url = parse_serving_url(view.output())
+    client = group.start('client', [sys.executable, '-m', 'tp_gmm_nodes.foxglove_client', str(url),
+                                    '--seconds', '0', '--no-decode'])
+    deadline = time.monotonic() + 60
+    while 'a client subscribed to' not in view.output() and time.monotonic() < deadline:
+        if not client.running:
+            raise RuntimeError('the Foxglove client stopped:\n' + client.output())
+        time.sleep(0.1)
+
+
+def _stop_live_view(group: Any) -> str:
+    """Stop the client and the view; what the client received and the view dropped."""
+    client, view = group.nodes['client'], group.nodes['live_view']
+    client.stop()
+    view.stop()
+    received = next((line for line in client.output().splitlines()
+                     if 'channels subscribed' in line), 'the client said nothing')
+    dropped = next((line.split('stopped: ', 1)[1] for line in view.output().splitlines()
+                    if 'stopped: inputs dropped' in line), 'the view said nothing at its stop')
+    return f'a client connected and subscribed: {received}; the view: {dropped}'
 
 
 def _in_process_costs(model: Any, bench: BenchTask,
@@ -450,8 +514,9 @@ def _reproducer_command(params: dict[str, Any], nice: int) -> list[str]:
 
 def _measure(probe: _Probe, proc: Any, bench: BenchTask, rate: float, seconds: float, *,
              load: int, realtime: int, moving: bool,
-             ) -> tuple[int, float, Any, np.ndarray, Any]:
-    """Warm up, start a movement if asked, stream the poses beside ``load`` busy processes."""
+             ) -> tuple[int, float, Any, np.ndarray, Any, np.ndarray]:
+    """Warm up, start a movement if asked, stream the poses beside ``load`` busy processes;
+    the last value: the intervals (ms) between the reproducer's commands meanwhile."""
     from .messages import decode_products
     from .scheduling import set_realtime_priority
     try:
@@ -468,9 +533,10 @@ def _measure(probe: _Probe, proc: Any, bench: BenchTask, rate: float, seconds: f
         with probe.lock:
             rec = np.array(probe.records, dtype=float).reshape(-1, 3)
             final = decode_products(probe.last) if probe.last is not None else None
+            ticks = np.diff(np.sort(np.array(probe.commands, dtype=np.int64))) / 1e6
     finally:
         probe.close()
-    return n, sent_for, last_stamp, rec, final
+    return n, sent_for, last_stamp, rec, final, ticks
 
 
 def _start_movement(probe: _Probe, proc: Any) -> None:
@@ -536,6 +602,7 @@ def _stream(probe: _Probe, bench: BenchTask, rate: float,
     """
     with probe.lock:
         probe.records.clear()
+        probe.commands.clear()
     poses = [bench.pose(i) for i in range(600)]
     n = int(rate * seconds)
     period = 1.0 / rate
@@ -547,10 +614,12 @@ def _stream(probe: _Probe, bench: BenchTask, rate: float,
         if delay > 0:
             time.sleep(delay)
     end = time.monotonic()
+    end_ns = time.time_ns()        # the clock of the DDS source timestamps
     if last_stamp is not None:   # the final check needs the last pose's products, if they come
         probe.wait_for_products(_seconds(last_stamp), WAIT_FOR_PRODUCTS)
     with probe.lock:    # the run's figures: products that came within RECORD_GRACE of its end
         probe.records[:] = [r for r in probe.records if r[0] <= end + RECORD_GRACE]
+        probe.commands[:] = [c for c in probe.commands if c <= end_ns]
     return n, end - start, last_stamp
 
 
@@ -605,16 +674,25 @@ def main(argv: list[str] | None = None) -> int:
                         help='a reproducer parameter (repeatable)')
     parser.add_argument('--domain', type=int, default=None,
                         help='ROS_DOMAIN_ID (default: a free one, file-locked)')
+    parser.add_argument('--live-view', type=int, default=0, metavar='PAIRS',
+                        help='PAIRS runs without, then with a live_view and a Foxglove client '
+                             'connected and subscribed to every channel, alternating (default 0: '
+                             'one run without)')
     args = parser.parse_args(argv)
+    plan = [False, True] * args.live_view or [False]
     try:
         params = parse_params(args.param)
-        result = run(args.rate, args.seconds, task=args.task, load=args.load, nice=args.nice,
-                     realtime=args.realtime, moving=args.moving, params=params,
-                     domain=args.domain)
+        for with_view in plan:
+            result = run(args.rate, args.seconds, task=args.task, load=args.load,
+                         nice=args.nice, realtime=args.realtime, moving=args.moving,
+                         params=params, domain=args.domain, live_view=with_view)
+            if args.live_view:
+                print('WITH a live view and a connected client' if with_view
+                      else 'WITHOUT a live view')
+            print('\n'.join(result.lines()), flush=True)
     except (RuntimeError, OSError, ValueError) as exc:
         print(exc, file=sys.stderr)
         return 1
-    print('\n'.join(result.lines()))
     return 0
 
 

@@ -212,8 +212,13 @@ def demonstration_paths(model: Any, data_root: Path) -> tuple[list[NDArray[np.fl
         return [], ('demonstrations not shown: the model holds none and its header names no '
                     'bags (trained outside the trainer)')
     from .demonstrations import load_demonstrations
-    base = Path(folder) if os.path.isabs(folder) else Path(data_root) / folder
-    found = [base / str(b) for b in bags if (base / str(b)).exists()]
+    root = Path(data_root)
+
+    def where(name: str) -> Path | None:
+        # The trainer names each bag relative to its data_root (or to bag_dir).
+        return next((p for p in (root / name, root / folder / name) if p.exists()), None)
+
+    found = [p for p in (where(str(b)) for b in bags) if p is not None]
     if not found:
         return [], (f'demonstrations not shown: the model names {len(bags)} bags in {folder}, '
                     f'none found under data_root {data_root}')
@@ -250,6 +255,7 @@ class SceneState:
     movement: _Movement = field(default_factory=_Movement)
     _dirty: set[str] = field(default_factory=set)
     _segments: int = 0
+    _trail_movement: int = 0
     _last_sample: NDArray[np.float64] | None = None
     _refreshed: float = -math.inf
 
@@ -344,6 +350,9 @@ class SceneState:
         if self.movement.running:
             self._dirty.update(('gaussians', 'path'))
         out = self._messages(now)
+        if self.movement.count != self._trail_movement:    # a new movement: a new path behind
+            self._trail_movement, self._last_sample = self.movement.count, None
+            out.append(('tool_path', scene.clear_update(now)))
         segment = self._trail(samples, now)
         if segment is not None:
             out.append(('tool_path', scene.scene_update([segment])))

@@ -25,6 +25,7 @@ import time
 from functools import partial
 from pathlib import Path
 
+import rclpy.logging
 from geometry_msgs.msg import PoseStamped, Vector3Stamped
 from nav_msgs.msg import Path as PathMsg
 from sensor_msgs.msg import JointState
@@ -143,7 +144,11 @@ class LiveView(ConfiguredNode, name='live_view', config=LiveViewConfig):
     def _tick(self, next_stats: float) -> float:
         slots, status, samples = self.inbox.take()
         now = self.get_clock().now().nanoseconds * 1e-9
-        self.state.mark(self.inbox.take_marks())
+        marks = self.inbox.take_marks()
+        if marks:
+            self.state.mark(marks)
+            self.get_logger().info(f'a client subscribed to {len(marks)} channels '
+                                   f'({len(self.sinks.listener.clients)} clients so far)')
         if not self.sinks.active:        # nobody looks: the inputs are decoded, nothing built
             self.state.take(slots, status, now)
             return next_stats
@@ -176,8 +181,10 @@ class LiveView(ConfiguredNode, name='live_view', config=LiveViewConfig):
         counts = self.inbox.counts()
         written = self.sinks.close()
         dropped = ', '.join(f'{k} {v}' for k, v in sorted(counts['dropped'].items())) or 'none'
-        self.get_logger().info(f'stopped: inputs dropped before being drawn: {dropped}'
-                               + (f'; scene written to {written}' if written else ''))
+        # Not the node's logger: a stop signal may have shut its context (and /rosout) down.
+        rclpy.logging.get_logger('live_view.stopped').info(
+            f'stopped: inputs dropped before being drawn: {dropped}'
+            + (f'; scene written to {written}' if written else ''))
 
 
 def main(args: list[str] | None = None) -> int:

@@ -41,6 +41,8 @@ from foxglove.messages import (
     PoseInFrame,
     Quaternion,
     SceneEntity,
+    SceneEntityDeletion,
+    SceneEntityDeletionType,
     SceneUpdate,
     SpherePrimitive,
     TextPrimitive,
@@ -60,6 +62,7 @@ __all__ = [
     'activation_colour',
     'activations',
     'attractor_entity',
+    'clear_update',
     'ellipsoid_axes',
     'frame_axes',
     'frame_transforms',
@@ -165,6 +168,12 @@ def _points(points: ArrayLike) -> list[Point3]:
 
 def scene_update(entities: Sequence[SceneEntity]) -> SceneUpdate:
     return SceneUpdate(entities=list(entities))
+
+
+def clear_update(stamp: float) -> SceneUpdate:
+    """Delete every entity of the channel it is sent on (a new movement's path behind)."""
+    return SceneUpdate(deletions=[SceneEntityDeletion(timestamp=timestamp(stamp),
+                                                      type=SceneEntityDeletionType.All)])
 
 
 def ellipsoid_axes(covariance: ArrayLike, n_std: float = 1.0

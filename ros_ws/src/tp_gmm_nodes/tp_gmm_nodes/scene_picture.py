@@ -82,6 +82,9 @@ def snapshot_at(messages: list[tuple[int, str, Any]], time_ns: int) -> Snapshot:
         if t > time_ns:
             break
         if topic in _SCENE_TOPICS:
+            for d in msg.deletions:      # type 1: All (of the topic), 0: MatchingId
+                snap.entities = {k: e for k, e in snap.entities.items()
+                                 if k[0] != topic or (d.type == 0 and k[1] != d.id)}
             for e in msg.entities:
                 snap.entities[(topic, e.id)] = e
         elif topic == _TRACKING:
