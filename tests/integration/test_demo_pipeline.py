@@ -57,3 +57,27 @@ def test_demo_teaches_trains_reproduces_and_reports(tmp_path, ros_domain):
     assert runs['demonstrated']['rmse_vs_demonstration_m'] < 0.1
     for name in ('demo_top_view.png', 'demo_camera_view.png', 'demo_paths.npz'):
         assert (tmp_path / 'results' / name).stat().st_size > 10_000, name
+    _check_scene(tmp_path / 'results', res.stdout)
+
+
+def _check_scene(results, stdout):
+    """The live view ran beside the nodes: its scene opens with the mcap reader, every scene
+    channel with its schema and messages, and the run said where it is and how to look live."""
+    from mcap.reader import make_reader
+
+    from tp_gmm_nodes.scene import CHANNELS
+    with open(results / 'demo_scene.mcap', 'rb') as f:
+        summary = make_reader(f).get_summary()
+    schemas = {c.topic: summary.schemas[c.schema_id] for c in summary.channels.values()}
+    counts = {summary.channels[i].topic: n
+              for i, n in summary.statistics.channel_message_counts.items()}
+    for key in ('frames', 'gaussians', 'path', 'attractor', 'tool_path', 'demonstrations',
+                'objects', 'robot'):
+        topic = CHANNELS[key].topic
+        assert schemas[topic].name == 'foxglove.SceneUpdate', topic
+        assert schemas[topic].encoding == 'protobuf' and counts.get(topic, 0) > 0, topic
+    assert schemas[CHANNELS['transforms'].topic].name == 'foxglove.FrameTransforms'
+    assert counts[CHANNELS['tracking'].topic] > 100          # five movements of commands
+    assert 'live view of this run: ws://' in stdout
+    assert 'demo_scene.mcap (open it in Foxglove' in stdout
+    assert (results / 'demo_scene_view.png').stat().st_size > 10_000

@@ -54,3 +54,19 @@ def test_the_probe_waits_for_the_products_of_a_given_pose(ros_context):
     finally:
         probe.close()
         node.destroy_node()
+
+
+@pytest.mark.ros
+@pytest.mark.slow
+def test_the_benchmark_runs_beside_a_live_view_with_a_subscribed_client(ros_domain, tmp_path):
+    """``--live-view``: the view and a Foxglove client run beside the reproducer, the client
+    receives the scene, and the tick is measured (the figures themselves are only printed)."""
+    from tp_gmm_nodes.bench_reproducer import run
+    result = run(rate=50.0, seconds=4.0, moving=True, live_view=True, domain=ros_domain,
+                 work=tmp_path)
+    print('\n'.join(result.lines()))
+    assert result.alive and result.latency_ms.size > 0
+    assert result.tick_ms is not None and result.tick_ms.size > 100   # 200 Hz for 4 s
+    assert 'channels subscribed' in result.live_view
+    received = int(result.live_view.split(' messages')[0].rsplit(' ', 1)[1])
+    assert received > 0, result.live_view
