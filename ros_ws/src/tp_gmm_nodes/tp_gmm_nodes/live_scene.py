@@ -499,14 +499,17 @@ def parse_serving_url(text: str) -> str | None:
     return found
 
 
-def live_view_line(process: Any) -> str:
+def live_view_line(process: Any, timeout: float = 30.0) -> str:
     """What an operator prints about the live view it started (a ``NodeProcess``, or None when
-    it started none), from the node's output."""
-    output = process.output() if process is not None else ''
-    for line in reversed(output.splitlines()):
+    it started none), from the node's output; waits up to ``timeout`` s for the line (a
+    loaded machine starts it slowly)."""
+    if process is None:
+        return 'live view: none started (attached to nodes started elsewhere)'
+    process.wait_for_output(_SERVING, timeout)
+    for line in reversed(process.output().splitlines()):
         if _SERVING in line:
             return 'live view of this run: ' + line.split(_SERVING, 1)[1]
-    return 'live view: not serving yet (see the live_view log)'
+    return f'live view: not serving after {timeout:.0f} s (see the live_view log)'
 
 
 def open_hint(mcap: Path | None, shown: str) -> str:
