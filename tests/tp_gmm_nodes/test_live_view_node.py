@@ -14,7 +14,7 @@ from tp_gmm_core.frames import rotation_to_quaternion, yaw_rotation
 from tp_gmm_core.tasks import Dough, task_frames
 from tp_gmm_nodes import foxglove_client
 from tp_gmm_nodes.launching import node_command
-from tp_gmm_nodes.live_scene import parse_serving_url
+from tp_gmm_nodes.live_scene import LiveViewConfig, parse_serving_url
 from tp_gmm_nodes.messages import arrays_to_pose, decode_impedance
 from tp_gmm_nodes.scene import CHANNELS
 
@@ -148,7 +148,7 @@ def _check_attractor(updates, commands):
     np.testing.assert_allclose(np.abs(np.sum(_axes_of(ellipsoid.pose) * vectors, axis=0)), 1.0,
                                atol=1e-6)
     np.testing.assert_allclose([ellipsoid.size.x, ellipsoid.size.y, ellipsoid.size.z],
-                               1e-4 * values, rtol=1e-6)
+                               LiveViewConfig().stiffness_scale * values, rtol=1e-6)
 
 
 def _check_mcap(path):

@@ -23,7 +23,7 @@ live_view:
     object_size_topic: /dough/size
     object_frame: dough
     n_std: 1.0
-    stiffness_scale: 0.0001
+    stiffness_scale: 5.0e-05
     axis_length: 0.1
     trail_seconds: 20.0
     trail_rate: 50.0

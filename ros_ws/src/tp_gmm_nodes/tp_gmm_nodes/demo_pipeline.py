@@ -171,9 +171,10 @@ class Pipeline(NodeOperator):
                 'model_path': (str(self.root / self.model_path)
                                if self.args.command == 'reproduce' else ''),
                 'use_sim_time': True, 'realtime_priority': 20}),
-            # The scene, live (Foxglove, Lichtblick) and into results/<prefix>_scene.mcap.
+            # The scene, live (Foxglove, Lichtblick) and into results/<prefix>_scene.mcap,
+            # on the reproducer's clock (its movement time).
             'live_view': ('tp_gmm_nodes.live_view', {
-                'data_root': str(self.root),
+                'data_root': str(self.root), 'use_sim_time': True,
                 'mcap_path': str(self.results / f'{self.prefix}_scene.mcap')}),
         }
         for name in nodes:

@@ -80,7 +80,7 @@ class LiveViewConfig(task_frame_config(runtime=False)):  # type: ignore[misc]
     object_frame: str = parameter('dough', 'Task frame the object size belongs to')
     n_std: float = parameter(1.0, 'Ellipsoids of the Gaussians span this many standard '
                              'deviations', gt=0)
-    stiffness_scale: float = parameter(1e-4, 'Diameter of the stiffness ellipsoid per unit of '
+    stiffness_scale: float = parameter(5e-5, 'Diameter of the stiffness ellipsoid per unit of '
                                        'stiffness (m per N/m)', gt=0)
     axis_length: float = parameter(0.1, 'Length of the drawn frame axes (m)', gt=0)
     trail_seconds: float = parameter(20.0, 'The measured tool path behind spans this long (s)',

@@ -56,6 +56,17 @@ def _lower_priority(niceness: int) -> str:
         return f'niceness {niceness} (process)'
 
 
+def _restore_priority() -> None:
+    """Ordinary scheduling again for the stop: a niced view on a saturated machine gets so
+    little CPU that its cleanup would outlast the operator's patience (it was killed after
+    13 s at load 24). Lowering the niceness needs root or CAP_SYS_NICE; without, it stays."""
+    try:
+        os.setpriority(os.PRIO_PROCESS, 0, 0)
+        Path('/proc/self/autogroup').write_text('0')
+    except OSError:
+        pass
+
+
 class LiveView(ConfiguredNode, name='live_view', config=LiveViewConfig):
     """Wires the subscriptions to the inbox and runs the scene thread; see the module doc."""
 
@@ -176,6 +187,7 @@ class LiveView(ConfiguredNode, name='live_view', config=LiveViewConfig):
 
     def close(self) -> None:
         """Stop the scene thread, the server and finish the mcap file (bounded in time)."""
+        _restore_priority()
         self._closing.set()
         self._thread.join(timeout=5.0)
         counts = self.inbox.counts()

@@ -218,7 +218,7 @@ def activation_colour(level: float) -> tuple[float, float, float, float]:
     a = float(np.clip(level, 0.0, 1.0))
     idle, active = np.array([0.2, 0.45, 1.0]), np.array([1.0, 0.45, 0.05])
     r, g, b = idle + a * (active - idle)
-    return float(r), float(g), float(b), 0.12 + 0.58 * a
+    return float(r), float(g), float(b), 0.2 + 0.55 * a
 
 
 def gaussian_ellipsoids(means: ArrayLike, covariances: ArrayLike, activation: ArrayLike, *,

@@ -105,24 +105,26 @@ def _centre(pose: Any) -> NDArray[np.float64]:
 
 
 def _surface(ax: Any, pose: Any, x: NDArray[np.float64], y: NDArray[np.float64],
-             z: NDArray[np.float64], colour: Any) -> None:
+             z: NDArray[np.float64], colour: Any, fade: float = 1.0) -> None:
     R, c = _rotation(pose.orientation), _centre(pose)
     pts = R @ np.stack([x.ravel(), y.ravel(), z.ravel()]) + c[:, None]
     shape = x.shape
     ax.plot_surface(pts[0].reshape(shape), pts[1].reshape(shape), pts[2].reshape(shape),
-                    color=(colour.r, colour.g, colour.b), alpha=max(colour.a, 0.05),
+                    color=(colour.r, colour.g, colour.b), alpha=max(colour.a * fade, 0.05),
                     linewidth=0, shade=True)
 
 
-def _draw_entity(ax: Any, e: Any) -> None:
+def _draw_entity(ax: Any, e: Any, fade: float = 1.0) -> None:
+    """Draw one entity's solids and lines (``fade`` scales their opacity)."""
     u, v = np.meshgrid(np.linspace(0, 2 * np.pi, 18), np.linspace(0, np.pi, 10))
     for s in e.spheres:
         _surface(ax, s.pose, 0.5 * s.size.x * np.cos(u) * np.sin(v),
-                 0.5 * s.size.y * np.sin(u) * np.sin(v), 0.5 * s.size.z * np.cos(v), s.color)
+                 0.5 * s.size.y * np.sin(u) * np.sin(v), 0.5 * s.size.z * np.cos(v), s.color,
+                 fade)
     uc, h = np.meshgrid(np.linspace(0, 2 * np.pi, 18), np.array([-0.5, 0.5]))
     for c in e.cylinders:
         _surface(ax, c.pose, 0.5 * c.size.x * np.cos(uc), 0.5 * c.size.y * np.sin(uc),
-                 c.size.z * h, c.color)
+                 c.size.z * h, c.color, fade)
     for line in e.lines:
         pts = np.array([[p.x, p.y, p.z] for p in line.points])
         if len(pts) >= 2:
@@ -176,8 +178,9 @@ def render(snapshot: Snapshot, out: str | Path, *, title: str = '') -> Path:
     rank = {name: i for i, name in enumerate(order)}
     for _key, e in sorted(snapshot.entities.items(),
                                 key=lambda kv: rank.get(kv[0][0].rsplit('/', 1)[-1], 99)):
-        _draw_entity(ax, e)
-    _frame_3d(ax)
+        # the arm drawn see-through: matplotlib does not sort depth across solids
+        _draw_entity(ax, e, 0.35 if _key[0].endswith('robot') else 1.0)
+    _frame_3d(ax, snapshot.entities)
     now_t = snapshot.tracking[-1].get('t') if snapshot.tracking else None
     _plots(fig, grid, snapshot.tracking, now_t)
     if title:
@@ -191,18 +194,30 @@ def render(snapshot: Snapshot, out: str | Path, *, title: str = '') -> Path:
     return out
 
 
-def _frame_3d(ax: Any) -> None:
-    ax.set_xlim(0.05, 1.0)
-    ax.set_ylim(-0.5, 0.5)
-    ax.set_zlim(0.0, 0.95)
-    ax.set_box_aspect((0.95, 1.0, 0.95))
-    ax.view_init(elev=24, azim=-128)
-    xs = np.linspace(0.0, 1.0, 11)
-    ys = np.linspace(-0.5, 0.5, 11)
-    for x in xs:
-        ax.plot([x, x], [-0.5, 0.5], [0, 0], color='#248eff', alpha=0.15, linewidth=0.6)
-    for y in ys:
-        ax.plot([0.0, 1.0], [y, y], [0, 0], color='#248eff', alpha=0.15, linewidth=0.6)
+def _frame_3d(ax: Any, entities: dict[tuple[str, str], Any]) -> None:
+    """Frame the task: the box around the path, the Gaussians and the frames (not the whole
+    arm), seen from the front right, over the worktop's grid."""
+    pts = [np.array([[p.x, p.y, p.z] for p in line.points]) for (topic, _), e in
+           entities.items() if not topic.endswith(('robot', 'demonstrations'))
+           for line in e.lines if len(line.points)]
+    pts += [np.array([_centre(s.pose) for s in e.spheres]) for (topic, _), e in
+            entities.items() if e.spheres and not topic.endswith('robot')]
+    cloud = np.vstack(pts) if pts else np.array([[0.3, -0.3, 0.0], [0.9, 0.3, 0.5]])
+    lo, hi = cloud.min(axis=0), cloud.max(axis=0)
+    centre, half = 0.5 * (lo + hi), max(0.5 * float((hi - lo).max()), 0.15) * 1.25
+    ax.set_xlim(centre[0] - half, centre[0] + half)
+    ax.set_ylim(centre[1] - half, centre[1] + half)
+    ax.set_zlim(0.0, 2 * half)
+    ax.set_box_aspect((1.0, 1.0, 1.0), zoom=1.35)
+    ax.view_init(elev=32, azim=-35)
+    step = 0.05
+    xs = np.arange(np.floor((centre[0] - half) / step), np.ceil((centre[0] + half) / step) + 1)
+    ys = np.arange(np.floor((centre[1] - half) / step), np.ceil((centre[1] + half) / step) + 1)
+    x0, x1, y0, y1 = xs[0] * step, xs[-1] * step, ys[0] * step, ys[-1] * step
+    for x in xs * step:
+        ax.plot([x, x], [y0, y1], [0, 0], color='#248eff', alpha=0.12, linewidth=0.6)
+    for y in ys * step:
+        ax.plot([x0, x1], [y, y], [0, 0], color='#248eff', alpha=0.12, linewidth=0.6)
     ax.set_axis_off()
 
 
