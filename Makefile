@@ -42,7 +42,7 @@ help:
 	@echo "make bench-place      learned orientation on the three-frame approach-and-place task into results/"
 	@echo "make bench-sim        real-time factor of the simulator, with and without the camera"
 	@echo "make bench-detector   dough detection accuracy and time per frame"
-	@echo "make bench-reproducer frame-to-products latency of the reproducer at 1 kHz (BENCH_ARGS='--load 2 ...')"
+	@echo "make bench-reproducer frame-to-products latency of the reproducer at 1 kHz (BENCH_ARGS='--load 2 ...'; '--moving --live-view 3': with and without the live view)"
 	@echo "make build            colcon build of ros_ws (install/ under ros_ws/)"
 
 venv: $(STAMP)

@@ -165,3 +165,12 @@ def _check_mcap(path):
         assert by_topic[TOPIC[key]] > 0, key
     assert channels[TOPIC['transforms']].name == 'foxglove.FrameTransforms'
     assert channels[TOPIC['tracking']].encoding == 'jsonschema'
+
+
+def test_an_mcap_path_outside_the_data_root_is_refused_at_start_up(processes, tmp_path):
+    view = processes.start('live_view', node_command('tp_gmm_nodes.live_view', params={
+        'port': 0, 'data_root': str(tmp_path / 'root'), 'mcap_path': str(tmp_path / 'x.mcap'),
+        'niceness': 0}))
+    assert view.popen.wait(60) == 2, view.output()
+    assert 'invalid parameters: mcap_path' in view.output()
+    assert 'Traceback' not in view.output()
