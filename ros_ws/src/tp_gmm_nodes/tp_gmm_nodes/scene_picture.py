@@ -110,8 +110,8 @@ def _surface(ax: Any, pose: Any, x: NDArray[np.float64], y: NDArray[np.float64],
     pts = R @ np.stack([x.ravel(), y.ravel(), z.ravel()]) + c[:, None]
     shape = x.shape
     ax.plot_surface(pts[0].reshape(shape), pts[1].reshape(shape), pts[2].reshape(shape),
-                    color=(colour.r, colour.g, colour.b), alpha=max(colour.a * fade, 0.05),
-                    linewidth=0, shade=True)
+                    color=(colour.r, colour.g, colour.b),
+                    alpha=min(1.0, max(colour.a * fade, 0.05)), linewidth=0, shade=True)
 
 
 def _draw_entity(ax: Any, e: Any, fade: float = 1.0) -> None:
@@ -178,8 +178,10 @@ def render(snapshot: Snapshot, out: str | Path, *, title: str = '') -> Path:
     rank = {name: i for i, name in enumerate(order)}
     for _key, e in sorted(snapshot.entities.items(),
                                 key=lambda kv: rank.get(kv[0][0].rsplit('/', 1)[-1], 99)):
-        # the arm drawn see-through: matplotlib does not sort depth across solids
-        _draw_entity(ax, e, 0.35 if _key[0].endswith('robot') else 1.0)
+        # matplotlib does not sort depth across solids: the arm is drawn see-through, the
+        # (faint, small) Gaussians more opaque than in Foxglove
+        kind = _key[0].rsplit('/', 1)[-1]
+        _draw_entity(ax, e, {'robot': 0.35, 'gaussians': 2.0}.get(kind, 1.0))
     _frame_3d(ax, snapshot.entities)
     now_t = snapshot.tracking[-1].get('t') if snapshot.tracking else None
     _plots(fig, grid, snapshot.tracking, now_t)
