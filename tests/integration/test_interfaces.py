@@ -111,6 +111,7 @@ def test_the_impedance_command_follows_the_document_on_both_sides(rng):
         data = np.asarray(msg.data)
         decoded = messages.decode_impedance(msg)
         parsed = command.parse_impedance_command(msg.data, dims=_dims_of(msg))
+        assert decoded.label == parsed.label == messages.IMPEDANCE_LABEL
         for field, start, size, shape in fields:
             np.testing.assert_array_equal(data[start:start + size], values[field].ravel())
             np.testing.assert_array_equal(getattr(decoded, field), values[field].reshape(shape))
@@ -119,6 +120,51 @@ def test_the_impedance_command_follows_the_document_on_both_sides(rng):
         np.testing.assert_array_equal(command.pack_impedance_command(**values), data)
     # An empty layout is accepted too (a command typed with `ros2 topic pub`).
     command.parse_impedance_command(msg.data, dims=[])
+
+
+def _command_v2_fields(rng):
+    values = _command_fields(rng)
+    R = np.linalg.qr(rng.standard_normal((3, 3)))[0]
+    Kr = R @ np.diag(rng.uniform(1, 60, 3)) @ R.T
+    values.update(rotational_stiffness=0.5 * (Kr + Kr.T),
+                  angular_velocity=rng.uniform(-1, 1, 3),
+                  damping_ratio=np.array([rng.uniform(0.3, 1.5)]), stiffness_frame=np.array([0]))
+    return values
+
+
+def test_the_6d_impedance_command_follows_the_document_on_both_sides(rng):
+    fields, total = _fields('layout: impedance_command_v2 fields')
+    dims = _dims('layout: impedance_command_v2 dims')
+    assert dims == [(messages.IMPEDANCE_V2_LABEL, messages.IMPEDANCE_V2_SIZE,
+                     messages.IMPEDANCE_V2_SIZE)]
+    assert dims == [(command.IMPEDANCE_V2_LABEL, command.IMPEDANCE_V2_SIZE,
+                     command.IMPEDANCE_V2_SIZE)]
+    assert total == messages.IMPEDANCE_V2_SIZE == command.IMPEDANCE_V2_SIZE
+    for _ in range(20):
+        values = _command_v2_fields(rng)
+        kwargs = dict(values, damping_ratio=float(values['damping_ratio'][0]),
+                      stiffness_frame=int(values['stiffness_frame'][0]))
+        msg = messages.encode_impedance_v2(**kwargs)
+        assert _dims_of(msg) == dims and msg.layout.data_offset == 0
+        data = np.asarray(msg.data)
+        decoded = messages.decode_impedance(msg)
+        parsed = command.parse_impedance_command(msg.data, dims=_dims_of(msg))
+        assert decoded.label == parsed.label == messages.IMPEDANCE_V2_LABEL
+        for field, start, size, shape in fields:
+            np.testing.assert_array_equal(data[start:start + size], values[field].ravel())
+            np.testing.assert_array_equal(np.reshape(getattr(decoded, field), shape),
+                                          values[field].reshape(shape))
+            np.testing.assert_allclose(np.reshape(getattr(parsed, field), shape),
+                                       values[field].reshape(shape), rtol=1e-12, atol=1e-15)
+        np.testing.assert_array_equal(command.pack_impedance_command_v2(**kwargs), data)
+        # the attractor frame: the driver turns both stiffnesses into wam_base
+        in_attractor = messages.encode_impedance_v2(**dict(kwargs, stiffness_frame=1))
+        turned = command.parse_impedance_command(in_attractor.data, dims=dims)
+        R = turned.rotation
+        np.testing.assert_allclose(turned.rotational_stiffness,
+                                   R @ values['rotational_stiffness'] @ R.T, atol=1e-9)
+    command.parse_impedance_command(msg.data, dims=[])
+    assert messages.decode_impedance(msg).label == messages.IMPEDANCE_V2_LABEL
 
 
 def _products(rng, k, d, kind='position'):
@@ -217,6 +263,7 @@ def _values(name):
 
 def test_the_status_and_mode_strings_are_the_documents():
     assert _values('/wam/mode') == [m.value for m in Mode]
+    assert _values('/wam/command_status') == ['accepted: <layout>', 'rejected: <reason>']
     assert _values('/dough/status') == ['tracking', 'lost: <reason>']
     reasons = [r['reason'] for r in _table('strings: /dough/status reasons')]
     assert set(REJECTION_REASONS) <= set(reasons)

@@ -1,4 +1,4 @@
-"""Gravity compensation and the Cartesian spring-damper on the real PyBullet model."""
+"""Gravity compensation and the 6-D Cartesian spring-damper on the real PyBullet model."""
 from __future__ import annotations
 
 import numpy as np
@@ -10,7 +10,7 @@ from wam_sim_bridge.controller import (
     ImpedanceTarget,
     critical_damping,
 )
-from wam_sim_bridge.kinematics import pin_down_rotation
+from wam_sim_bridge.kinematics import pin_down_rotation, rotation_error
 from wam_sim_bridge.wam_model import EFFORT_LIMITS, HOME_JOINTS
 
 
@@ -60,7 +60,7 @@ def test_without_compensation_the_arm_falls(scene):
 def test_spring_damper_reaches_the_attractor(scene, goal, yaw, K):
     R = np.linalg.qr(np.random.default_rng(3).normal(size=(3, 3)))[0]
     K = R @ K @ R.T if not np.allclose(K, K[0, 0] * np.eye(3)) else K  # non-diagonal stiffness too
-    target = ImpedanceTarget(np.asarray(goal), yaw, K, np.zeros(3))
+    target = ImpedanceTarget.pin_down(np.asarray(goal), yaw, K, 40.0)
     trace, end = run(scene, ImpedanceController(), target, 3.0)
     err = np.linalg.norm(end.position - goal)
     print(f'attractor error after 3 s: {err * 1e3:.3f} mm')
@@ -82,7 +82,7 @@ def test_feed_forward_velocity_is_tracked(scene):
     errs = []
     for k in range(1000):
         t = k * scene.time_step
-        target = ImpedanceTarget(x0 + v * t, 0.0, K, v)
+        target = ImpedanceTarget.pin_down(x0 + v * t, 0.0, K, 40.0, v)
         st = scene.robot_state()
         scene.step(ctrl.torques(st, target), st.qd)
         if t > 0.5:
@@ -93,17 +93,18 @@ def test_feed_forward_velocity_is_tracked(scene):
 def test_torques_are_saturated(scene):
     ctrl = ImpedanceController(ControllerGains(max_force=1e6))
     st = scene.robot_state()
-    tau = ctrl.torques(st, ImpedanceTarget(np.array([0.8, 0.5, 0.05]), 2.0, 2000 * np.eye(3)))
+    tau = ctrl.torques(st, ImpedanceTarget.pin_down(np.array([0.8, 0.5, 0.05]), 2.0,
+                                                    2000 * np.eye(3), 100.0))
     assert np.all(np.abs(tau) <= EFFORT_LIMITS + 1e-12)
     assert np.all(np.isfinite(tau))
 
 
 def test_force_is_limited_for_a_far_attractor(scene):
     st = scene.robot_state()
-    far = ImpedanceTarget(st.position + [0.0, 0.5, 0.0], 0.0, 2000 * np.eye(3))
-    ctrl = ImpedanceController(ControllerGains(max_force=50.0, null_stiffness=0.0,
-                                               orientation_stiffness=0.0))
-    tau = ctrl.torques(st, far) - st.bias
+    far = ImpedanceTarget(st.position + [0.0, 0.5, 0.0], st.rotation, 2000 * np.eye(3),
+                          np.zeros((3, 3)))
+    ctrl = ImpedanceController(ControllerGains(max_force=50.0, null_stiffness=0.0))
+    tau = ctrl.torques(st, far) - st.bias - ctrl.null_torques(st)
     F = np.linalg.lstsq(st.jacobian[:3].T, tau, rcond=None)[0]
     assert np.linalg.norm(F) == pytest.approx(50.0, rel=0.02)
 
@@ -124,6 +125,70 @@ def test_critical_damping_damps_every_mode_critically(rng):
         assert V.T @ D @ V == pytest.approx(np.diag(2 * np.sqrt(w)), abs=1e-8 * np.sqrt(w).max())
 
 
+def tilt(yaw, about_x, about_y):
+    """The pin-down orientation at ``yaw`` tilted about the tool's own x and y axes (rad)."""
+    cx, sx, cy, sy = np.cos(about_x), np.sin(about_x), np.cos(about_y), np.sin(about_y)
+    Rx = np.array([[1, 0, 0], [0, cx, -sx], [0, sx, cx]])
+    Ry = np.array([[cy, 0, sy], [0, 1, 0], [-sy, 0, cy]])
+    return pin_down_rotation(yaw) @ Rx @ Ry
+
+
+@pytest.mark.sim
+@pytest.mark.parametrize('about_x, about_y, yaw', [(0.25, 0.0, 0.0), (0.0, -0.3, 0.5),
+                                                    (0.2, 0.2, -0.4)])
+def test_a_commanded_tilt_is_followed(scene, about_x, about_y, yaw):
+    # The first controller kept the pin horizontal: a tilt stayed at 0 deg, only the yaw moved.
+    st = scene.robot_state()
+    R_goal = tilt(yaw, about_x, about_y)
+    target = ImpedanceTarget(st.position.copy(), R_goal, 800 * np.eye(3), 30 * np.eye(3))
+    _, end = run(scene, ImpedanceController(), target, 2.5)
+    err = np.degrees(np.linalg.norm(rotation_error(end.rotation, R_goal)))
+    tilt_deg = np.degrees(np.arccos(np.clip(-end.rotation[2, 2], -1, 1)))
+    print(f'tilt {tilt_deg:.2f} deg, orientation error {err:.3f} deg')
+    assert err < 0.5
+    assert tilt_deg > 10.0
+    assert np.linalg.norm(end.position - st.position) < 0.002
+
+
+@pytest.mark.sim
+@pytest.mark.parametrize('axis', [0, 1, 2])
+def test_rotational_stiffness_is_applied_as_commanded(scene, axis):
+    # The first controller applied its own 40 N m/rad whatever the command.
+    st = scene.robot_state()
+    Q = np.linalg.qr(np.random.default_rng(5).normal(size=(3, 3)))[0]
+    Kr = Q @ np.diag([8.0, 15.0, 25.0]) @ Q.T
+    target = ImpedanceTarget(st.position.copy(), st.rotation.copy(), 800 * np.eye(3), Kr)
+    ctrl = ImpedanceController()
+    torque = 0.5 * Q[:, axis]
+    for _ in range(1500):
+        s = scene.robot_state()
+        scene.step(ctrl.torques(s, target), s.qd, (np.zeros(3), torque))
+    end = scene.robot_state()
+    deflection = rotation_error(st.rotation, end.rotation)      # base-frame rotation vector
+    expected = np.linalg.solve(Kr, torque)
+    k_measured = 0.5 / float(Q[:, axis] @ deflection)
+    print(f'axis {axis}: {k_measured:.3f} N m/rad measured, {np.diag([8, 15, 25])[axis, axis]} '
+          'commanded')
+    np.testing.assert_allclose(deflection, expected, rtol=0.03, atol=2e-4)
+
+
+@pytest.mark.sim
+def test_the_null_space_settles_without_moving_the_tool(scene):
+    q = HOME_JOINTS.copy()
+    for _ in range(50):              # walk 0.25 rad along the self-motion (tool fixed)
+        scene.reset_robot(q)
+        n = np.linalg.svd(scene.robot_state().jacobian)[2][-1]
+        q = q + 0.005 * (n if n[0] > 0 else -n)
+    scene.reset_robot(q)
+    st = scene.robot_state()
+    target = ImpedanceTarget(st.position.copy(), st.rotation.copy(), 200 * np.eye(3),
+                             10 * np.eye(3))
+    trace, end = run(scene, ImpedanceController(), target, 1.5)
+    assert np.abs(end.qd).max() < 0.01                             # at rest
+    assert np.linalg.norm(end.q - q) > 0.1                          # the elbow moved back
+    assert np.linalg.norm(trace - st.position, axis=1).max() < 0.003
+
+
 def test_bad_gains_are_refused():
     with pytest.raises(ValueError):
         ControllerGains(orientation_stiffness=-1.0)
@@ -131,3 +196,7 @@ def test_bad_gains_are_refused():
         ControllerGains(rest_posture=(0.0,) * 6)
     with pytest.raises(ValueError):
         ControllerGains(effort_limits=(0.0,) * 7)
+    with pytest.raises(ValueError):
+        ControllerGains(friction=(-0.1,) * 7)
+    with pytest.raises(ValueError):
+        ControllerGains(max_moment=-1.0)

@@ -6,8 +6,12 @@ import pytest
 
 from tp_gmm_core.frames import rotation_to_quaternion as matrix_to_quaternion
 from tp_gmm_core.tasks import PIN_RADIUS, Dough
-from wam_sim_bridge.command import pack_impedance_command, parse_impedance_command
-from wam_sim_bridge.kinematics import pin_down_rotation
+from wam_sim_bridge.command import (
+    pack_impedance_command,
+    pack_impedance_command_v2,
+    parse_impedance_command,
+)
+from wam_sim_bridge.kinematics import pin_down_rotation, rotation_error
 from wam_sim_bridge.sim import Mode
 from wam_sim_bridge.wam_model import HOME_JOINTS
 
@@ -179,3 +183,54 @@ def test_step_result_is_consistent(make_sim):
     assert r.q == pytest.approx(HOME_JOINTS, abs=1e-9)
     assert np.linalg.norm(r.quaternion) == pytest.approx(1.0)
     assert r.mode is Mode.HOLD
+
+
+def command_v2(position, rotation, K=800.0, Kr=30.0, ratio=1.0):
+    return parse_impedance_command(pack_impedance_command_v2(
+        position, matrix_to_quaternion(rotation), K * np.eye(3), Kr * np.eye(3), None, None,
+        ratio))
+
+
+def test_a_v2_command_tilts_the_pin_and_v1_keeps_it_horizontal(make_sim):
+    sim = make_sim()
+    sim.set_mode(Mode.IMPEDANCE)
+    goal = np.array([0.50, 0.05, 0.25])
+    c, s = np.cos(0.3), np.sin(0.3)
+    tilted = pin_down_rotation(0.2) @ np.array([[1.0, 0, 0], [0, c, -s], [0, s, c]])
+    for _ in range(int(2.0 / sim.dt)):
+        sim.command(command_v2(goal, tilted))
+        sim.step()
+    st = sim.state()
+    err = np.degrees(np.linalg.norm(rotation_error(st.rotation, tilted)))
+    assert err < 0.5, err
+    assert np.linalg.norm(st.position - goal) < 0.003
+    # the same quaternion in the first layout: only its yaw, the pin horizontal again
+    for _ in range(int(2.0 / sim.dt)):
+        sim.command(parse_impedance_command(pack_impedance_command(
+            goal, matrix_to_quaternion(tilted), 800 * np.eye(3))))
+        sim.step()
+    st = sim.state()
+    assert np.degrees(np.arccos(-st.rotation[2, 2])) < 1.0
+
+
+def test_the_applied_stiffness_follows_a_jump_at_the_bounded_rate(make_sim):
+    sim = make_sim(max_stiffness_rate=5000.0, max_rotational_stiffness_rate=200.0)
+    sim.set_mode(Mode.IMPEDANCE)
+    goal = sim.state().position
+    R = sim.state().rotation
+    for _ in range(20):
+        sim.command(command_v2(goal, R, K=200.0, Kr=10.0))
+        sim.step()
+    K0, Kr0 = sim.applied_stiffness
+    assert K0 == pytest.approx(200 * np.eye(3)) and Kr0 == pytest.approx(10 * np.eye(3))
+    applied = []
+    for _ in range(int(0.5 / sim.dt)):
+        sim.command(command_v2(goal, R, K=1800.0, Kr=50.0))
+        sim.step()
+        applied.append(sim.applied_stiffness)
+    K_steps = np.diff([a[0][0, 0] for a in applied])
+    Kr_steps = np.diff([a[1][0, 0] for a in applied])
+    assert K_steps.max() <= 5000.0 * sim.dt + 1e-9 and Kr_steps.max() <= 200.0 * sim.dt + 1e-9
+    assert applied[10][0][0, 0] < 400.0                      # not at once
+    assert applied[-1][0] == pytest.approx(1800 * np.eye(3))  # but all of it in the end
+    assert applied[-1][1] == pytest.approx(50 * np.eye(3))

@@ -19,7 +19,12 @@ from tp_gmm_core.frames import quaternion_to_rotation as quaternion_to_matrix
 from tp_gmm_core.frames import rotation_to_quaternion as matrix_to_quaternion
 from tp_gmm_core.tasks import PIN_RADIUS, Dough
 from tp_gmm_nodes.launching import node_command
-from wam_sim_bridge.command import IMPEDANCE_LABEL, pack_impedance_command
+from wam_sim_bridge.command import (
+    IMPEDANCE_LABEL,
+    IMPEDANCE_V2_LABEL,
+    pack_impedance_command,
+    pack_impedance_command_v2,
+)
 from wam_sim_bridge.kinematics import pin_down_rotation, tool_yaw
 from wam_sim_bridge.scene import DOUGH_COLOR, CameraModel
 from wam_sim_bridge.wam_model import HOME_JOINTS, JOINT_NAMES
@@ -97,10 +102,11 @@ def xyz(pose_msg):
 
 def impedance_msg(position, yaw=0.0, K=None, velocity=(0, 0, 0), data=None):
     msg = Float64MultiArray()
-    msg.layout.dim = [MultiArrayDimension(label=IMPEDANCE_LABEL, size=19, stride=19)]
     if data is None:
         data = pack_impedance_command(position, matrix_to_quaternion(pin_down_rotation(yaw)),
                                       np.diag([600.0, 800.0, 500.0]) if K is None else K, velocity)
+    label, size = (IMPEDANCE_V2_LABEL, 33) if len(data) == 33 else (IMPEDANCE_LABEL, 19)
+    msg.layout.dim = [MultiArrayDimension(label=label, size=size, stride=size)]
     msg.data = [float(v) for v in data]
     return msg
 
@@ -251,11 +257,14 @@ def test_spring_damper_reaches_the_attractor_then_reset(processes, client):
 
 def test_bad_commands_are_rejected_and_the_process_stays_up(processes, client):
     proc, tool, mode = bridge_with_tool_and_mode(processes, client, camera_enabled=False)
+    status = client.collect('/wam/command_status', String, LATCHED)
     good = np.array([0.50, 0.0, 0.30])
     cmd = Commander(client, impedance_msg(good))
     try:
         set_mode(client, 'impedance', mode)
         assert wait_for(lambda: np.linalg.norm(xyz(tool.last) - good) < 0.005, 60.0)
+        assert wait_for(lambda: status.last is not None
+                        and status.last.data == f'accepted: {IMPEDANCE_LABEL}', 60.0)
         far = [0.65, 0.25, 0.10]
         good_data = pack_impedance_command(far, matrix_to_quaternion(pin_down_rotation(0.0)),
                                            500 * np.eye(3))
@@ -265,12 +274,27 @@ def test_bad_commands_are_rejected_and_the_process_stays_up(processes, client):
         asym[8] = 300.0  # K[0, 1] != K[1, 0]
         nonpd = pack_impedance_command(far, [1, 0, 0, 0], np.diag([500.0, -50.0, 500.0]))
         outside = pack_impedance_command([1.4, 0.0, 0.2], [1, 0, 0, 0], 500 * np.eye(3))
+        stiff = pack_impedance_command(far, [1, 0, 0, 0], np.diag([500.0, 500.0, 3000.0]))
+        q_far = matrix_to_quaternion(pin_down_rotation(0.0))
+
+        def v2(kr=(10.0, 20.0, 30.0), ratio=1.0, w=(0.0, 0.0, 0.0)):
+            return pack_impedance_command_v2(far, q_far, 500 * np.eye(3), np.diag(kr), None, w,
+                                             ratio)
+        nan_kr = v2()
+        nan_kr[20] = np.nan
         cases = [(nan, 'non-finite'), (asym, 'not symmetric'), (nonpd, 'not positive definite'),
-                 (outside, 'outside the workspace'), (good_data[:12], 'needs 19 values')]
+                 (outside, 'outside the workspace'), (good_data[:12], 'needs 19 values'),
+                 (stiff, 'refused, not clipped'), (nan_kr, 'non-finite values (NaN/inf) at '
+                                                            'indices [20]'),
+                 (v2(kr=(10.0, 20.0, 500.0)), 'K_r eigenvalues'),
+                 (v2(kr=(10.0, -20.0, 30.0)), 'K_r is not positive definite'),
+                 (v2(ratio=0.0), 'damping ratio'), (v2(w=(0.0, 9.0, 0.0)), 'angular velocity')]
         for data, reason in cases:
             x_before = xyz(tool.last)
             cmd.msg = impedance_msg(None, data=data)
             assert wait_for(lambda: reason in proc.output(), 60.0), f'no log of {reason!r}'
+            assert wait_for(lambda: status.last.data.startswith('rejected: ')
+                            and reason in status.last.data, 60.0), status.last.data
             wait_sim_time(tool, 0.4)
             moved = np.linalg.norm(xyz(tool.last) - x_before)
             assert moved < 0.01, (reason, moved)
@@ -279,6 +303,7 @@ def test_bad_commands_are_rejected_and_the_process_stays_up(processes, client):
         # a valid command is followed again
         cmd.msg = impedance_msg(far)
         assert wait_for(lambda: np.linalg.norm(xyz(tool.last) - far) < 0.005, 60.0)
+        assert wait_for(lambda: status.last.data == f'accepted: {IMPEDANCE_LABEL}', 60.0)
     finally:
         cmd.stop()
     out = proc.output()

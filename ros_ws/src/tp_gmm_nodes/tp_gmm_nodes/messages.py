@@ -2,9 +2,9 @@
 
 The layouts (``/tp_gmm/products``: a header of ``data_offset`` values, K, P, D and the model
 kind among them, then a row per component, for position-only and pose models;
-``/wam/impedance_command``: 19 values) are defined in ``docs/interfaces.md``
-("Message layouts"), the one definition; ``tests/integration/test_interfaces.py`` checks these
-encoders and decoders against its tables.
+``/wam/impedance_command``: ``impedance_v2``, 33 values, and ``impedance_v1``, 19) are
+defined in ``docs/interfaces.md`` ("Message layouts"), the one definition;
+``tests/integration/test_interfaces.py`` checks these encoders and decoders against its tables.
 
 Only message classes are imported here (no rclpy), so this module is tested without ROS.
 """
@@ -24,6 +24,8 @@ from tp_gmm_core.frames import rotation_to_quaternion
 __all__ = [
     'IMPEDANCE_LABEL',
     'IMPEDANCE_SIZE',
+    'IMPEDANCE_V2_LABEL',
+    'IMPEDANCE_V2_SIZE',
     'PRODUCT_KINDS',
     'ImpedanceCommand',
     'Products',
@@ -31,6 +33,7 @@ __all__ = [
     'decode_impedance',
     'decode_products',
     'encode_impedance',
+    'encode_impedance_v2',
     'encode_products',
     'mixture_markers',
     'path_message',
@@ -40,6 +43,9 @@ __all__ = [
 
 IMPEDANCE_LABEL = 'impedance_v1'
 IMPEDANCE_SIZE = 19
+IMPEDANCE_V2_LABEL = 'impedance_v2'
+IMPEDANCE_V2_SIZE = 33
+_IMPEDANCE_SIZES = {IMPEDANCE_LABEL: IMPEDANCE_SIZE, IMPEDANCE_V2_LABEL: IMPEDANCE_V2_SIZE}
 PRODUCT_KINDS = ('position', 'pose')
 """Model kinds of ``/tp_gmm/products`` by their code (header field ``model_kind``): 0 =
 position-only (means ``[t, x, y, z]``, D x D covariances), 1 = pose (means
@@ -164,36 +170,73 @@ def decode_products(msg: Float64MultiArray) -> Products:
 
 
 class ImpedanceCommand(NamedTuple):
+    """A decoded ``/wam/impedance_command``; the fields only ``impedance_v2`` carries are None
+    (and ``stiffness_frame`` 0) for an ``impedance_v1`` command."""
+
     position: np.ndarray      # (3,)
     quaternion: np.ndarray    # (4,) x y z w
-    stiffness: np.ndarray     # (3, 3)
-    velocity: np.ndarray      # (3,)
+    stiffness: np.ndarray     # (3, 3) N/m
+    velocity: np.ndarray      # (3,) m/s
+    rotational_stiffness: np.ndarray | None = None    # (3, 3) N m/rad
+    angular_velocity: np.ndarray | None = None        # (3,) rad/s
+    damping_ratio: float | None = None
+    stiffness_frame: int = 0  # 0: wam_base, 1: the attractor's axes
+    label: str = IMPEDANCE_LABEL
 
 
-def encode_impedance(position, quaternion, stiffness, velocity=(0.0, 0.0,
-                                                                0.0)) -> Float64MultiArray:
-    """A ``/wam/impedance_command``; ValueError if any value is not finite (never send NaN)."""
-    values = np.concatenate([np.asarray(position, float).ravel(), np.asarray(quaternion,
-                                                                             float).ravel(),
-                             np.asarray(stiffness, float).ravel(), np.asarray(velocity,
-                                                                              float).ravel()])
-    if values.size != IMPEDANCE_SIZE:
-        raise ValueError(f'an impedance command has {IMPEDANCE_SIZE} values, got {values.size}')
+def _impedance_message(label: str, parts: list) -> Float64MultiArray:
+    values = np.concatenate([np.asarray(v, float).ravel() for v in parts])
+    size = _IMPEDANCE_SIZES[label]
+    if values.size != size:
+        raise ValueError(f'an {label} command has {size} values, got {values.size}')
     if not np.all(np.isfinite(values)):
         raise ValueError('refusing to send an impedance command with NaN or infinite values')
     msg = Float64MultiArray()
-    msg.layout.dim = [MultiArrayDimension(label=IMPEDANCE_LABEL, size=IMPEDANCE_SIZE,
-                                          stride=IMPEDANCE_SIZE)]
+    msg.layout.dim = [MultiArrayDimension(label=label, size=size, stride=size)]
     msg.data = values.tolist()
     return msg
 
 
+def encode_impedance(position, quaternion, stiffness, velocity=(0.0, 0.0,
+                                                                0.0)) -> Float64MultiArray:
+    """An ``impedance_v1`` command; ValueError if any value is not finite (never send NaN)."""
+    return _impedance_message(IMPEDANCE_LABEL, [position, quaternion, stiffness, velocity])
+
+
+def encode_impedance_v2(position, quaternion, stiffness, rotational_stiffness,
+                        velocity=(0.0, 0.0, 0.0), angular_velocity=(0.0, 0.0, 0.0),
+                        damping_ratio: float = 1.0,
+                        stiffness_frame: int = 0) -> Float64MultiArray:
+    """An ``impedance_v2`` command (33 values, docs/interfaces.md): position (3,), quaternion
+    (4,), stiffness (3, 3, N/m), rotational stiffness (3, 3, N m/rad), velocity (3,, m/s),
+    angular velocity (3,, rad/s), damping ratio, stiffness frame (0: ``wam_base``, 1: the
+    attractor's axes); ValueError if any value is not finite."""
+    return _impedance_message(IMPEDANCE_V2_LABEL, [
+        position, quaternion, stiffness, rotational_stiffness, velocity, angular_velocity,
+        [damping_ratio], [stiffness_frame]])
+
+
 def decode_impedance(msg: Float64MultiArray) -> ImpedanceCommand:
-    """Inverse of :func:`encode_impedance` (structure only; the driver validates the values)."""
+    """Inverse of :func:`encode_impedance` and :func:`encode_impedance_v2` (the layout from
+    the label, or from the size when ``layout.dim`` is empty; structure only, the driver
+    validates the values)."""
     data = np.asarray(msg.data, dtype=float)
-    if data.size != IMPEDANCE_SIZE:
-        raise ValueError(f'an impedance command has {IMPEDANCE_SIZE} values, got {data.size}')
-    return ImpedanceCommand(data[0:3], data[3:7], data[7:16].reshape(3, 3), data[16:19])
+    labels = [d.label for d in msg.layout.dim]
+    if labels:
+        label = labels[0]
+        if len(labels) != 1 or label not in _IMPEDANCE_SIZES:
+            raise ValueError(f'not an impedance command (layout.dim labels {labels})')
+    else:
+        sizes = {n: k for k, n in _IMPEDANCE_SIZES.items()}
+        label = sizes.get(data.size, IMPEDANCE_LABEL)
+    if data.size != _IMPEDANCE_SIZES[label]:
+        raise ValueError(f'an {label} command has {_IMPEDANCE_SIZES[label]} values, got '
+                         f'{data.size}')
+    head = (data[0:3], data[3:7], data[7:16].reshape(3, 3))
+    if label == IMPEDANCE_LABEL:
+        return ImpedanceCommand(*head, data[16:19])
+    return ImpedanceCommand(*head, data[25:28], data[16:25].reshape(3, 3), data[28:31],
+                            float(data[31]), int(data[32]), label)
 
 
 def mixture_markers(weights, means, covariances, *, frame_id: str, stamp: Time | None = None,

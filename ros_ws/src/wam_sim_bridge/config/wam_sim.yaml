@@ -34,13 +34,21 @@ wam_sim:
     hold_stiffness: 600.0
     orientation_stiffness: 40.0
     damping_ratio: 1.0
-    null_stiffness: 10.0
-    null_damping: 6.0
+    null_stiffness: 900.0
+    null_damping: 60.0
     max_force: 100.0
+    max_moment: 6.0
+    friction_compensation: 1.0
     stiffness_min: 10.0
     stiffness_max: 2000.0
-    stiffness_reject: 1.0e+05
+    rotational_stiffness_min: 0.5
+    rotational_stiffness_max: 100.0
+    damping_ratio_min: 0.1
+    damping_ratio_max: 2.0
+    max_stiffness_rate: 20000.0
+    max_rotational_stiffness_rate: 1000.0
     max_command_speed: 1.5
+    max_command_angular_speed: 3.0
     workspace_min: [0.2, -0.6, 0.02]
     workspace_max: [0.85, 0.6, 0.8]
     workspace_max_reach: 0.84

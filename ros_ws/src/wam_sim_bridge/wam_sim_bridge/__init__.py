@@ -2,9 +2,10 @@
 
 The node (``python -m wam_sim_bridge.wam_sim``) is thin; the logic lives in plain modules
 usable without ROS: :mod:`.wam_model` (kinematics/inertias, URDF), :mod:`.kinematics`,
-:mod:`.controller`, :mod:`.command` (the 19-value impedance command), :mod:`.scene`
-(PyBullet world, camera model), :mod:`.teacher`, :mod:`.sim` (the driver core) and
-:mod:`.bench_sim`. Importing this package does not import PyBullet or rclpy.
+:mod:`.controller`, :mod:`.command` (the impedance commands, ``impedance_v1`` and
+``impedance_v2``), :mod:`.scene` (PyBullet world, camera model), :mod:`.teacher`, :mod:`.sim`
+(the driver core), :mod:`.bench_sim` and :mod:`.bench_impedance`. Importing this package
+does not import PyBullet or rclpy.
 """
 from __future__ import annotations
 
@@ -13,10 +14,13 @@ __version__ = '0.1.0'
 from .command import (
                       IMPEDANCE_LABEL,
                       IMPEDANCE_SIZE,
+                      IMPEDANCE_V2_LABEL,
+                      IMPEDANCE_V2_SIZE,
                       CommandError,
                       CommandLimits,
                       ImpedanceCommand,
                       pack_impedance_command,
+                      pack_impedance_command_v2,
                       parse_impedance_command,
 )
 from .kinematics import forward_kinematics, pin_down_rotation
@@ -27,6 +31,8 @@ __all__ = [
     'HOME_JOINTS',
     'IMPEDANCE_LABEL',
     'IMPEDANCE_SIZE',
+    'IMPEDANCE_V2_LABEL',
+    'IMPEDANCE_V2_SIZE',
     'JOINT_NAMES',
     'CameraModel',
     'CommandError',
@@ -36,6 +42,7 @@ __all__ = [
     '__version__',
     'forward_kinematics',
     'pack_impedance_command',
+    'pack_impedance_command_v2',
     'parse_impedance_command',
     'pin_down_rotation',
 ]

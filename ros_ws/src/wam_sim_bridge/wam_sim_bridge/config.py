@@ -20,7 +20,7 @@ from .controller import ControllerGains
 from .scene import CameraModel
 from .sim import Mode, SimConfig
 from .teacher import TeacherGains
-from .wam_model import ToolGeometry
+from .wam_model import JOINT_FRICTION, ToolGeometry
 
 __all__ = ['WamSimConfig']
 
@@ -108,11 +108,13 @@ class WamSimConfig(NodeConfig):
                                       'Isotropic stiffness of hold mode and of holding after a '
                                       'timeout or a rejected command (N/m).', gt=0)
     orientation_stiffness: float = parameter(_DEFAULT.gains.orientation_stiffness,
-                                             'Stiffness keeping the pin horizontal at the '
-                                             'commanded yaw (N m/rad).', ge=0)
+                                             'Isotropic rotational stiffness of hold mode and of '
+                                             'impedance_v1 commands, which carry none (N m/rad).',
+                                             ge=0)
     damping_ratio: float = parameter(_DEFAULT.gains.damping_ratio,
-                                     'Damping ratio of the Cartesian spring-dampers (1 = critical '
-                                     'on each principal axis).', ge=0)
+                                     'Damping ratio of hold mode and of impedance_v1 commands '
+                                     '(impedance_v2 commands their own; 1 = critical on every '
+                                     'mode of the 6-D apparent inertia).', ge=0)
     null_stiffness: float = parameter(_DEFAULT.gains.null_stiffness,
                                       'Null-space pull towards home_joints, an acceleration gain '
                                       'scaled by the mass matrix (1/s^2).', ge=0)
@@ -122,17 +124,41 @@ class WamSimConfig(NodeConfig):
     max_force: float = parameter(_DEFAULT.gains.max_force,
                                  'Saturation of the spring force K (x* - x) of a far attractor '
                                  '(N); the damping is added unsaturated.', ge=0)
+    max_moment: float = parameter(_DEFAULT.gains.max_moment,
+                                  'Saturation of the spring moment K_r e of a far attractor '
+                                  'orientation (N m); the damping is added unsaturated.', ge=0)
+    friction_compensation: float = parameter(1.0,
+                                             "Fraction of the plant's viscous joint friction the "
+                                             'controller cancels in hold and impedance modes (not '
+                                             'in teach mode).', ge=0, le=1)
     stiffness_min: float = parameter(_DEFAULT.limits.stiffness_min,
-                                     'Eigenvalues of a commanded K below this are raised to it '
+                                     'A command with an eigenvalue of K below this is refused '
                                      '(N/m).', gt=0)
     stiffness_max: float = parameter(_DEFAULT.limits.stiffness_max,
-                                     'Eigenvalues of a commanded K above this are clipped to it '
-                                     '(N/m).', gt=0)
-    stiffness_reject: float = parameter(_DEFAULT.limits.stiffness_reject,
-                                        'A commanded K with an eigenvalue above this is rejected '
-                                        '(N/m).', gt=0)
+                                     'A command with an eigenvalue of K above this is refused, '
+                                     'never clipped (N/m).', gt=0)
+    rotational_stiffness_min: float = parameter(_DEFAULT.limits.rotational_stiffness_min,
+                                                'An impedance_v2 command with an eigenvalue of '
+                                                'K_r below this is refused (N m/rad).', gt=0)
+    rotational_stiffness_max: float = parameter(_DEFAULT.limits.rotational_stiffness_max,
+                                                'An impedance_v2 command with an eigenvalue of '
+                                                'K_r above this is refused (N m/rad).', gt=0)
+    damping_ratio_min: float = parameter(_DEFAULT.limits.damping_ratio_min,
+                                         'Smallest accepted commanded damping ratio.', gt=0)
+    damping_ratio_max: float = parameter(_DEFAULT.limits.damping_ratio_max,
+                                         'Largest accepted commanded damping ratio.', gt=0)
+    max_stiffness_rate: float = parameter(_DEFAULT.max_stiffness_rate,
+                                          'The applied K follows the commanded one at most this '
+                                          'fast (largest eigenvalue of the change, N/m per s).',
+                                          gt=0)
+    max_rotational_stiffness_rate: float = parameter(_DEFAULT.max_rotational_stiffness_rate,
+                                                     'The applied K_r follows the commanded one '
+                                                     'at most this fast (N m/rad per s).', gt=0)
     max_command_speed: float = parameter(_DEFAULT.limits.max_speed,
                                          'Largest accepted feed-forward speed |v*| (m/s).', gt=0)
+    max_command_angular_speed: float = parameter(_DEFAULT.limits.max_angular_speed,
+                                                 'Largest accepted feed-forward angular speed '
+                                                 '|w*| (rad/s).', gt=0)
     workspace_min: list[float] = parameter(list(_DEFAULT.limits.workspace_min),
                                            'Lower corner of the accepted attractor box in '
                                            'wam_base (m).', length=3)
@@ -168,7 +194,8 @@ class WamSimConfig(NodeConfig):
             (('camera_eye', 'camera_target', 'camera_up'), self.camera),
             (('pin_radius', 'pin_length'), self.tool),
             (('workspace_min', 'workspace_max', 'stiffness_min', 'stiffness_max',
-              'stiffness_reject'),
+              'rotational_stiffness_min', 'rotational_stiffness_max', 'damping_ratio_min',
+              'damping_ratio_max'),
              self.limits),
         )
         for names, build in builders:
@@ -198,8 +225,12 @@ class WamSimConfig(NodeConfig):
                              max_reach=self.workspace_max_reach,
                              wrist_height=self.tool().wrist_height,
                              stiffness_min=self.stiffness_min, stiffness_max=self.stiffness_max,
-                             stiffness_reject=self.stiffness_reject,
-                             max_speed=self.max_command_speed)
+                             rotational_stiffness_min=self.rotational_stiffness_min,
+                             rotational_stiffness_max=self.rotational_stiffness_max,
+                             damping_ratio_min=self.damping_ratio_min,
+                             damping_ratio_max=self.damping_ratio_max,
+                             max_speed=self.max_command_speed,
+                             max_angular_speed=self.max_command_angular_speed)
 
     def sim_config(self) -> SimConfig:
         """The driver core's configuration (everything fixed at start-up)."""
@@ -212,8 +243,12 @@ class WamSimConfig(NodeConfig):
                                   damping_ratio=self.damping_ratio,
                                   null_stiffness=self.null_stiffness,
                                   null_damping=self.null_damping,
-                                  rest_posture=home, max_force=self.max_force),
+                                  rest_posture=home, max_force=self.max_force,
+                                  max_moment=self.max_moment,
+                                  friction=tuple(self.friction_compensation * JOINT_FRICTION)),
             hold_stiffness=self.hold_stiffness, command_timeout=self.command_timeout,
+            max_stiffness_rate=self.max_stiffness_rate,
+            max_rotational_stiffness_rate=self.max_rotational_stiffness_rate,
             limits=self.limits(),
             teacher=TeacherGains(stiffness=self.teacher_stiffness, damping=self.teacher_damping,
                                  press_force=self.teacher_press_force),

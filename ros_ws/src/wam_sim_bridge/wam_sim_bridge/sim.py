@@ -3,13 +3,20 @@
 :class:`WamSimulation` owns a :class:`~.scene.WamScene` and runs the torque controller at
 the control rate. Modes (``/wam/mode``):
 
-* ``hold``: spring-damper to the position where the hold started (``hold_stiffness``), pin
-  horizontal at its current yaw.
-* ``impedance``: spring-damper to the last valid impedance command; if none arrived within
+* ``hold``: spring-damper to the pose where the hold started (``hold_stiffness``, the
+  controller's ``orientation_stiffness``).
+* ``impedance``: spring-damper to the last valid impedance command (``impedance_v2``: the
+  commanded pose, stiffnesses and damping ratio; ``impedance_v1``: the pin kept horizontal at
+  the commanded yaw, the driver's rotational stiffness); if none arrived within
   ``command_timeout`` (simulated seconds), or the last one was rejected, it holds the current
   position until the next valid command.
 * ``teach``: gravity compensation only. :meth:`start_teaching` adds the simulated teacher,
   which pushes the tool along a dough-rolling demonstration; when it is over the robot holds.
+
+Whatever the mode, the stiffness the controller applies follows the target's at most at
+``max_stiffness_rate`` (N/m/s) and ``max_rotational_stiffness_rate`` (N m/rad/s), the
+largest eigenvalue of the change per second: a command that jumps from soft to stiff (or
+a hold after a soft command) ramps instead of kicking the arm (:attr:`applied_stiffness`).
 
 Every public method is thread-safe (one lock): a ROS node calls them from its callbacks
 while a simulation thread calls :meth:`step`.
@@ -19,7 +26,7 @@ from __future__ import annotations
 import threading
 from collections import deque
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from enum import Enum
 
 import numpy as np
@@ -28,7 +35,7 @@ from numpy.typing import NDArray
 from tp_gmm_core.frames import rotation_to_quaternion
 from tp_gmm_core.tasks import Dough
 
-from .command import CommandLimits, ImpedanceCommand
+from .command import IMPEDANCE_V2_LABEL, CommandLimits, ImpedanceCommand
 from .controller import ControllerGains, ImpedanceController, ImpedanceTarget
 from .kinematics import tool_yaw, wrap_pin_yaw
 from .scene import DOUGH_COLOR, CameraModel, RobotState, WamScene
@@ -72,6 +79,8 @@ class SimConfig:
     gains: ControllerGains = field(default_factory=ControllerGains)
     hold_stiffness: float = 600.0
     command_timeout: float = 0.2
+    max_stiffness_rate: float = 2.0e4
+    max_rotational_stiffness_rate: float = 1.0e3
     limits: CommandLimits = field(default_factory=CommandLimits)
     teacher: TeacherGains = field(default_factory=TeacherGains)
     teach_duration: float = 8.0
@@ -85,8 +94,10 @@ class SimConfig:
             raise ValueError(f'camera_rate must be in [0.1, 120] Hz, got {self.camera_rate}')
         if not (self.hold_stiffness > 0 and np.isfinite(self.hold_stiffness)):
             raise ValueError(f'hold_stiffness must be positive, got {self.hold_stiffness}')
-        if not (self.command_timeout > 0 and np.isfinite(self.command_timeout)):
-            raise ValueError(f'command_timeout must be positive, got {self.command_timeout}')
+        for name in ('command_timeout', 'max_stiffness_rate', 'max_rotational_stiffness_rate'):
+            value = getattr(self, name)
+            if not (value > 0 and np.isfinite(value)):
+                raise ValueError(f'{name} must be positive, got {value}')
         if not (self.teach_duration > 0 and np.isfinite(self.teach_duration)):
             raise ValueError(f'teach_duration must be positive, got {self.teach_duration}')
         if not (self.teach_variability >= 0 and np.isfinite(self.teach_variability)):
@@ -187,6 +198,7 @@ class WamSimulation:
         self._hold_target: ImpedanceTarget | None = None
         self._teaching: TeachingRun | None = None
         self._last_effort = np.zeros(len(cfg.home))
+        self._applied: tuple[NDArray[np.float64], NDArray[np.float64]] | None = None
         self._closed = False
 
     # --- inputs (thread-safe) ------------------------------------------------------------
@@ -281,6 +293,7 @@ class WamSimulation:
             wrench = None
             if self.mode is Mode.TEACH:
                 tau = self.controller.gravity_compensation(state)
+                self._applied = None
                 run = self._teaching
                 if run is not None:
                     t_run = t_meas - run.start_time
@@ -290,13 +303,14 @@ class WamSimulation:
                         self._set_mode(Mode.HOLD)
                         run._finish(True, f'demonstration over: {t_run:.2f} s, path length '
                                           f'{run.path_length:.3f} m, {run.samples} control steps')
-                        tau = self.controller.torques(state, self._current_target(state))
+                        tau = self.controller.torques(state,
+                                                      self._ramped(self._current_target(state)))
                     else:
                         wrench = run.teacher.wrench(t_run, state.position, state.velocity,
                                                     state.rotation,
                                                     state.angular_velocity)
             else:
-                tau = self.controller.torques(state, self._current_target(state))
+                tau = self.controller.torques(state, self._ramped(self._current_target(state)))
             self.scene.step(tau, state.qd, wrench)
             self._last_effort = tau
             self.steps += 1
@@ -315,6 +329,13 @@ class WamSimulation:
         """A camera image (height, width, 3) of the current scene."""
         with self._lock:
             return self.scene.render()
+
+    @property
+    def applied_stiffness(self) -> tuple[NDArray[np.float64], NDArray[np.float64]] | None:
+        """The translational (3, 3, N/m) and rotational (3, 3, N m/rad) stiffness of the last
+        control step in ``wam_base`` (None before the first step, and in teach mode)."""
+        with self._lock:
+            return self._applied
 
     def state(self) -> RobotState:
         """The robot's current state (with dynamics)."""
@@ -351,22 +372,53 @@ class WamSimulation:
             self._log('warn', f'teacher demonstration aborted: {reason}')
 
     def _start_hold(self, reason: str | None) -> None:
-        """Hold the current position from now on (``reason`` None for the hold mode itself)."""
+        """Hold the current pose from now on (``reason`` None for the hold mode itself)."""
         state = self.scene.robot_state(dynamics=False)
-        self._hold_target = ImpedanceTarget(position=state.position.copy(),
-                                            yaw=tool_yaw(state.rotation),
-                                            stiffness=self.config.hold_stiffness * np.eye(3),
-                                            velocity=np.zeros(3))
+        self._hold_target = ImpedanceTarget(
+            position=state.position.copy(), rotation=state.rotation.copy(),
+            stiffness=self.config.hold_stiffness * np.eye(3),
+            rotational_stiffness=self.config.gains.orientation_stiffness * np.eye(3))
         if reason is not None and self._holding_reason != reason:
             self._log('warn', f'holding position: {reason}')
         self._holding_reason = reason
+
+    def _ramped(self, target: ImpedanceTarget) -> ImpedanceTarget:
+        """``target`` with the stiffness that may be applied now (see the module doc)."""
+        cfg = self.config
+        wanted = (np.asarray(target.stiffness), np.asarray(target.rotational_stiffness))
+        if self._applied is None:
+            self._applied = wanted
+            return target
+        out = []
+        for old, new, rate in zip(self._applied, wanted,
+                                  (cfg.max_stiffness_rate, cfg.max_rotational_stiffness_rate)):
+            change = float(np.linalg.norm(new - old, 2))
+            limit = rate * self.dt
+            # a convex combination of two SPD matrices stays SPD
+            out.append(new if change <= limit else old + (new - old) * (limit / change))
+        self._applied = (out[0], out[1])
+        if out[0] is wanted[0] and out[1] is wanted[1]:
+            return target
+        return replace(target, stiffness=out[0], rotational_stiffness=out[1])
+
+    @staticmethod
+    def _target_of(cmd: ImpedanceCommand, state: RobotState,
+                   orientation_stiffness: float) -> ImpedanceTarget:
+        """The controller's target for a command: the commanded pose (``impedance_v2``), or
+        the pin horizontal at the commanded yaw the closest way round (``impedance_v1``)."""
+        if cmd.label == IMPEDANCE_V2_LABEL and cmd.rotational_stiffness is not None:
+            return ImpedanceTarget(cmd.position, cmd.rotation, cmd.stiffness,
+                                   cmd.rotational_stiffness, cmd.velocity, cmd.angular_velocity,
+                                   cmd.damping_ratio)
+        yaw = wrap_pin_yaw(cmd.yaw, tool_yaw(state.rotation))
+        return ImpedanceTarget.pin_down(cmd.position, yaw, cmd.stiffness, orientation_stiffness,
+                                        cmd.velocity)
 
     def _current_target(self, state: RobotState) -> ImpedanceTarget:
         if self.mode is Mode.IMPEDANCE:
             cmd = self._command
             if cmd is not None and self.time - self._command_time <= self.config.command_timeout:
-                yaw = wrap_pin_yaw(cmd.yaw, tool_yaw(state.rotation))
-                return ImpedanceTarget(cmd.position, yaw, cmd.stiffness, cmd.velocity)
+                return self._target_of(cmd, state, self.config.gains.orientation_stiffness)
             if self._holding_reason is None or self._hold_target is None:
                 why = (
                     f'no impedance command for {self.config.command_timeout:g} s'

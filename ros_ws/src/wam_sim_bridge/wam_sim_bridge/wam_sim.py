@@ -93,7 +93,7 @@ class WamSimNode(ConfiguredNode, name='wam_sim', config=WamSimConfig):
         self._create_publishers()
         self._create_inputs()
         self._last_reject: tuple[str, float] = ('', -np.inf)
-        self._last_clip = -np.inf
+        self._command_status = ''
         self._dough_dirty = True
         self._running = True
         self.stats = {'steps': 0, 'frames': 0, 'overruns': 0, 'frame_ms': 0.0}
@@ -115,6 +115,8 @@ class WamSimNode(ConfiguredNode, name='wam_sim', config=WamSimConfig):
         self.pub_joints = self.create_publisher(JointState, '/wam/joint_states', QOS_STATE)
         self.pub_tool = self.create_publisher(PoseStamped, '/wam/tool_pose', QOS_STATE)
         self.pub_mode = self.create_publisher(String, '/wam/mode_state', QOS_LATCHED)
+        self.pub_command_status = self.create_publisher(String, '/wam/command_status',
+                                                        QOS_LATCHED)
         self.pub_image = self.create_publisher(Image, '/camera/image_raw', QOS_SENSOR)
         self.pub_info = self.create_publisher(CameraInfo, '/camera/camera_info', QOS_SENSOR)
         self.pub_cam_pose = self.create_publisher(PoseStamped, '/camera/pose', QOS_LATCHED)
@@ -270,6 +272,9 @@ class WamSimNode(ConfiguredNode, name='wam_sim', config=WamSimConfig):
 
     # --- callbacks -----------------------------------------------------------------------
     def _on_command(self, msg: Float64MultiArray) -> None:
+        """Validate a command; a refused one is logged, reported on ``/wam/command_status``
+        (``rejected: <reason>``, as ``accepted: <layout>`` when commands are taken again) and
+        makes the robot hold."""
         dims = [(d.label, d.size, d.stride) for d in msg.layout.dim]
         try:
             cmd = parse_impedance_command(msg.data, self.limits, dims=dims)
@@ -281,14 +286,17 @@ class WamSimNode(ConfiguredNode, name='wam_sim', config=WamSimConfig):
                     f'impedance command rejected: {reason}; holding position'
                 )
                 self._last_reject = (reason, now)
+                self._report(f'rejected: {reason}')
             self.sim.reject(reason)
             return
-        if cmd.clipped and time.monotonic() - self._last_clip > 2.0:
-            self._last_clip = time.monotonic()
-            self.get_logger().info(f'stiffness eigenvalues clipped into '
-                                   f'[{self.limits.stiffness_min:g}, '
-                                   f'{self.limits.stiffness_max:g}] N/m')
+        self._report(f'accepted: {cmd.label}')
         self.sim.command(cmd)
+
+    def _report(self, status: str) -> None:
+        """Publish the command status when it changed (latched, for late subscribers)."""
+        if status != self._command_status:
+            self._command_status = status
+            self.pub_command_status.publish(String(data=status))
 
     def _on_mode(self, msg: String) -> None:
         try:
