@@ -276,3 +276,31 @@ def test_the_products_of_a_frame_set_are_computed_once_for_publishing_ticks_and_
     frames.update([0.52, 0.27, 0.03], _q(0.2), 'object')      # a new frame set: new products
     tick.step(0.51, 0.005, frames.current)
     assert len(calls) == 2
+
+
+def test_a_pose_model_commands_the_rotational_stiffness_of_its_rotation_covariance(place_model):
+    config = ReproducerConfig(**PLACE, control_rate=100.0, start_blend_duration=0.0,
+                              damping_ratio=0.8)
+    served = check_model(place_model, config)
+    retrieval, frames = Retrieval(place_model), _place_frames(SITUATION)
+    ctl = MovementController(config, 10.0, 0.0, retrieval, None,
+                             ToolOrientation.of(config, served))
+    ticks = [ctl.tick(0.01 * i, frames=frames, last_tool_pose=0.01 * i,
+                      last_frame_poses={'object': 0.01 * i, 'target': 0.01 * i})
+             for i in range(300)]
+    commands = [t.command for t in ticks]
+    step = Retrieval(place_model).step(ctl.movement.elapsed, 0.01, frames.current)
+    R = quaternion_to_rotation(step.quaternion)
+    body = config.rotational_stiffness_scale * np.linalg.inv(step.rotation_covariance)
+    w, U = np.linalg.eigh(body)
+    expected = R @ (U * np.clip(w, config.rotational_stiffness_min,
+                                config.rotational_stiffness_max)) @ U.T @ R.T
+    np.testing.assert_allclose(commands[-1].rotational_stiffness, expected, rtol=1e-6, atol=1e-9)
+    assert commands[-1].damping_ratio == 0.8
+    # it varies along the movement, unlike the constant of a position-only model
+    spread = np.ptp([np.linalg.eigvalsh(c.rotational_stiffness) for c in commands], axis=0)
+    assert spread.max() > 1.0
+    # the feed-forward angular velocity turns one commanded orientation into the next
+    q0, q1 = commands[-2].quaternion, commands[-1].quaternion
+    predicted = quat.multiply(quat.exp(commands[-1].angular_velocity * 0.01), q0)
+    assert quat.angle_between(predicted, q1) < 1e-6

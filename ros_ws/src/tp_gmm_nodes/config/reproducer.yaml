@@ -13,7 +13,7 @@ reproducer:
     model_topic: "/tp_gmm/model"            # topic carrying model files (std_msgs/UInt8MultiArray, transient local)
     frame_status_topic: "/dough/status"     # status of the detector giving the frames (std_msgs/String, 'tracking' / 'lost: ...'): a lost report is logged; '' = none
     tool_pose_topic: "/wam/tool_pose"       # measured tool pose from the robot driver (where a movement starts; liveness of the driver)
-    command_topic: "/wam/impedance_command" # impedance command to the driver (19-value layout)
+    command_topic: "/wam/impedance_command" # impedance command to the driver (impedance_v2, 33 values)
     mode_topic: "/wam/mode"                 # driver mode switch ('impedance' / 'hold')
     base_frame: "wam_base"                  # frame of every published pose, path and marker
     control_rate: 200.0                     # rate of GMR steps and impedance commands while moving (Hz)
@@ -27,6 +27,12 @@ reproducer:
     stiffness_scale: 0.01                   # stiffness per unit of retrieved precision (N/m per 1/m^2)
     stiffness_min: 300.0                    # lower bound of the stiffness eigenvalues (N/m): keeps the pin tracking along directions the demonstrations varied in (friction on the dough)
     stiffness_max: 2000.0                   # upper bound of the stiffness eigenvalues (N/m)
+    rotational_stiffness_scale: 0.1     # rotational stiffness per unit of retrieved rotational precision, pose models (N m/rad per 1/rad^2; body-frame rotation vectors)
+    rotational_stiffness_min: 5.0       # lower bound of the rotational stiffness eigenvalues (N m/rad)
+    rotational_stiffness_max: 60.0      # upper bound of the rotational stiffness eigenvalues (N m/rad)
+    rotational_stiffness: 40.0          # isotropic rotational stiffness when the orientation is not retrieved (position-only models, orientation 'frame_axis') (N m/rad)
+    damping_ratio: 1.0                  # damping ratio commanded to the driver (1 = critical on every mode)
+    max_angular_speed: 2.0              # the feed-forward angular velocity of the commanded orientation is at most this (rad/s)
     max_attractor_speed: 0.5                # the commanded attractor moves at most this fast (m/s)
     pin_radius: 0.03                        # rolling-pin radius (m): with a floor_frame, the tool point rolls this high above its origin (the dough surface)
     max_penetration: 0.005                  # the attractor never goes more than this (m) below the floor_frame height

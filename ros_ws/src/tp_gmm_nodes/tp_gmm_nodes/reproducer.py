@@ -37,7 +37,7 @@ from tp_gmm_core import load_model
 
 from . import qos
 from .messages import (
-    encode_impedance,
+    encode_impedance_v2,
     encode_products,
     mixture_markers,
     path_message,
@@ -418,8 +418,9 @@ class Reproducer(ConfiguredNode, name='reproducer', config=ReproducerConfig):
                                     last_frame_poses=self.last_frame_poses)
         if tick.command is not None:
             cmd = tick.command
-            self.pub_command.publish(encode_impedance(cmd.position, cmd.quaternion, cmd.stiffness,
-                                                      cmd.velocity))
+            self.pub_command.publish(encode_impedance_v2(
+                cmd.position, cmd.quaternion, cmd.stiffness, cmd.rotational_stiffness,
+                cmd.velocity, cmd.angular_velocity, cmd.damping_ratio))
         for event in tick.events:
             self._log(event)
         if tick.finished is not None:

@@ -12,8 +12,8 @@
   R^4 x S^3 for a :class:`~tp_gmm_core.PoseTPGMM`).
 * :class:`ToolOrientation`: the commanded orientation, retrieved (pose models) or from a
   frame's axes (the dough's).
-* :class:`ImpedancePolicy` turns a GMR output (mean, covariance) into a stiffness:
-  the scaled precision with its eigenvalues clipped.
+* :class:`~tp_gmm_nodes.impedance.ImpedancePolicy` (re-exported here) turns a GMR output
+  into the translational and rotational stiffness of the 6-D command (``impedance_v2``).
 * :class:`Movement` advances the movement's time and pauses it while the driver is silent.
 * :class:`MovementController` is one movement: it starts where the robot is (the offset to
   the retrieved start blended out, :class:`~tp_gmm_core.start.StartBlend`), and each
@@ -45,6 +45,7 @@ from tp_gmm_core.retrieval import RECOMMENDED_ORDER, RETRIEVAL_ORDERS
 from tp_gmm_core.start import DEFAULT_START_DURATION, StartBlend, blend_weight
 
 from .config import parameter
+from .impedance import ImpedancePolicy, angular_velocity
 from .task_layout import (
     DOUGH_FRAMES,
     POSE_DIMS,
@@ -104,7 +105,7 @@ class ReproducerConfig(task_frame_config(runtime=False)):          # type: ignor
         '/wam/tool_pose', 'measured tool pose from the robot driver (where a movement starts; '
         'liveness of the driver)')
     command_topic: str = parameter(
-        '/wam/impedance_command', 'impedance command to the driver (19-value layout)')
+        '/wam/impedance_command', 'impedance command to the driver (impedance_v2, 33 values)')
     mode_topic: str = parameter('/wam/mode', "driver mode switch ('impedance' / 'hold')")
     base_frame: str = parameter('wam_base', 'frame of every published pose, path and marker')
     control_rate: float = parameter(
@@ -140,6 +141,21 @@ class ReproducerConfig(task_frame_config(runtime=False)):          # type: ignor
         'directions the demonstrations varied in (friction on the dough)', gt=0)
     stiffness_max: float = parameter(
         2000.0, 'upper bound of the stiffness eigenvalues (N/m)', gt=0)
+    rotational_stiffness_scale: float = parameter(
+        0.1, 'rotational stiffness per unit of retrieved rotational precision, pose models '
+        '(N m/rad per 1/rad^2; body-frame rotation vectors)', gt=0)
+    rotational_stiffness_min: float = parameter(
+        5.0, 'lower bound of the rotational stiffness eigenvalues (N m/rad)', gt=0)
+    rotational_stiffness_max: float = parameter(
+        60.0, 'upper bound of the rotational stiffness eigenvalues (N m/rad)', gt=0)
+    rotational_stiffness: float = parameter(
+        40.0, "isotropic rotational stiffness when the orientation is not retrieved "
+        "(position-only models, orientation 'frame_axis') (N m/rad)", gt=0)
+    damping_ratio: float = parameter(
+        1.0, 'damping ratio commanded to the driver (1 = critical on every mode)', gt=0)
+    max_angular_speed: float = parameter(
+        2.0, 'the feed-forward angular velocity of the commanded orientation is at most this '
+        '(rad/s)', gt=0)
     max_attractor_speed: float = parameter(
         0.5, 'the commanded attractor moves at most this fast (m/s)', gt=0)
     pin_radius: float = parameter(
@@ -173,6 +189,9 @@ class ReproducerConfig(task_frame_config(runtime=False)):          # type: ignor
         super()._check()
         if self.stiffness_min > self.stiffness_max:
             self._fail('stiffness_min', f'not exceed stiffness_max ({self.stiffness_max})')
+        if self.rotational_stiffness_min > self.rotational_stiffness_max:
+            self._fail('rotational_stiffness_min',
+                       f'not exceed rotational_stiffness_max ({self.rotational_stiffness_max})')
         names = list(self.frame_names)
         for name in ('orientation_frame', 'floor_frame'):
             value = getattr(self, name)
@@ -614,41 +633,6 @@ def order_mismatch(model: Any, order: str) -> str | None:
             f'set retrieval_order:={trained}, or train again with retrieval_order:={order}')
 
 
-@dataclass
-class ImpedancePolicy:
-    """Stiffness from the retrieved precision: ``K = clip(scale * Sigma^-1)``.
-
-    Parameters
-    ----------
-    stiffness_scale : float
-        N/m per unit of precision (1/m^2): a 3 mm standard deviation (precision 1.1e5) gives
-        1100 N/m with the default 0.01.
-    stiffness_min, stiffness_max : float
-        Bounds of the stiffness eigenvalues (N/m); the principal directions are kept.
-    """
-
-    stiffness_scale: float = 0.01
-    stiffness_min: float = 300.0
-    stiffness_max: float = 2000.0
-
-    def __post_init__(self) -> None:
-        if not (0 < self.stiffness_min <= self.stiffness_max) or not self.stiffness_scale > 0:
-            raise ValueError('need 0 < stiffness_min <= stiffness_max and stiffness_scale > 0')
-
-    def stiffness(self, covariance: ArrayLike) -> NDArray[np.float64]:
-        """Clipped stiffness (3, 3) of a covariance (3, 3); ValueError if it is not SPD or not
-        finite."""
-        cov = np.asarray(covariance, dtype=np.float64)
-        if cov.shape != (3, 3) or not np.all(np.isfinite(cov)):
-            raise ValueError('the retrieved covariance is not a finite 3x3 matrix')
-        eigvals, eigvecs = np.linalg.eigh(0.5 * (cov + cov.T))
-        if eigvals[0] <= 0:
-            raise ValueError('the retrieved covariance is not positive definite')
-        k = np.clip(self.stiffness_scale / eigvals, self.stiffness_min, self.stiffness_max)
-        K = (eigvecs * k) @ eigvecs.T
-        return 0.5 * (K + K.T)
-
-
 class Movement:
     """Time of a running movement, paused while the robot driver is silent.
 
@@ -726,13 +710,17 @@ def safe_attractor(target: ArrayLike, velocity: ArrayLike, previous: ArrayLike |
 
 @dataclass(frozen=True)
 class Command:
-    """An impedance command: attractor position (3,), tool quaternion (4,), stiffness (3, 3),
-    velocity (3,)."""
+    """An impedance command (``impedance_v2``): attractor position (3,), tool quaternion (4,),
+    stiffness (3, 3, N/m), velocity (3,), rotational stiffness (3, 3, N m/rad) and angular
+    velocity (3,, rad/s), all in ``wam_base``, and the damping ratio."""
 
     position: NDArray[np.float64]
     quaternion: NDArray[np.float64]
     stiffness: NDArray[np.float64]
     velocity: NDArray[np.float64]
+    rotational_stiffness: NDArray[np.float64] = field(default_factory=lambda: 40.0 * np.eye(3))
+    angular_velocity: NDArray[np.float64] = field(default_factory=lambda: np.zeros(3))
+    damping_ratio: float = 1.0
 
 
 @dataclass(frozen=True)
@@ -919,6 +907,7 @@ class MovementController:
     movement: Movement = field(init=False)
     policy: ImpedancePolicy = field(init=False)
     last_attractor: NDArray[np.float64] | None = field(default=None, init=False)
+    last_quaternion: NDArray[np.float64] | None = field(default=None, init=False)
     last_command_time: float = field(init=False)
     first_command: NDArray[np.float64] | None = field(default=None, init=False)
     peak_speed: float = field(default=0.0, init=False)
@@ -930,7 +919,7 @@ class MovementController:
         c = self.config
         # The first tick is at movement time 0: the first command is the start itself.
         self.movement = Movement(self.duration, max_step=10 * c.period)
-        self.policy = ImpedancePolicy(c.stiffness_scale, c.stiffness_min, c.stiffness_max)
+        self.policy = ImpedancePolicy.from_config(c)
         self.last_command_time = self.start
         if self.tool is None:
             self.tool = ToolOrientation.of(c)
@@ -1059,10 +1048,20 @@ class MovementController:
                                                    max_speed=c.max_attractor_speed,
                                                    z_floor=self._z_floor(frames))
         assert self.tool is not None
-        quaternion = self.tool.quaternion(frames, getattr(step, 'quaternion', None))
+        retrieved = getattr(step, 'quaternion', None)
+        quaternion = self.tool.quaternion(frames, retrieved)
         if self.plan is not None:
             quaternion = self.plan.orientation(t, quaternion)
-        values = np.concatenate([target, quaternion, stiffness.ravel(), velocity])
+        # The rotation covariance is tangent at the retrieved mean: it says nothing about an
+        # orientation taken from a frame's axes (then the constant rotational stiffness).
+        rotation_cov = getattr(step, 'rotation_covariance', None)
+        rotational = self.policy.rotational(
+            rotation_cov if self.tool.source == 'model' else None, retrieved)
+        omega = angular_velocity(self.last_quaternion, quaternion, dt, c.max_angular_speed)
+        self.last_quaternion = quaternion
+        values = np.concatenate([target, quaternion, stiffness.ravel(), velocity,
+                                 rotational.ravel(), omega])
         if not np.all(np.isfinite(values)):
             raise ValueError('refusing to send an impedance command with NaN or infinite values')
-        return Command(target, quaternion, stiffness, velocity), clamped
+        return Command(target, quaternion, stiffness, velocity, rotational, omega,
+                       c.damping_ratio), clamped
