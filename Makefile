@@ -16,7 +16,7 @@ NOBLE_VENV := .venv-noble
 NOBLE_PY := $(NOBLE_VENV)/bin/python
 NOBLE_STAMP := $(NOBLE_VENV)/.installed
 
-.PHONY: help venv venv-noble lint test test-noble test-faults demo example-place train reproduce bench-core bench-paper bench-place bench-sim bench-detector bench-reproducer build clean
+.PHONY: help venv venv-noble lint test test-noble test-faults demo example-place train reproduce bench-core bench-paper bench-place bench-sim bench-impedance bench-detector bench-reproducer build clean
 
 # Shipped demonstrations (recorded by `make demo` itself) and the model `make train` makes from them.
 BAGS ?= bags/sample
@@ -41,6 +41,7 @@ help:
 	@echo "make bench-paper      the paper's Fig. 5 comparison into results/"
 	@echo "make bench-place      learned orientation on the three-frame approach-and-place task into results/"
 	@echo "make bench-sim        real-time factor of the simulator, with and without the camera"
+	@echo "make bench-impedance  measured stiffness, damping ratio, null space, tilts of the simulated WAM into results/"
 	@echo "make bench-detector   dough detection accuracy and time per frame"
 	@echo "make bench-reproducer frame-to-products latency of the reproducer at 1 kHz (BENCH_ARGS='--load 2 ...')"
 	@echo "make build            colcon build of ros_ws (install/ under ros_ws/)"
@@ -103,6 +104,9 @@ bench-place: $(STAMP)
 
 bench-sim: $(STAMP)
 	$(PY) -m wam_sim_bridge.bench_sim
+
+bench-impedance: $(STAMP)
+	$(PY) -m wam_sim_bridge.bench_impedance --output results/impedance_benchmark.json
 
 bench-detector: $(STAMP)
 	PYTHONPATH=tests/support $(PY) -m bench_detector
