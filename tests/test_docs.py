@@ -46,6 +46,8 @@ NODES = [('tp_gmm_nodes.dough_detector', 'tp_gmm_nodes', 'tp_gmm_nodes.dough_vis
          ('tp_gmm_nodes.trainer', 'tp_gmm_nodes', 'tp_gmm_nodes.training', 'TrainingConfig'),
          ('tp_gmm_nodes.reproducer', 'tp_gmm_nodes', 'tp_gmm_nodes.reproduction',
           'ReproducerConfig'),
+         ('tp_gmm_nodes.cartesian_adapter', 'tp_gmm_nodes', 'tp_gmm_nodes.cartesian_bridge',
+          'CartesianAdapterConfig'),
          ('wam_sim_bridge.wam_sim', 'wam_sim_bridge', 'wam_sim_bridge.config', 'WamSimConfig')]
 
 

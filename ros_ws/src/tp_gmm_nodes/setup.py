@@ -39,6 +39,7 @@ setup(
             'demo_recorder = tp_gmm_nodes.demo_recorder:main',
             'trainer = tp_gmm_nodes.trainer:main',
             'reproducer = tp_gmm_nodes.reproducer:main',
+            'cartesian_adapter = tp_gmm_nodes.cartesian_adapter:main',
             'demo_pipeline = tp_gmm_nodes.demo_pipeline:main',
         ],
     },
