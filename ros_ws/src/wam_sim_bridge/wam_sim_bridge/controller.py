@@ -190,10 +190,13 @@ class ImpedanceController:
         return np.clip(state.bias, -self._limits, self._limits)
 
     @staticmethod
-    def apparent_inertia(state: RobotState) -> NDArray[np.float64]:
-        """The 6-D apparent inertia ``Lambda = (J M^-1 J^T)^-1`` of the tool point (6, 6)."""
+    def apparent_inertia(state: RobotState,
+                         minv_jt: NDArray[np.float64] | None = None) -> NDArray[np.float64]:
+        """The 6-D apparent inertia ``Lambda = (J M^-1 J^T)^-1`` of the tool point (6, 6);
+        ``minv_jt`` is ``M^-1 J^T`` (7, 6) when the caller has it."""
         J = state.jacobian
-        L6 = np.linalg.inv(J @ np.linalg.solve(state.mass_matrix, J.T) + 1e-6 * np.eye(6))
+        minv_jt = np.linalg.solve(state.mass_matrix, J.T) if minv_jt is None else minv_jt
+        L6 = np.linalg.inv(J @ minv_jt + 1e-6 * np.eye(6))
         return 0.5 * (L6 + L6.T)
 
     def wrench(self, state: RobotState, target: ImpedanceTarget,
@@ -214,15 +217,17 @@ class ImpedanceController:
                                       target.angular_velocity - state.angular_velocity])
         return np.concatenate([spring, moment]) + D6 @ twist_error
 
-    def null_torques(self, state: RobotState,
-                     inertia: NDArray[np.float64] | None = None) -> NDArray[np.float64]:
+    def null_torques(self, state: RobotState, inertia: NDArray[np.float64] | None = None,
+                     minv_jt: NDArray[np.float64] | None = None) -> NDArray[np.float64]:
         """``N^T tau_0`` (7,): the redundancy's posture and damping, without task effect."""
         g = self.gains
         J, M = state.jacobian, state.mass_matrix
-        L6 = self.apparent_inertia(state) if inertia is None else inertia
-        Jbar = np.linalg.solve(M, J.T) @ L6
-        N_T = np.eye(N_JOINTS) - J.T @ Jbar.T
-        N_k = np.eye(N_JOINTS) - np.linalg.pinv(J, rcond=1e-6) @ J
+        minv_jt = np.linalg.solve(M, J.T) if minv_jt is None else minv_jt
+        L6 = self.apparent_inertia(state, minv_jt) if inertia is None else inertia
+        N_T = np.eye(N_JOINTS) - J.T @ (minv_jt @ L6).T
+        # kinematic null space: J^+ J with J^+ = J^T (J J^T)^-1 (J has full rank away from
+        # singularities; the tiny regularisation keeps it finite at them)
+        N_k = np.eye(N_JOINTS) - J.T @ np.linalg.solve(J @ J.T + 1e-9 * np.eye(6), J)
         tau_0 = M @ (g.null_stiffness * (N_k @ (self._rest - state.q)) - g.null_damping * state.qd)
         return N_T @ tau_0
 
@@ -240,7 +245,9 @@ class ImpedanceController:
         tau : ndarray, shape (7,)
             Saturated to the effort limits; finite for any finite state.
         """
-        L6 = self.apparent_inertia(state)
+        minv_jt = np.linalg.solve(state.mass_matrix, state.jacobian.T)
+        L6 = self.apparent_inertia(state, minv_jt)
         tau = (state.bias + self._friction * state.qd
-               + state.jacobian.T @ self.wrench(state, target, L6) + self.null_torques(state, L6))
+               + state.jacobian.T @ self.wrench(state, target, L6)
+               + self.null_torques(state, L6, minv_jt))
         return np.clip(tau, -self._limits, self._limits)
