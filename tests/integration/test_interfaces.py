@@ -97,6 +97,21 @@ def _command_fields(rng):
             'stiffness': 0.5 * (stiffness + stiffness.T), 'velocity': rng.uniform(-0.3, 0.3, 3)}
 
 
+def _check_both_sides(msg, fields, values, label):
+    """Every documented field of ``msg`` where the table says, as the nodes' decoder and the
+    driver's parser read it."""
+    data = np.asarray(msg.data)
+    decoded = messages.decode_impedance(msg)
+    parsed = command.parse_impedance_command(msg.data, dims=_dims_of(msg))
+    assert decoded.label == parsed.label == label
+    for field, start, size, shape in fields:
+        expected = values[field].reshape(shape)
+        np.testing.assert_array_equal(data[start:start + size], values[field].ravel())
+        np.testing.assert_array_equal(np.reshape(getattr(decoded, field), shape), expected)
+        np.testing.assert_allclose(np.reshape(getattr(parsed, field), shape), expected,
+                                   rtol=1e-12, atol=1e-15)
+
+
 def test_the_impedance_command_follows_the_document_on_both_sides(rng):
     fields, total = _fields('layout: impedance_command fields')
     dims = _dims('layout: impedance_command dims')
@@ -109,14 +124,7 @@ def test_the_impedance_command_follows_the_document_on_both_sides(rng):
         msg = messages.encode_impedance(**values)
         assert _dims_of(msg) == dims and msg.layout.data_offset == 0
         data = np.asarray(msg.data)
-        decoded = messages.decode_impedance(msg)
-        parsed = command.parse_impedance_command(msg.data, dims=_dims_of(msg))
-        assert decoded.label == parsed.label == messages.IMPEDANCE_LABEL
-        for field, start, size, shape in fields:
-            np.testing.assert_array_equal(data[start:start + size], values[field].ravel())
-            np.testing.assert_array_equal(getattr(decoded, field), values[field].reshape(shape))
-            np.testing.assert_allclose(getattr(parsed, field), values[field].reshape(shape),
-                                       rtol=1e-12, atol=1e-15)
+        _check_both_sides(msg, fields, values, messages.IMPEDANCE_LABEL)
         np.testing.assert_array_equal(command.pack_impedance_command(**values), data)
     # An empty layout is accepted too (a command typed with `ros2 topic pub`).
     command.parse_impedance_command(msg.data, dims=[])
@@ -147,15 +155,7 @@ def test_the_6d_impedance_command_follows_the_document_on_both_sides(rng):
         msg = messages.encode_impedance_v2(**kwargs)
         assert _dims_of(msg) == dims and msg.layout.data_offset == 0
         data = np.asarray(msg.data)
-        decoded = messages.decode_impedance(msg)
-        parsed = command.parse_impedance_command(msg.data, dims=_dims_of(msg))
-        assert decoded.label == parsed.label == messages.IMPEDANCE_V2_LABEL
-        for field, start, size, shape in fields:
-            np.testing.assert_array_equal(data[start:start + size], values[field].ravel())
-            np.testing.assert_array_equal(np.reshape(getattr(decoded, field), shape),
-                                          values[field].reshape(shape))
-            np.testing.assert_allclose(np.reshape(getattr(parsed, field), shape),
-                                       values[field].reshape(shape), rtol=1e-12, atol=1e-15)
+        _check_both_sides(msg, fields, values, messages.IMPEDANCE_V2_LABEL)
         np.testing.assert_array_equal(command.pack_impedance_command_v2(**kwargs), data)
         # the attractor frame: the driver turns both stiffnesses into wam_base
         in_attractor = messages.encode_impedance_v2(**dict(kwargs, stiffness_frame=1))
