@@ -181,7 +181,11 @@ class ImpedanceCommand(NamedTuple):
     angular_velocity: np.ndarray | None = None        # (3,) rad/s
     damping_ratio: float | None = None
     stiffness_frame: int = 0  # 0: wam_base, 1: the attractor's axes
-    label: str = IMPEDANCE_LABEL
+
+    @property
+    def label(self) -> str:
+        """The layout it came in (every field is a number, so a reader may check them all)."""
+        return IMPEDANCE_LABEL if self.rotational_stiffness is None else IMPEDANCE_V2_LABEL
 
 
 def _impedance_message(label: str, parts: list) -> Float64MultiArray:
@@ -236,7 +240,7 @@ def decode_impedance(msg: Float64MultiArray) -> ImpedanceCommand:
     if label == IMPEDANCE_LABEL:
         return ImpedanceCommand(*head, data[16:19])
     return ImpedanceCommand(*head, data[25:28], data[16:25].reshape(3, 3), data[28:31],
-                            float(data[31]), int(data[32]), label)
+                            float(data[31]), int(data[32]))
 
 
 def mixture_markers(weights, means, covariances, *, frame_id: str, stamp: Time | None = None,
