@@ -304,3 +304,24 @@ def test_a_pose_model_commands_the_rotational_stiffness_of_its_rotation_covarian
     q0, q1 = commands[-2].quaternion, commands[-1].quaternion
     predicted = quat.multiply(quat.exp(commands[-1].angular_velocity * 0.01), q0)
     assert quat.angle_between(predicted, q1) < 1e-6
+
+
+def test_a_new_frame_set_gives_no_angular_velocity_spike(place_model):
+    # Detector noise turns the frames a little at every new pose: the commanded orientation
+    # jumps, and a finite difference over it would be a spike of feed-forward angular velocity.
+    config = ReproducerConfig(**dict(PLACE, orientation_frame='target'), control_rate=100.0,
+                              start_blend_duration=0.0, orientation='frame_axis')
+    served = check_model(place_model, config)
+    retrieval, frames = Retrieval(place_model), _place_frames(SITUATION)
+    tool = ToolOrientation.of(config, served)
+    assert tool.source == 'frame_axis'               # the orientation follows the target
+    ctl = MovementController(config, 10.0, 0.0, retrieval, None, tool)
+    omegas = []
+    for i in range(60):
+        if i % 10 == 5:     # the target re-detected 2 degrees turned
+            t = SITUATION.target
+            frames.update(t.position, _q(t.yaw + math.radians(2.0) * (i // 10 % 2)), 'target')
+        tick = ctl.tick(0.01 * i, frames=frames, last_tool_pose=0.01 * i,
+                        last_frame_poses={'object': 0.01 * i, 'target': 0.01 * i})
+        omegas.append(np.linalg.norm(tick.command.angular_velocity))
+    assert max(omegas) < 0.5, max(omegas)        # 2 deg in 10 ms would be 3.5 rad/s

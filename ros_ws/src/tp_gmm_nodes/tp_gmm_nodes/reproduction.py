@@ -907,7 +907,7 @@ class MovementController:
     movement: Movement = field(init=False)
     policy: ImpedancePolicy = field(init=False)
     last_attractor: NDArray[np.float64] | None = field(default=None, init=False)
-    last_quaternion: NDArray[np.float64] | None = field(default=None, init=False)
+    last_quaternion: tuple[int, NDArray[np.float64]] | None = field(default=None, init=False)
     last_command_time: float = field(init=False)
     first_command: NDArray[np.float64] | None = field(default=None, init=False)
     peak_speed: float = field(default=0.0, init=False)
@@ -1057,8 +1057,13 @@ class MovementController:
         rotation_cov = getattr(step, 'rotation_covariance', None)
         rotational = self.policy.rotational(
             rotation_cov if self.tool.source == 'model' else None, retrieved)
-        omega = angular_velocity(self.last_quaternion, quaternion, dt, c.max_angular_speed)
-        self.last_quaternion = quaternion
+        # Feed-forward only within one frame set: a new detection of the frames turns the
+        # commanded orientation at once (detector noise), which is no velocity to follow.
+        previous = self.last_quaternion
+        omega = angular_velocity(
+            previous[1] if previous is not None and previous[0] == frames.seq else None,
+            quaternion, dt, c.max_angular_speed)
+        self.last_quaternion = (frames.seq, quaternion)
         values = np.concatenate([target, quaternion, stiffness.ravel(), velocity,
                                  rotational.ravel(), omega])
         if not np.all(np.isfinite(values)):
