@@ -86,6 +86,19 @@ def test_non_numbers_are_rejected():
         parse_impedance_command(['a'] * 19)
 
 
+def test_a_stiffness_at_its_bounds_is_accepted(rng):
+    # The reproducer clips eigenvalues to its bounds (2000 N/m by default, the driver's too);
+    # turned back into a matrix they come out of eigvalsh as 2000.0000000002: no refusal.
+    for _ in range(50):
+        R = np.linalg.qr(rng.normal(size=(3, 3)))[0]
+        K = R @ np.diag([10.0, 2000.0, 2000.0]) @ R.T
+        Kr = R @ np.diag([0.5, 100.0, 100.0]) @ R.T
+        parse_impedance_command(cmd(K=0.5 * (K + K.T)))
+        parse_impedance_command(cmd2(K=0.5 * (K + K.T), Kr=0.5 * (Kr + Kr.T)))
+    with pytest.raises(CommandError, match='outside the range'):
+        parse_impedance_command(cmd(K=np.diag([500.0, 500.0, 2000.001])))
+
+
 def test_limits_are_parameters():
     limits = CommandLimits(workspace_min=(0.0, -1.0, 0.0), workspace_max=(2.0, 1.0, 2.0),
                            max_reach=5.0)

@@ -65,6 +65,8 @@ IMPEDANCE_LAYOUTS = {IMPEDANCE_LABEL: IMPEDANCE_SIZE, IMPEDANCE_V2_LABEL: IMPEDA
 STIFFNESS_FRAMES = ('wam_base', 'attractor')
 """Frames of the ``stiffness_frame`` field of ``impedance_v2``, by code (0, 1)."""
 
+_BOUND_TOL = 1e-9
+"""Relative tolerance of the stiffness bounds (rounding errors of an eigendecomposition)."""
 _CONTENT = {IMPEDANCE_LABEL: 'position 3, quaternion 4, stiffness 9, velocity 3',
             IMPEDANCE_V2_LABEL: 'position 3, quaternion 4, stiffness 9, rotational stiffness 9, '
                                 'velocity 3, angular velocity 3, damping ratio 1, '
@@ -291,7 +293,9 @@ def _stiffness(K: NDArray[np.float64], name: str, unit: str, low: float, high: f
     if w[0] <= 0:
         raise CommandError(f'{name} is not positive definite (eigenvalues '
                            f'{np.round(w, 6).tolist()} {unit})')
-    if w[0] < low or w[-1] > high:
+    # a bound itself is accepted: the eigenvalues of a matrix clipped to it upstream come back
+    # with rounding errors (2000.0000000002 for 2000)
+    if w[0] < low * (1 - _BOUND_TOL) or w[-1] > high * (1 + _BOUND_TOL):
         raise CommandError(f'{name} eigenvalues {np.round(w, 3).tolist()} {unit} outside the '
                            f'range the driver applies, [{low:.4g}, {high:.4g}] {unit}: '
                            'refused, not clipped')
