@@ -10,6 +10,7 @@ from wam_sim_bridge.bench_impedance import (
     Rig,
     compliance_where_demos_vary,
     damping_from_overshoot,
+    dough_tracking,
     measure_damping,
     place_model,
     rotated,
@@ -51,3 +52,20 @@ def test_the_tool_is_more_compliant_where_the_demonstrations_vary():
     assert max(out['translation_ratio']) > 2.0
     assert sum(vary['rotation_deg']) >= 0.99 * sum(agree['rotation_deg'])
     assert min(agree['stiffness_eigenvalues']) > min(vary['stiffness_eigenvalues'])
+
+
+@pytest.mark.slow
+def test_a_dough_model_is_reproduced_without_a_refused_command():
+    # The reproducer clips the stiffness to 2000 N/m, the driver's bound: every command of a
+    # reproduction must be accepted (rounding once made the driver refuse thousands).
+    from tp_gmm_core import TPGMM
+    from tp_gmm_core.tasks import Dough, dataset_from_demos, dough_rolling_demo
+    rng = np.random.default_rng(2)
+    demos = [dough_rolling_demo(Dough(0.55 + 0.04 * i, -0.05 + 0.05 * i, 0.3 * i - 0.3),
+                                rng=rng, rate=20.0) for i in range(3)]
+    X, A, b, lengths = dataset_from_demos(demos)
+    model = TPGMM(6, random_state=0).fit(X, A, b, lengths=lengths)
+    model.training_metadata_ = {'t_max': float(X[:, 0].max())}
+    rows = dough_tracking(model)
+    print(rows)
+    assert all(r['tracking_rms_mm'] < 30.0 for r in rows)

@@ -22,6 +22,11 @@ plant's joint friction:
   commanded stiffness at the phase where the demonstrations agree most and where they vary
   most, and the deflection under the same push at each.
 
+* **dough reproduction** (:func:`dough_tracking`, with ``--dough-model``, by default the
+  demo's ``results/demo_model.npz`` when it exists): the reproducer's logic ticking at 200 Hz
+  of simulated time against the driver core, no DDS and so no load on the figures, for the
+  demo's four still doughs; the RMS distance of the tool point to the commanded attractor.
+
 Results go to a JSON file (written atomically) and a table is printed; the goals of
 issue 24 (within 10 % of the commanded stiffness and damping ratio, the null space settled
 within 0.2 s) are printed next to the figures, never asserted.
@@ -45,11 +50,13 @@ from .kinematics import pin_down_rotation, rotation_error
 from .scene import RobotState, WamScene
 from .wam_model import HOME_JOINTS
 
-__all__ = ['Rig', 'compliance_where_demos_vary', 'damping_from_overshoot', 'main',
+__all__ = ['Rig', 'compliance_where_demos_vary', 'damping_from_overshoot', 'dough_tracking',
+           'main',
            'measure_damping', 'measure_null_space', 'measure_stiffness', 'measure_tilts',
            'place_model', 'rotated']
 
 DEFAULT_OUTPUT = Path('results') / 'impedance_benchmark.json'
+DEMO_MODEL = Path('results') / 'demo_model.npz'
 
 
 def rotated(eigenvalues: Sequence[float], seed: int = 3) -> tuple[NDArray[np.float64],
@@ -327,7 +334,62 @@ def compliance_where_demos_vary(model: Any = None, situation: Any = None, *,
     return out
 
 
-def _run_all() -> dict[str, Any]:
+def _reproduce(model: Any, dough: Any) -> NDArray[np.float64]:
+    """Tool point minus commanded attractor (N, 3) over one reproduction for ``dough``."""
+    from tp_gmm_core.frames import rotation_to_quaternion, yaw_rotation
+    from tp_gmm_nodes import reproduction as rp
+
+    from .command import pack_impedance_command_v2, parse_impedance_command
+    from .sim import Mode, SimConfig, WamSimulation
+    sim = WamSimulation(SimConfig(dough=dough))
+    try:
+        cfg = rp.ReproducerConfig(control_rate=250.0)   # a tick every second control step
+        frames = rp.TaskFrames(frames=cfg.frames)
+        frames.update([dough.x, dough.y, dough.thickness],
+                      rotation_to_quaternion(yaw_rotation(dough.yaw)), 'dough')
+        tool = rp.ToolOrientation.of(cfg, rp.check_model(model, cfg))
+        retrieval = rp.Retrieval(model, cfg.retrieval_order)
+        st = sim.state()
+        duration = rp.model_duration(model)
+        plan = rp.plan_start(retrieval, frames.current, st.position, cfg, duration,
+                             orientation=rotation_to_quaternion(st.rotation), tool=tool)
+        ctl = rp.MovementController(cfg, duration, 0.0, retrieval, plan, tool)
+        sim.set_mode(Mode.IMPEDANCE)
+        errors, target, finished, k = [], None, None, 0
+        while finished is None:
+            if k % 2 == 0:
+                t = sim.time
+                tick = ctl.tick(t, frames=frames, last_tool_pose=t, last_frame_poses={'dough': t})
+                finished = tick.finished
+                if tick.command is not None:
+                    c = tick.command
+                    target = parse_impedance_command(pack_impedance_command_v2(
+                        c.position, c.quaternion, c.stiffness, c.rotational_stiffness,
+                        c.velocity, c.angular_velocity, c.damping_ratio))
+                    sim.command(target)
+            res = sim.step()
+            k += 1
+            if target is not None:
+                errors.append(res.position - target.position)
+        return np.array(errors)
+    finally:
+        sim.close()
+
+
+def dough_tracking(model: Any) -> list[dict[str, Any]]:
+    """RMS tracking of the demo's still doughs by a dough model (see the module doc)."""
+    from tp_gmm_core.tasks import Dough
+    rows = []
+    for dough in (Dough(0.55, -0.10, math.radians(20)), Dough(0.58, 0.02, math.radians(10)),
+                  Dough(0.70, 0.32, math.radians(80)), Dough(0.47, -0.33, math.radians(-75))):
+        e = _reproduce(model, dough)
+        rows.append({'dough': [dough.x, dough.y, round(math.degrees(dough.yaw), 1)],
+                     'tracking_rms_mm': float(1e3 * np.sqrt((e ** 2).sum(axis=1).mean())),
+                     'per_axis_rms_mm': (1e3 * np.sqrt((e ** 2).mean(axis=0))).round(2).tolist()})
+    return rows
+
+
+def _run_all(dough_model: Path | None = None) -> dict[str, Any]:
     K, _ = rotated([200.0, 800.0, 1500.0])
     Kr, _ = rotated([10.0, 25.0, 40.0], seed=4)
     results: dict[str, Any] = {}
@@ -347,6 +409,10 @@ def _run_all() -> dict[str, Any]:
     t0 = time.perf_counter()
     results['compliance'] = compliance_where_demos_vary()
     print(f'  compliance: {time.perf_counter() - t0:.1f} s', flush=True)
+    if dough_model is not None:
+        from tp_gmm_core.model_io import load_model
+        results['dough_tracking'] = dough_tracking(load_model(dough_model))
+        results['dough_model'] = str(dough_model)
     return results
 
 
@@ -379,6 +445,9 @@ def _report(r: dict[str, Any]) -> str:
         f'{v:.2f}' for v in c['translation_ratio']))
     lines.append('  rotation deflection ratio ' + ', '.join(
         f'{v:.2f}' for v in c['rotation_ratio']))
+    for row in r.get('dough_tracking', []):
+        lines.append(f'dough at {row["dough"]}: tool point {row["tracking_rms_mm"]:.1f} mm RMS '
+                     'from the commanded attractor (no DDS)')
     return '\n'.join(lines)
 
 
@@ -388,9 +457,12 @@ def main(argv: Sequence[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument('--output', type=Path, default=DEFAULT_OUTPUT,
                         help=f'JSON file of the results (default {DEFAULT_OUTPUT})')
+    parser.add_argument('--dough-model', type=Path, default=None,
+                        help=f'a dough model to reproduce (default {DEMO_MODEL} if it exists)')
     args = parser.parse_args(argv)
+    model = args.dough_model or (DEMO_MODEL if DEMO_MODEL.is_file() else None)
     print('wam_sim impedance benchmark (PyBullet, 500 Hz, joint friction in the plant):')
-    results = _run_all()
+    results = _run_all(model)
     print(_report(results))
     print(f'-> {write_json(args.output, results)}')
 
