@@ -47,6 +47,8 @@ NODES = [('tp_gmm_nodes.dough_detector', 'tp_gmm_nodes', 'tp_gmm_nodes.dough_vis
          ('tp_gmm_nodes.reproducer', 'tp_gmm_nodes', 'tp_gmm_nodes.reproduction',
           'ReproducerConfig'),
          ('tp_gmm_nodes.live_view', 'tp_gmm_nodes', 'tp_gmm_nodes.live_scene', 'LiveViewConfig'),
+         ('tp_gmm_nodes.cartesian_adapter', 'tp_gmm_nodes', 'tp_gmm_nodes.cartesian_bridge',
+          'CartesianAdapterConfig'),
          ('wam_sim_bridge.wam_sim', 'wam_sim_bridge', 'wam_sim_bridge.config', 'WamSimConfig')]
 
 
