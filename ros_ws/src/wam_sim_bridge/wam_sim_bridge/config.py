@@ -4,7 +4,7 @@
 whether it can be set at run time, see :mod:`tp_gmm_nodes.config`) and builds the plain
 objects of the simulator from them: :meth:`~WamSimConfig.sim_config` (the driver core's
 :class:`~wam_sim_bridge.sim.SimConfig`), :meth:`~WamSimConfig.limits`,
-:meth:`~WamSimConfig.camera`, :meth:`~WamSimConfig.dough`.
+:meth:`~WamSimConfig.camera`, :meth:`~WamSimConfig.dough`, :meth:`~WamSimConfig.place_config`.
 """
 from __future__ import annotations
 
@@ -17,12 +17,13 @@ from tp_gmm_nodes.config import NodeConfig, parameter
 
 from .command import CommandLimits
 from .controller import ControllerGains
+from .place_scene import PLACE_HOME, PlaceConfig, PlaceGeometry
 from .scene import CameraModel
 from .sim import Mode, SimConfig
 from .teacher import TeacherGains
 from .wam_model import ToolGeometry
 
-__all__ = ['WamSimConfig']
+__all__ = ['SCENES', 'WamSimConfig']
 
 
 def _frame_id(value: str) -> str | None:
@@ -31,6 +32,10 @@ def _frame_id(value: str) -> str | None:
 
 _MODES = tuple(m.value for m in Mode)
 _DEFAULT = SimConfig()
+_PLACE = PlaceConfig()
+SCENES = ('dough', 'place')
+"""The worlds of the simulator: the dough-rolling worktop, the place task's fixture, object and
+target (:mod:`.place_scene`)."""
 """The simulator's own defaults, which are the parameters' defaults (one definition)."""
 
 
@@ -45,6 +50,9 @@ class WamSimConfig(NodeConfig):
     real_time: bool = parameter(True,
                                 'Pace the simulation to the wall clock; false runs as fast as '
                                 'possible (use /clock).')
+    scene: str = parameter('dough',
+                           "The world: 'dough' (the dough-rolling worktop) or 'place' (the place "
+                           'task: fixture, object and target, no dough).', choices=SCENES)
     gui: bool = parameter(_DEFAULT.gui,
                           'Open the PyBullet GUI (needs a display) instead of headless DIRECT.')
     publish_clock: bool = parameter(True,
@@ -98,7 +106,20 @@ class WamSimConfig(NodeConfig):
     home_joints: list[float] = parameter(list(_DEFAULT.home),
                                          'Home configuration wam_j1..wam_j7 (rad), used at start '
                                          'and by /wam_sim/reset; also the null-space rest '
-                                         'posture.', length=7)
+                                         'posture (dough scene).', length=7)
+    place_home_joints: list[float] = parameter(list(PLACE_HOME),
+                                               'Home configuration of the place scene (rad): '
+                                               "the task's start pose, tool point (0.35, 0, "
+                                               '0.45) m tilted 20 deg; also its null-space rest '
+                                               'posture.', length=7)
+    fixture_pose: list[float] = parameter(list(_PLACE.fixture),
+                                          'Place scene: the fixture holding the object, x, y '
+                                          '(m) and yaw (rad) in frame_id at start-up.', length=3)
+    target_pose: list[float] = parameter(list(_PLACE.target),
+                                         'Place scene: the target to place the object on, x, y '
+                                         '(m) and yaw (rad) in frame_id at start-up.', length=3)
+    object_mass: float = parameter(_PLACE.geometry.object_mass,
+                                   'Place scene: mass of the object (kg).', gt=0)
     initial_mode: str = parameter('hold', 'Mode at start-up.', choices=_MODES)
     command_timeout: float = parameter(_DEFAULT.command_timeout,
                                        'In impedance mode, hold the current position when no '
@@ -201,9 +222,14 @@ class WamSimConfig(NodeConfig):
                              stiffness_reject=self.stiffness_reject,
                              max_speed=self.max_command_speed)
 
+    def place_config(self) -> PlaceConfig:
+        """The place scene's configuration (used with ``scene: place``)."""
+        return PlaceConfig(PlaceGeometry(object_mass=self.object_mass),
+                           tuple(self.fixture_pose), tuple(self.target_pose))
+
     def sim_config(self) -> SimConfig:
         """The driver core's configuration (everything fixed at start-up)."""
-        home = tuple(self.home_joints)
+        home = tuple(self.place_home_joints if self.scene == 'place' else self.home_joints)
         return SimConfig(
             control_rate=self.control_rate, gui=self.gui, tool=self.tool(), dough=self.dough(),
             dough_color=tuple(self.dough_color), camera=self.camera(),

@@ -26,6 +26,7 @@ from .wam_model import HOME_JOINTS, JOINT_FRICTION, N_JOINTS, ToolGeometry, urdf
 
 __all__ = [
     'DOUGH_COLOR',
+    'GRAVITY',
     'PIN_COLOR',
     'WORKTOP_COLOR',
     'CameraModel',
@@ -40,6 +41,8 @@ WORKTOP_COLOR = (60, 80, 100)
 """Worktop colour, RGB."""
 PIN_COLOR = (150, 60, 40)
 """Rolling pin colour, RGB."""
+GRAVITY = 9.81
+"""Gravity's acceleration in the scene (m/s^2), along -z."""
 
 _LIGHT = dict(lightDirection=[0.0, 0.0, 1.0], lightColor=[1.0, 1.0, 1.0], lightDistance=2.0,
               lightAmbientCoeff=0.6, lightDiffuseCoeff=0.4, lightSpecularCoeff=0.0, shadow=0)
@@ -301,7 +304,7 @@ class WamScene:
             )
         c = self.client
         pb.resetSimulation(physicsClientId=c)
-        pb.setGravity(0, 0, -9.81, physicsClientId=c)
+        pb.setGravity(0, 0, -GRAVITY, physicsClientId=c)
         pb.setTimeStep(self.time_step, physicsClientId=c)
         if gui:
             pb.configureDebugVisualizer(pb.COV_ENABLE_GUI, 0, physicsClientId=c)
@@ -430,6 +433,13 @@ class WamScene:
                                                               dough.thickness / 2], quat,
                                            physicsClientId=c)
         self.dough = dough
+
+    def remove_dough(self) -> None:
+        """Take the dough body out of the world (a scene without one, the place task's);
+        :meth:`set_dough` puts one back. ``dough`` keeps the last value."""
+        if self._dough_body is not None:
+            self._pb.removeBody(self._dough_body, physicsClientId=self.client)
+            self._dough_body, self._dough_size = None, None
 
     # --- camera --------------------------------------------------------------------------
     def render(self) -> NDArray[np.uint8]:

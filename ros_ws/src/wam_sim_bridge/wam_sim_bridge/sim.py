@@ -21,9 +21,10 @@ from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from enum import Enum
+from typing import Protocol
 
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
 from tp_gmm_core.frames import rotation_to_quaternion
 from tp_gmm_core.tasks import Dough
@@ -35,7 +36,7 @@ from .scene import DOUGH_COLOR, CameraModel, RobotState, WamScene
 from .teacher import SimulatedTeacher, TeacherGains
 from .wam_model import HOME_JOINTS, JOINT_FRICTION, ToolGeometry
 
-__all__ = ['Mode', 'SimConfig', 'StepResult', 'TeachingRun', 'WamSimulation']
+__all__ = ['Mode', 'SimConfig', 'StepResult', 'Teacher', 'TeachingRun', 'WamSimulation']
 
 
 class Mode(str, Enum):
@@ -122,10 +123,22 @@ class StepResult:
     mode: Mode
 
 
+class Teacher(Protocol):
+    """What a teaching run needs of a simulated teacher (:class:`~.teacher.SimulatedTeacher`,
+    :class:`~.place_teacher.PlaceTeacher`): its wrench on the tool point and its end."""
+
+    def wrench(self, t: float, position: ArrayLike, velocity: ArrayLike, rotation: ArrayLike,
+               angular_velocity: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        ...
+
+    def done(self, t: float) -> bool:
+        ...
+
+
 class TeachingRun:
     """A running demonstration of the simulated teacher; :meth:`wait` blocks until it ends."""
 
-    def __init__(self, teacher: SimulatedTeacher, start_time: float) -> None:
+    def __init__(self, teacher: Teacher, start_time: float) -> None:
         self.teacher = teacher
         self.start_time = start_time
         self.event = threading.Event()
@@ -244,22 +257,21 @@ class WamSimulation:
         with self._lock:
             self._abort_teaching('replaced by a new demonstration')
             cfg = self.config
-            state = self.scene.robot_state(dynamics=False)
-            teacher = SimulatedTeacher(
-                self.dough,
-                state.position,
-                tool_yaw(state.rotation),
-                self._rng,
-                duration=cfg.teach_duration if duration is None else duration,
-                rate=cfg.control_rate,
-                gains=cfg.teacher,
-                pin_radius=cfg.tool.pin_radius,
-                variability=cfg.teach_variability,
-            )
+            teacher = self._new_teacher(self.scene.robot_state(dynamics=False),
+                                        cfg.teach_duration if duration is None else duration)
             self._set_mode(Mode.TEACH)
             run = TeachingRun(teacher, self.time)
             self._teaching = run
             return run
+
+    def _new_teacher(self, state: RobotState, duration: float) -> Teacher:
+        """The teacher of a demonstration starting at ``state`` (the scene's task: a
+        subclass with another task overrides it)."""
+        cfg = self.config
+        return SimulatedTeacher(self.dough, state.position, tool_yaw(state.rotation), self._rng,
+                                duration=duration, rate=cfg.control_rate, gains=cfg.teacher,
+                                pin_radius=cfg.tool.pin_radius,
+                                variability=cfg.teach_variability)
 
     def pop_mode_changes(self) -> list[Mode]:
         """Modes entered since the last call (for ``/wam/mode_state``)."""

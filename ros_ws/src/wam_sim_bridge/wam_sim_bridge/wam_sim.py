@@ -35,6 +35,8 @@ from tp_gmm_nodes.node_runtime import ConfiguredNode, run_node
 from .command import CommandError, parse_impedance_command
 from .config import WamSimConfig
 from .kinematics import tool_yaw
+from .place_node import PlaceTopics
+from .place_sim import PlaceSimulation
 from .pybullet_support import log_numpy_support
 from .sim import Mode, StepResult, WamSimulation
 from .wam_model import JOINT_NAMES, package_file
@@ -85,7 +87,12 @@ class WamSimNode(ConfiguredNode, name='wam_sim', config=WamSimConfig):
         profile = os.environ.get('FASTRTPS_DEFAULT_PROFILES_FILE')
         if profile:
             self.get_logger().info(f'Fast DDS profile: {profile}')
-        self.sim = WamSimulation(c.sim_config(), log=self._log)
+        self.place: PlaceTopics | None = None
+        if c.scene == 'place':
+            self.sim: WamSimulation = PlaceSimulation(c.sim_config(), c.place_config(),
+                                                      log=self._log)
+        else:
+            self.sim = WamSimulation(c.sim_config(), log=self._log)
         initial = Mode.parse(c.initial_mode)
         if initial is not Mode.HOLD:
             self.sim.set_mode(initial)
@@ -105,10 +112,12 @@ class WamSimNode(ConfiguredNode, name='wam_sim', config=WamSimConfig):
         cam_text = (f'{cam.width}x{cam.height} at {c.camera_rate:g} Hz' if self.camera_enabled
                     else 'off')
         dough = self.sim.dough
+        world = (f'place scene: {self.place.describe()}' if self.place is not None else
+                 f'dough at ({dough.x:.3f}, {dough.y:.3f}) yaw {dough.yaw:.3f}')
         self.get_logger().info(
             f'wam_sim ready: {c.control_rate:g} Hz torque control, '
             f'{"real time" if self.real_time else "as fast as possible"}, camera {cam_text}, mode '
-            f'{self.sim.mode.value}, dough at ({dough.x:.3f}, {dough.y:.3f}) yaw {dough.yaw:.3f}')
+            f'{self.sim.mode.value}, {world}')
         log_numpy_support(self.get_logger())   # without numpy, camera frames cost ~4x
 
     def _create_publishers(self) -> None:
@@ -131,8 +140,13 @@ class WamSimNode(ConfiguredNode, name='wam_sim', config=WamSimConfig):
                                  QOS_COMMAND, callback_group=inputs)
         self.create_subscription(String, '/wam/mode', self._on_mode, QOS_COMMAND,
                                  callback_group=inputs)
-        self.create_subscription(PoseStamped, '/wam_sim/dough_command', self._on_dough,
-                                 QOS_COMMAND, callback_group=inputs)
+        if isinstance(self.sim, PlaceSimulation):     # the place scene has no dough
+            self.place = PlaceTopics(self, self.sim, {'frames': QOS_COMMAND,
+                                                      'latched': QOS_LATCHED,
+                                                      'command': QOS_COMMAND}, inputs)
+        else:
+            self.create_subscription(PoseStamped, '/wam_sim/dough_command', self._on_dough,
+                                     QOS_COMMAND, callback_group=inputs)
         self.create_service(Trigger, '/wam_sim/teach', self._on_teach, callback_group=services)
         self.create_service(Trigger, '/wam_sim/hold', self._on_hold, callback_group=services)
         self.create_service(Trigger, '/wam_sim/reset', self._on_reset, callback_group=services)
@@ -228,6 +242,14 @@ class WamSimNode(ConfiguredNode, name='wam_sim', config=WamSimConfig):
 
     def _publish_frame(self, t: float) -> None:
         stamp = _stamp(self.epoch + t)
+        if self.place is not None:
+            self.place.publish(stamp)
+        else:
+            self._publish_dough(stamp)
+        if self.camera_enabled:
+            self._publish_image(stamp)
+
+    def _publish_dough(self, stamp: Time) -> None:
         dough = self.sim.dough
         pose = PoseStamped()
         pose.header.frame_id = self.frame_id
@@ -248,8 +270,8 @@ class WamSimNode(ConfiguredNode, name='wam_sim', config=WamSimConfig):
             size.header = pose.header
             size.vector.x, size.vector.y, size.vector.z = dough.minor, dough.major, dough.thickness
             self.pub_dough_size.publish(size)
-        if not self.camera_enabled:
-            return
+
+    def _publish_image(self, stamp: Time) -> None:
         t0 = time.perf_counter()
         rgb = self.sim.render()
         img = Image()
@@ -327,6 +349,8 @@ class WamSimNode(ConfiguredNode, name='wam_sim', config=WamSimConfig):
         Dough parameters change only those properties of the current dough (which
         ``/wam_sim/dough_command`` may have moved since); a dough they make impossible is refused.
         """
+        if changed & _DOUGH_PARAMETERS and self.place is not None:
+            raise ValueError('the place scene has no dough: dough parameters do not apply')
         if changed & _DOUGH_PARAMETERS:
             d = self.sim.dough
             now = {'dough_x': d.x, 'dough_y': d.y, 'dough_yaw': d.yaw, 'dough_minor': d.minor,
@@ -361,8 +385,9 @@ class WamSimNode(ConfiguredNode, name='wam_sim', config=WamSimConfig):
         a demonstration.
         """
         d = self.sim.dough
-        self.get_logger().info('teacher demonstration started for the dough at '
-                               f'({d.x:.3f}, {d.y:.3f}) yaw {d.yaw:.3f}')
+        self.get_logger().info('teacher demonstration started for the '
+                               + (self.place.describe() if self.place is not None else
+                                  f'dough at ({d.x:.3f}, {d.y:.3f}) yaw {d.yaw:.3f}'))
         run = self.sim.start_teaching()
         finished = Future()
 
@@ -392,8 +417,10 @@ class WamSimNode(ConfiguredNode, name='wam_sim', config=WamSimConfig):
 
     def _on_reset(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
         self.sim.reset()
-        response.success, response.message = True, 'robot at its home configuration, mode hold'
-        self.get_logger().info('reset: home configuration, mode hold')
+        text = 'robot at its home configuration, mode hold' + (
+            '; gripper open, the object in the fixture' if self.place is not None else '')
+        response.success, response.message = True, text
+        self.get_logger().info(f'reset: {text}')
         return response
 
     # --- shutdown ------------------------------------------------------------------------
