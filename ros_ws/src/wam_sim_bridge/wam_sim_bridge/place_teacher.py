@@ -33,6 +33,24 @@ __all__ = ['APPROACH', 'PlaceTeacher']
 APPROACH = 0.25
 """Fraction of the duration spent approaching the object in ``approach_place_demo``: the
 blend from the tool's actual start pose lasts that long."""
+HAND_SMOOTHING = 0.03
+"""Standard deviation (s) of the Gaussian the reference positions are smoothed with: the
+generated tremor is damped by a step while grasping and placing, a jump of about a
+millimetre in one sample at the control rate that would be a 0.5 m/s velocity spike in the
+hands' damping."""
+
+
+def _smooth(x: NDArray[np.float64], rate: float, sigma: float = HAND_SMOOTHING,
+            ) -> NDArray[np.float64]:
+    """``x`` (T, d) sampled at ``rate`` (Hz) low-passed by a Gaussian of ``sigma`` seconds
+    (the ends held): a hand does not jump."""
+    half = int(np.ceil(3 * sigma * rate))
+    if half < 1 or len(x) < 2:
+        return x
+    k = np.exp(-0.5 * (np.arange(-half, half + 1) / (sigma * rate)) ** 2)
+    padded = np.concatenate([np.repeat(x[:1], half, 0), x, np.repeat(x[-1:], half, 0)])
+    return np.stack([np.convolve(padded[:, j], k / k.sum(), mode='valid')
+                     for j in range(x.shape[1])], axis=1)
 
 
 def _angular_velocity(q: NDArray[np.float64], t: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -83,7 +101,8 @@ class PlaceTeacher:
         self.demo = demo
         self.t = demo.t
         blend = 1.0 - _min_jerk(demo.t / (APPROACH * duration))
-        self.x = demo.x + (start - demo.x[0]) * blend[:, None]
+        smooth = _smooth(demo.x, rate)
+        self.x = smooth + (start - smooth[0]) * blend[:, None]
         self.v = np.gradient(self.x, self.t, axis=0)
         offset = quat.log_map(demo.q[0], q0)            # body-frame, blended out like the position
         self.q = quat.exp_map(demo.q, offset[None, :] * blend[:, None])
