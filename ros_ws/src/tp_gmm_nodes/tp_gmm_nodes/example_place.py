@@ -1,22 +1,29 @@
-"""The worked example: a task of its own frames, recorded, trained and reproduced over DDS.
+"""The worked example: a task of its own frames, taught, trained and reproduced over DDS.
 
 ``make example-place`` (``python -m tp_gmm_nodes.example_place``) is the operator of the
 three-frame approach-and-place task (:mod:`tp_gmm_core.tasks.approach_place`), configured
 entirely by ``config/place/place_task.yaml``: its frames (robot base, object on
 ``/fixture/pose``, target on ``/target/pose``), the arm's ``/arm/tool_pose`` and
-``/arm/impedance_command``. No simulator: this process stands in for the arm's driver and
-the object trackers. Steps, each its own process over DDS on a free ``ROS_DOMAIN_ID``:
+``/arm/impedance_command``. By default on the **simulated WAM** (``--driver sim``: the
+``wam_sim`` process in its place scene, :mod:`tp_gmm_nodes.example_place_sim`); with
+``--driver standin`` this process stands in for the arm's driver and the trackers instead.
+Steps, each node its own process over DDS on a free ``ROS_DOMAIN_ID``:
 
-1. starts the real ``demo_recorder``, ``trainer`` and ``reproducer`` with that file;
-2. publishes each demonstration (:func:`approach_place_demo`, human-like variability) as a
-   driver and the trackers would (tool poses at 100 Hz, object and target poses at 15 Hz,
-   all stamped) between ``/demo_recorder/start`` and ``/demo_recorder/stop``: one bag each;
+1. starts ``wam_sim`` (scene ``place``, its topics remapped to the file's), the real
+   ``demo_recorder``, ``trainer`` and ``reproducer`` with that file;
+2. records one bag per demonstration between ``/demo_recorder/start`` and ``/stop``: on the
+   simulator, the simulated teacher demonstrates in teach mode (``/wam_sim/teach``: the
+   gravity-compensated arm pushed and turned at the tool, grasping the object and placing
+   it on the target), the simulator publishing the tool poses (500 Hz) and the fixture and
+   target frames (15 Hz) as the driver and trackers would; with the stand-in, each
+   :func:`approach_place_demo` is published as they would (tool 100 Hz, frames 15 Hz);
 3. calls ``/trainer/train`` (a PoseTPGMM: the tool orientation is learned) and checks the
    model it publishes (its frames, its dimensions);
-4. for new situations (beyond the demonstrated ones) calls ``/reproducer/start`` and acts as
-   the driver, whose tool follows the commanded attractor and orientation as a first-order
-   lag (:class:`FollowerDriver`), while the target (and once the object) **moves during the
-   movement**; records every command;
+4. for new situations (beyond the demonstrated ones) calls ``/reproducer/start``, the arm
+   following the commands (the simulated WAM's impedance control, or the stand-in's
+   first-order lag, :class:`FollowerDriver`), while the target (and once the object) **moves
+   during the movement**; records every command and, on the simulator, every **measured**
+   tool pose and where the object ended up;
 5. writes ``results/example_place.png`` and ``results/example_place.json``: errors against the
    nominal motion for the final frames (:mod:`tp_gmm_nodes.example_place_report` defines
    it), and exits non-zero with a one-line reason per failed step.
@@ -42,6 +49,7 @@ import numpy as np
 from tp_gmm_core import quaternion as quat
 from tp_gmm_core.tasks.approach_place import (
     PlaceDemonstration,
+    PlaceSituation,
     TablePose,
     approach_place_demo,
     demonstration_place_situations,
@@ -55,21 +63,25 @@ from .example_place_report import (
     Reproduction,
     evaluate,
     example_cases,
+    goals,
     metrics_line,
     movement_times,
     nominal_motion,
     write_results,
 )
+from .example_place_sim import DEMO_DURATION, SimulatedCell, real_time_factor, wam_sim_command
 from .launching import ProcessGroup, node_command, ros_environment
 from .node_operator import NodeOperator, StepFailed
 
-__all__ = ['DEFAULT_CONFIG', 'FollowerDriver', 'Outcome', 'PlaceExample', 'StepFailed',
-           'Trackers', 'main', 'parse_args', 'run']
+__all__ = ['DEFAULT_CONFIG', 'DRIVERS', 'FollowerDriver', 'Outcome', 'PlaceExample',
+           'StepFailed', 'Trackers', 'main', 'parse_args', 'run']
 
 DEFAULT_CONFIG = Path(__file__).resolve().parents[1] / 'config' / 'place' / 'place_task.yaml'
 """The task's parameters file in the source tree (a colcon install has it under
 ``share/tp_gmm_nodes/config/place/``: pass ``--config``)."""
 TRACKER_RATE = 15.0     # Hz of the object and target poses, as a camera-based tracker
+DRIVERS = ('sim', 'standin')
+"""``--driver``: the simulated WAM (``wam_sim``), or this process standing in for the driver."""
 DRIVER_RATE = 100.0     # Hz of the tool poses
 _PRODUCTS = '/tp_gmm/products'
 
@@ -232,15 +244,18 @@ class PlaceExample(NodeOperator):
     call_timeout = 60.0
 
     def __init__(self, config: PlaceTaskConfig, root: Path, bag_dir: Path, model_path: Path,
-                 log_dir: Path, domain: int | None = None) -> None:
+                 log_dir: Path, domain: int | None = None, *, driver: str = 'sim',
+                 seed: int = 0, gui: bool = False) -> None:
         self.config, self.root = config, Path(root).resolve()
         self.bag_dir, self.model_path = Path(bag_dir), Path(model_path)
+        self.simulated, self.seed, self.gui = driver == 'sim', seed, gui
         self.take_domain(domain)
         self.group = ProcessGroup(ros_environment(self.domain, log_dir=log_dir / 'ros_log'),
                                   log_dir)
         self.client: Any = None
-        self.driver: FollowerDriver | None = None
-        self.trackers: Trackers | None = None
+        self.driver: Any = None       # FollowerDriver, or the simulator's SimDriver
+        self.trackers: Any = None     # Trackers, or the simulator's SimFrames
+        self.cell: SimulatedCell | None = None
 
     # ------------------------------------------------------------------ processes
     def node_params(self, node: str) -> dict[str, Any]:
@@ -265,12 +280,17 @@ class PlaceExample(NodeOperator):
 
     def start(self) -> None:
         params = str(self.params_file())
+        if self.simulated:
+            sim = self.group.start('wam_sim', wam_sim_command(self.config, seed=self.seed,
+                                                              gui=self.gui), cwd=self.root)
+            self.wait('the simulator to start', lambda: 'wam_sim ready' in sim.output(), 120)
         for node in ('demo_recorder', 'trainer', 'reproducer'):
             cmd = node_command(f'tp_gmm_nodes.{node}', extra_args=['--ros-args',
                                                                     '--params-file', params])
             self.group.start(node, cmd, cwd=self.root)
-        _log(f'started demo_recorder, trainer, reproducer with {self.config.path.name}, each '
-             f'its own process (ROS_DOMAIN_ID={self.domain}, logs in {self.group.log_dir})')
+        _log(f'started {"wam_sim (scene place), " if self.simulated else ""}demo_recorder, '
+             f'trainer, reproducer with {self.config.path.name}, each its own process '
+             f'(ROS_DOMAIN_ID={self.domain}, logs in {self.group.log_dir})')
 
     def connect(self) -> None:
         from std_msgs.msg import Float64MultiArray, String, UInt8MultiArray
@@ -278,8 +298,12 @@ class PlaceExample(NodeOperator):
         from .qos import COLLECT_LATCHED
         from .ros_client import LATCHED
         self.open_client('example_place_operator')
-        self.driver = FollowerDriver(self.client, self.config)
-        self.trackers = Trackers(self.client, self.config)
+        if self.simulated:
+            self.cell = SimulatedCell(self.client, self.config, self.call, self.wait)
+            self.driver, self.trackers = self.cell.driver, self.cell.trackers
+        else:
+            self.driver = FollowerDriver(self.client, self.config)
+            self.trackers = Trackers(self.client, self.config)
         self.products = self.client.collect(_PRODUCTS, Float64MultiArray, COLLECT_LATCHED)
         self.status = self.client.collect(_STATUS, String, LATCHED)
         self.models = self.client.collect(_MODEL, UInt8MultiArray, LATCHED)
@@ -340,13 +364,32 @@ class PlaceExample(NodeOperator):
             if expected not in answer:
                 raise StepFailed(f'recording demonstration {i}: the bag does not hold the '
                                  f'{len(demo.t)} tool poses sent ({answer})')
-            s = demo.situation
-            _log(f'  demonstration {i}/{len(demos)}: object at ({s.obj.x:.2f}, {s.obj.y:.2f}) m '
-                 f'{math.degrees(s.obj.yaw):.0f} deg, target at ({s.target.x:.2f}, '
-                 f'{s.target.y:.2f}) m {math.degrees(s.target.yaw):.0f} deg; '
+            _log(f'  demonstration {i}/{len(demos)}: {self._situation_text(demo.situation)}; '
                  f'{started.split(":")[0]}; {answer}')
             answers.append(answer)
         return answers
+
+    def teach(self, situations: Sequence[PlaceSituation]) -> list[PlaceDemonstration]:
+        """On the simulator: one bag per situation, the simulated teacher demonstrating in
+        teach mode; the demonstrations as measured (the tool poses the bags hold)."""
+        assert self.cell is not None
+        demos = []
+        for i, s in enumerate(situations, start=1):
+            started, answer, demo = self.cell.teach(s)
+            found = re.search(rf'{re.escape(self.config.tool_topic)}: (\d+) at', answer)
+            if found is None or int(found.group(1)) < len(demo.t):
+                raise StepFailed(f'recording demonstration {i}: the bag does not hold the '
+                                 f'{len(demo.t)} tool poses the simulator published ({answer})')
+            _log(f'  demonstration {i}/{len(situations)}: {self._situation_text(s)}; '
+                 f'{started.split(":")[0]}; {answer}')
+            demos.append(demo)
+        return demos
+
+    @staticmethod
+    def _situation_text(s: PlaceSituation) -> str:
+        return (f'object at ({s.obj.x:.2f}, {s.obj.y:.2f}) m {math.degrees(s.obj.yaw):.0f} deg, '
+                f'target at ({s.target.x:.2f}, {s.target.y:.2f}) m '
+                f'{math.degrees(s.target.yaw):.0f} deg')
 
     def train(self) -> tuple[str, dict[str, Any]]:
         """Call ``/trainer/train``, check the published model; its answer and header."""
@@ -390,8 +433,12 @@ class PlaceExample(NodeOperator):
         self.wait('the reproducer to load the model', self._model_loaded, 60)
         x0, q0 = nominal_motion(case.situation, np.zeros(1), 1.0)     # where every demo starts
         n_products = len(self.products)
-        for frame, pose in (('object', case.situation.obj), ('target', case.situation.target)):
-            self.trackers.set(frame, pose)
+        if self.cell is not None:      # the arm home, fixture (with the object) and target set
+            self.cell.place(case.situation)
+        else:
+            for frame, pose in (('object', case.situation.obj),
+                                ('target', case.situation.target)):
+                self.trackers.set(frame, pose)
         self.driver.follow_from(x0[0], q0[0])
         # Object and target arrive on two topics: products for the first, then for both.
         self.wait('the products for the new frames', lambda: len(self.products) > n_products
@@ -402,6 +449,45 @@ class PlaceExample(NodeOperator):
         if found is None:
             raise StepFailed(f'/reproducer/start answered without a duration: {answer}')
         duration = float(found.group(1))
+        moved_at, move_clock = self._move_frames(case, duration, n_status, timeout)
+        final = self.status.messages[-1].data
+        if final != 'done':
+            raise StepFailed(f'the movement ended with status {final!r}')
+        self._wait_commands_quiet()
+        commands = np.array(self.driver.idle(), dtype=float).reshape(-1, 8)
+        if len(commands) < 2:
+            raise StepFailed(f'{len(commands)} impedance commands received on '
+                             f'{self.config.command_topic}')
+        t = movement_times(commands[:, 0], self.config.control_rate)
+        rep = Reproduction(case, t * (duration / t[-1]), commands[:, 1:4], commands[:, 4:8],
+                           x0[0], duration, float(commands[-1, 0] - commands[0, 0]),
+                           float(t[-1]), moved_at, self._products_after(move_clock))
+        if self.cell is not None:
+            self._measured(rep, commands[:, 0])
+        return rep
+
+    def _measured(self, rep: Reproduction, sent: np.ndarray) -> None:
+        """The simulator's measurements into ``rep``: the tool poses published while the
+        commands were (on the commands' movement time), where the tool was at the first
+        command, and the object's pose once it settled, with the gripper's state."""
+        assert self.cell is not None
+        tool = self.cell.driver.measured()
+        during = tool[(tool[:, 0] >= sent[0]) & (tool[:, 0] <= sent[-1])]
+        if len(during) < 2:
+            raise StepFailed(f'{len(during)} tool poses measured on {self.config.tool_topic} '
+                             'during the movement')
+        before = tool[tool[:, 0] <= sent[0]]
+        rep.tool_start = (before[-1] if len(before) else during[0])[2:5].copy()
+        rep.measured_t = np.interp(during[:, 0], sent, rep.t)
+        rep.measured_x, rep.measured_q = during[:, 2:5], during[:, 5:9]
+        rep.real_time_factor = real_time_factor(during)
+        rep.object_end = self.cell.object_pose()
+        rep.gripper_end = self.cell.gripper_state()
+
+    def _move_frames(self, case: PlaceCase, duration: float, n_status: int,
+                     timeout: float) -> tuple[list[float], list[float]]:
+        """Move the case's frames on time until the movement ends; the movement times and
+        the clock times of the moves."""
         moves, moved_at, move_clock = list(case.moves), [], []
         deadline = time.monotonic() + timeout
         while not self._ended(n_status):
@@ -417,18 +503,7 @@ class PlaceExample(NodeOperator):
             if time.monotonic() > deadline:
                 raise StepFailed(f'the movement did not end within {timeout:.0f} s')
             time.sleep(0.005)
-        final = self.status.messages[-1].data
-        if final != 'done':
-            raise StepFailed(f'the movement ended with status {final!r}')
-        self._wait_commands_quiet()
-        commands = np.array(self.driver.idle(), dtype=float).reshape(-1, 8)
-        if len(commands) < 2:
-            raise StepFailed(f'{len(commands)} impedance commands received on '
-                             f'{self.config.command_topic}')
-        t = movement_times(commands[:, 0], self.config.control_rate)
-        return Reproduction(case, t * (duration / t[-1]), commands[:, 1:4], commands[:, 4:8],
-                            x0[0], duration, float(commands[-1, 0] - commands[0, 0]),
-                            float(t[-1]), moved_at, self._products_after(move_clock))
+        return moved_at, move_clock
 
     def _movement_time(self) -> float | None:
         """The movement time now, from the commands so far (None before the first)."""
@@ -480,20 +555,28 @@ class Outcome:
     demos: list[PlaceDemonstration] = field(default_factory=list)
     reproductions: list[Reproduction] = field(default_factory=list)
     metrics: list[CaseMetrics] = field(default_factory=list)
+    simulator: str = ''
 
 
 def _steps(example: PlaceExample, args: argparse.Namespace, outcome: Outcome) -> None:
     rng = np.random.default_rng(args.seed)
     situations = demonstration_place_situations(rng, args.demos)
-    outcome.demos = [approach_place_demo(s, rng=rng, rate=DRIVER_RATE) for s in situations]
+    if not example.simulated:
+        outcome.demos = [approach_place_demo(s, rng=rng, rate=DRIVER_RATE) for s in situations]
     cases = example_cases(situations, args.cases, np.random.default_rng(args.seed + 1))
     example.start()
     example.connect()
     outcome.step = 'recording'
     example.wait_recorder()
-    _log(f'step 1: {args.demos} demonstrations published as the driver and the trackers '
-         f'would, recorded into {example.bag_dir}/')
-    example.record(outcome.demos, args.replay_speed)
+    if example.simulated:
+        _log(f'step 1: {args.demos} demonstrations of {DEMO_DURATION:g} s by the simulated '
+             'teacher in teach mode on the simulated WAM, recorded into '
+             f'{example.bag_dir}/')
+        outcome.demos = example.teach(situations)
+    else:
+        _log(f'step 1: {args.demos} demonstrations published as the driver and the trackers '
+             f'would, recorded into {example.bag_dir}/')
+        example.record(outcome.demos, args.replay_speed)
     _log('step 2: training through /trainer/train')
     outcome.step = 'training'
     outcome.training, outcome.header = example.train()
@@ -545,19 +628,35 @@ def run(args: argparse.Namespace) -> Outcome:
         outcome.failed.append(f'configuration: {exc}')
         _log(f'FAILED {outcome.failed[-1]}')
     else:
-        _attempt(PlaceExample(config, root, bag_dir, model, log_dir, args.domain), args, outcome)
+        example = PlaceExample(config, root, bag_dir, model, log_dir, args.domain,
+                               driver=args.driver, seed=args.seed, gui=args.gui)
+        _attempt(example, args, outcome)
+        outcome.simulator = _simulator_summary(example)
+    where = ('on the simulated WAM (wam_sim, scene place), taught by the simulated teacher in '
+             'teach mode' if args.driver == 'sim' else 'over DDS against a stand-in driver')
     written = write_results(results, outcome.reproductions, outcome.metrics, outcome.demos, {
-        'description': 'The three-frame approach-and-place task over DDS: recorded by '
+        'description': f'The three-frame approach-and-place task {where}: recorded by '
                        'demo_recorder, trained by trainer (PoseTPGMM), reproduced by '
                        'reproducer with the frames moving (tp_gmm_nodes.example_place).',
         'nominal': 'approach_place_demo(final situation, variability=0): the noise-free '
                    'demonstration for the object and target where they were at the end',
-        'config': str(args.config), 'bag_dir': str(bag_dir), 'model': str(model),
-        'demonstrations': args.demos, 'seed': args.seed, 'replay_speed': args.replay_speed,
-        'training': outcome.training, 'failed': outcome.failed,
-        'seconds': round(time.monotonic() - t0, 1)})
+        'driver': args.driver, 'config': str(args.config), 'bag_dir': str(bag_dir),
+        'model': str(model), 'demonstrations': args.demos, 'seed': args.seed,
+        'replay_speed': args.replay_speed, 'training': outcome.training,
+        'goals': goals(outcome.metrics), 'simulator': outcome.simulator,
+        'failed': outcome.failed, 'seconds': round(time.monotonic() - t0, 1)})
     _log('wrote ' + ', '.join(str(p.relative_to(root)) for p in written))
     return outcome
+
+
+def _simulator_summary(example: PlaceExample) -> str:
+    """The simulator's last line (``wam_sim: stopped after N control steps, ... K real-time
+    overruns``), '' without a simulator."""
+    proc = example.group.nodes.get('wam_sim')
+    if proc is None:
+        return ''
+    found = re.findall(r'wam_sim: stopped after [^\n]*', proc.output())
+    return found[-1] if found else ''
 
 
 def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
@@ -565,13 +664,18 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
     parser = argparse.ArgumentParser(prog='example_place', description=__doc__.split('\n\n')[0])
     parser.add_argument('--config', type=Path, default=DEFAULT_CONFIG,
                         help='the task\'s parameters file (default config/place/place_task.yaml)')
+    parser.add_argument('--driver', choices=DRIVERS, default='sim',
+                        help='sim: the simulated WAM (wam_sim, scene place, default); standin: '
+                             'this process stands in for the driver and the trackers')
+    parser.add_argument('--gui', action='store_true',
+                        help='the PyBullet window of the simulator (needs a display)')
     parser.add_argument('--demos', type=int, default=6, help='demonstrations (default 6)')
     parser.add_argument('--cases', type=int, default=3,
                         help='new situations reproduced (default 3)')
     parser.add_argument('--seed', type=int, default=0, help='seed of the situations (default 0)')
     parser.add_argument('--replay-speed', type=float, default=1.0, metavar='X',
-                        help='demonstrations published at X times real time; 0 = as fast as the '
-                             'recorder acknowledges (default 1)')
+                        help='standin: demonstrations published at X times real time; 0 = as '
+                             'fast as the recorder acknowledges (default 1)')
     parser.add_argument('--data-root', default='.', help='data_root of the nodes (default .)')
     parser.add_argument('--bag-dir', default=None, help='default bags/place_<time>')
     parser.add_argument('--results', default='results', help='output folder (default results)')
@@ -589,6 +693,7 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
 def main(argv: Sequence[str] | None = None) -> int:
     t0 = time.monotonic()
     outcome = run(parse_args(argv))
+    _report_goals(outcome)
     if outcome.failed:
         _log(f'{len(outcome.failed)} step(s) FAILED after {time.monotonic() - t0:.0f} s:')
         for line in outcome.failed:       # one line each; the log above has any details
@@ -597,6 +702,16 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 1
     _log(f'all steps succeeded in {time.monotonic() - t0:.0f} s')
     return 0
+
+
+def _report_goals(outcome: Outcome) -> None:
+    """The issue's goals against what was measured (benchmarks: printed, never a failure)."""
+    g = goals(outcome.metrics)
+    for name, r in g.items():
+        _log(f'goal {name}: worst {r["worst"]:.4g} (goal {r["goal"]:g}): '
+             f'{"met" if r["met"] else "NOT met"}')
+    if outcome.simulator:
+        _log(outcome.simulator)
 
 
 if __name__ == '__main__':

@@ -41,17 +41,22 @@ from tp_gmm_core.tasks.approach_place import (
 from .task_layout import FrameSpec, frame_specs
 
 __all__ = [
+    'GOALS',
     'PLACE_PHASE',
     'CaseMetrics',
     'FrameMove',
     'PlaceCase',
     'PlaceTaskConfig',
     'Reproduction',
+    'commanded_at',
     'evaluate',
     'example_cases',
+    'goals',
+    'measured_metrics',
     'metrics_line',
     'movement_times',
     'nominal_motion',
+    'placement_metrics',
     'write_results',
 ]
 
@@ -260,6 +265,21 @@ class Reproduction:
     """Movement time of each move of the frames (s)."""
     products_after_move: list[int] = field(default_factory=list)
     """Products messages received after each move (until the next one)."""
+    measured_t: NDArray[np.float64] | None = None
+    """On the simulated arm: movement time of each **measured** tool pose, shape (M,) (s),
+    from when it was published, on the commands' clock (None with the stand-in driver)."""
+    measured_x: NDArray[np.float64] | None = None
+    """The measured tool point of each, shape (M, 3) (m)."""
+    measured_q: NDArray[np.float64] | None = None
+    """The measured tool orientation of each ``(x, y, z, w)``, shape (M, 4)."""
+    object_end: tuple[NDArray[np.float64], NDArray[np.float64]] | None = None
+    """Where the object ended up, its centre (3,) and orientation (4,) (the simulator's true
+    pose once it settled after the movement; None with the stand-in driver)."""
+    gripper_end: str = ''
+    """The simulated gripper's state after the movement (``'open'``: the object let go)."""
+    real_time_factor: float = math.nan
+    """Simulated seconds per wall-clock second during the movement (the tool poses' stamps
+    over their publication times)."""
 
 
 @dataclass
@@ -285,6 +305,12 @@ class CaseMetrics:
     place_orientation_from_original_deg: float
     end_error_m: float
     products_after_move: list[int]
+    measured: dict[str, float] | None = None
+    """On the simulated arm (:func:`measured_metrics`): the measured tool pose against the
+    nominal motion and against the commanded one; None with the stand-in driver."""
+    placed: dict[str, Any] | None = None
+    """On the simulated arm (:func:`placement_metrics`): where the object ended up against
+    the nominal placement on the moved target; None with the stand-in driver."""
 
 
 def _pose_dict(p: TablePose) -> dict[str, float]:
@@ -336,11 +362,120 @@ def evaluate(rep: Reproduction) -> CaseMetrics:
         place_orientation_from_original_deg=float(np.degrees(quat.angle_between(
             q_at_place, q_original[0]))),
         end_error_m=float(np.linalg.norm(rep.x[-1] - end_nom[0])),
-        products_after_move=list(rep.products_after_move))
+        products_after_move=list(rep.products_after_move),
+        measured=measured_metrics(rep), placed=placement_metrics(rep))
+
+
+def commanded_at(rep: Reproduction, t: NDArray[np.float64]) -> tuple[NDArray[np.float64],
+                                                                      NDArray[np.float64]]:
+    """The commanded attractor (T, 3) and orientation (T, 4) in force at movement times ``t``
+    (T,): the last command sent by then (the driver holds a command until the next)."""
+    k = np.clip(np.searchsorted(rep.t, t, side='right') - 1, 0, len(rep.t) - 1)
+    return rep.x[k], rep.q[k]
+
+
+def measured_metrics(rep: Reproduction) -> dict[str, float] | None:
+    """The measured tool pose against the nominal motion for the final frames (``position_*``,
+    ``orientation_*``) and against the command in force (``tracking_*``: what the arm's
+    impedance control achieved), RMS / mean / max over the movement; None without
+    measurements."""
+    if rep.measured_t is None or rep.measured_x is None or rep.measured_q is None or \
+            len(rep.measured_t) < 2:
+        return None
+    t, x, q = rep.measured_t, rep.measured_x, rep.measured_q
+    x_nom, q_nom = nominal_motion(rep.case.final, t, rep.duration)
+    x_cmd, q_cmd = commanded_at(rep, t)
+    pos = np.linalg.norm(x - x_nom, axis=1)
+    ori = np.degrees(quat.angle_between(q, q_nom))
+    track = np.linalg.norm(x - x_cmd, axis=1)
+    track_ori = np.degrees(quat.angle_between(q, q_cmd))
+
+    def rms(v: NDArray[np.float64]) -> float:
+        return float(np.sqrt(np.mean(v ** 2)))
+    return {'n_poses': int(len(t)), 'position_rmse_m': rms(pos),
+            'position_max_m': float(pos.max()), 'orientation_rms_deg': rms(ori),
+            'orientation_max_deg': float(ori.max()), 'tracking_position_rms_m': rms(track),
+            'tracking_position_max_m': float(track.max()),
+            'tracking_orientation_rms_deg': rms(track_ori),
+            'tracking_orientation_max_deg': float(track_ori.max()),
+            'real_time_factor': float(rep.real_time_factor)}
+
+
+def placement_metrics(rep: Reproduction) -> dict[str, Any] | None:
+    """Where the object ended up (``x``, ``y``, ``z``, ``yaw_deg``) against the nominal
+    placement on the moved target (its centre ``obj.height`` above the target's top centre,
+    upright at the target's yaw): ``error_m``, ``error_deg`` (the rotation angle between
+    them, tilt included); ``from_original_m``, ``from_original_deg`` against the placement on
+    the target as it was before the move; ``gripper`` after the movement. None without it."""
+    if rep.object_end is None:
+        return None
+    centre, q = (np.asarray(v, dtype=np.float64) for v in rep.object_end)
+
+    def against(s: PlaceSituation) -> tuple[float, float]:
+        return (float(np.linalg.norm(centre - _place_point(s))),
+                float(np.degrees(quat.angle_between(q, s.target.quaternion))))
+    error_m, error_deg = against(rep.case.final)
+    original_m, original_deg = against(rep.case.situation)
+    yaw = math.degrees(2 * math.atan2(q[2], q[3]))
+    return {'x': float(centre[0]), 'y': float(centre[1]), 'z': float(centre[2]),
+            'yaw_deg': yaw, 'error_m': error_m, 'error_deg': error_deg,
+            'from_original_m': original_m, 'from_original_deg': original_deg,
+            'gripper': rep.gripper_end}
+
+
+GOALS = {'tracking_orientation_rms_deg': 3.0, 'placement_error_m': 0.010,
+         'placement_error_deg': 3.0, 'real_time_factor': 0.99}
+"""The goals of the worked example on the simulated arm (issue 24): the measured tool
+orientation within 3 deg RMS of the commanded one; the object placed within 10 mm and 3 deg
+of the nominal placement on the moved target, in every situation; the simulator keeping
+real time with the camera off (paced to the wall clock it cannot run faster: 0.99 allows
+for the jitter of the publication times it is measured from)."""
+
+
+def goals(metrics: Sequence[CaseMetrics]) -> dict[str, dict[str, Any]]:
+    """Each goal of :data:`GOALS` against the worst case of ``metrics`` (``goal``, ``worst``,
+    ``met``); only those measured (none with the stand-in driver)."""
+    measured = [m.measured for m in metrics if m.measured is not None]
+    placed = [m.placed for m in metrics if m.placed is not None]
+    worst: dict[str, float] = {}
+    if measured:
+        worst['tracking_orientation_rms_deg'] = max(d['tracking_orientation_rms_deg']
+                                                    for d in measured)
+        worst['real_time_factor'] = min(d['real_time_factor'] for d in measured)
+    if placed:
+        worst['placement_error_m'] = max(p['error_m'] for p in placed)
+        worst['placement_error_deg'] = max(p['error_deg'] for p in placed)
+    out = {}
+    for name, value in worst.items():
+        goal = GOALS[name]
+        met = value >= goal if name == 'real_time_factor' else value <= goal
+        out[name] = {'goal': goal, 'worst': value, 'met': bool(met)}
+    return out
 
 
 def metrics_line(m: CaseMetrics) -> str:
-    """One progress line of a case's figures."""
+    """One progress line of a case's figures (the commanded path; the measured one and the
+    object's placement on the simulated arm)."""
+    text = _commanded_line(m)
+    if m.measured is not None:
+        d = m.measured
+        text += (f'; MEASURED tool: position RMSE {1e3 * d["position_rmse_m"]:.1f} mm and '
+                 f'orientation RMS {d["orientation_rms_deg"]:.2f} deg from the nominal motion, '
+                 f'{1e3 * d["tracking_position_rms_m"]:.1f} mm and '
+                 f'{d["tracking_orientation_rms_deg"]:.2f} deg RMS (max '
+                 f'{d["tracking_orientation_max_deg"]:.1f}) from the commanded pose, '
+                 f'real-time factor {d["real_time_factor"]:.3f}')
+    if m.placed is not None:
+        p = m.placed
+        text += (f'; OBJECT placed {1e3 * p["error_m"]:.1f} mm and {p["error_deg"]:.2f} deg '
+                 'from the nominal placement on the moved target '
+                 f'({1e3 * p["from_original_m"]:.0f} mm, {p["from_original_deg"]:.0f} deg from '
+                 'that on the original), gripper '
+                 f'{p["gripper"]}')
+    return text
+
+
+def _commanded_line(m: CaseMetrics) -> str:
     return (f'position RMSE {1e3 * m.position_rmse_m:.1f} mm (mean {1e3 * m.position_mean_m:.1f}'
             f', max {1e3 * m.position_max_m:.1f}), orientation error mean '
             f'{m.orientation_mean_deg:.2f} deg (max {m.orientation_max_deg:.1f}), start error '
@@ -404,9 +539,21 @@ def _top_view(ax: Any, rep: Reproduction, m: CaseMetrics,
     x_nom, q_nom = nominal_motion(case.final, t, rep.duration)
     ax.plot(x_nom[:, 0], x_nom[:, 1], 'k:', linewidth=1.5, label='nominal, final frames')
     _tool_axes(ax, x_nom, q_nom, 'k')
-    ax.plot(rep.x[:, 0], rep.x[:, 1], color='#d62728', linewidth=1.6,
-            label=f'commanded: RMSE {1e3 * m.position_rmse_m:.0f} mm')
-    _tool_axes(ax, rep.x, rep.q, '#d62728')
+    if rep.measured_x is not None and m.measured is not None:
+        ax.plot(rep.x[:, 0], rep.x[:, 1], color='#d62728', linewidth=0.8, linestyle='--',
+                label='commanded')
+        ax.plot(rep.measured_x[:, 0], rep.measured_x[:, 1], color='#d62728', linewidth=1.6,
+                label=f'measured: RMSE {1e3 * m.measured["position_rmse_m"]:.0f} mm')
+        _tool_axes(ax, rep.measured_x, rep.measured_q, '#d62728')
+    else:
+        ax.plot(rep.x[:, 0], rep.x[:, 1], color='#d62728', linewidth=1.6,
+                label=f'commanded: RMSE {1e3 * m.position_rmse_m:.0f} mm')
+        _tool_axes(ax, rep.x, rep.q, '#d62728')
+    if m.placed is not None:
+        p = m.placed
+        _draw_pose(ax, TablePose(p['x'], p['y'], math.radians(p['yaw_deg'])), '#d62728')
+        ax.plot([], [], 's', color='#d62728', alpha=0.35,
+                label=f'object placed: {1e3 * p["error_m"]:.1f} mm, {p["error_deg"]:.1f} deg off')
     for at in rep.moved_at:
         k = int(np.searchsorted(rep.t, at))
         ax.plot(*rep.x[min(k, len(rep.x) - 1), :2], 'o', color='#d62728', markersize=6)
@@ -420,16 +567,30 @@ def _top_view(ax: Any, rep: Reproduction, m: CaseMetrics,
 
 
 def _error_curves(ax: Any, rep: Reproduction, m: CaseMetrics) -> None:
-    x_nom, q_nom = nominal_motion(rep.case.final, rep.t, rep.duration)
-    ax.plot(rep.t, np.degrees(quat.angle_between(rep.q, q_nom)), color='#d62728',
-            label=f'orientation [deg], mean {m.orientation_mean_deg:.1f}')
-    ax.plot(rep.t, 1e2 * np.linalg.norm(rep.x - x_nom, axis=1), color='#1f77b4',
-            label=f'position [cm], mean {1e2 * m.position_mean_m:.1f}')
+    if rep.measured_t is not None and m.measured is not None:
+        t, x, q, d = rep.measured_t, rep.measured_x, rep.measured_q, m.measured
+        x_nom, q_nom = nominal_motion(rep.case.final, t, rep.duration)
+        _, q_cmd = commanded_at(rep, t)
+        ax.plot(t, np.degrees(quat.angle_between(q, q_nom)), color='#d62728',
+                label=f'measured orientation [deg], RMS {d["orientation_rms_deg"]:.1f}')
+        ax.plot(t, 1e2 * np.linalg.norm(x - x_nom, axis=1), color='#1f77b4',
+                label=f'measured position [cm], RMS {1e2 * d["position_rmse_m"]:.1f}')
+        ax.plot(t, np.degrees(quat.angle_between(q, q_cmd)), color='#2ca02c', linewidth=0.9,
+                label='measured against commanded orientation [deg], RMS '
+                      f'{d["tracking_orientation_rms_deg"]:.1f}')
+        title = 'measured tool pose: error against the nominal motion for the final frames'
+    else:
+        x_nom, q_nom = nominal_motion(rep.case.final, rep.t, rep.duration)
+        ax.plot(rep.t, np.degrees(quat.angle_between(rep.q, q_nom)), color='#d62728',
+                label=f'orientation [deg], mean {m.orientation_mean_deg:.1f}')
+        ax.plot(rep.t, 1e2 * np.linalg.norm(rep.x - x_nom, axis=1), color='#1f77b4',
+                label=f'position [cm], mean {1e2 * m.position_mean_m:.1f}')
+        title = 'error against the nominal motion for the final frames'
     for at, move in zip(rep.moved_at, rep.case.moves):
         ax.axvline(at, color='k', linestyle='--', linewidth=0.8)
         ax.text(at, 0.5, f' {move.frame} moved', fontsize=7, rotation=90, va='center',
                 transform=ax.get_xaxis_transform())
-    ax.set_title('error against the nominal motion for the final frames', fontsize=8)
+    ax.set_title(title, fontsize=8)
     ax.set_xlabel('movement time [s]')
     ax.grid(True, alpha=0.3)
     ax.legend(fontsize=7, loc='upper left')
@@ -446,7 +607,9 @@ def _figure(path: Path, reproductions: Sequence[Reproduction], metrics: Sequence
     for row, rep, m in zip(axes, reproductions, metrics):
         _top_view(row[0], rep, m, demos)
         _error_curves(row[1], rep, m)
-    fig.suptitle('Approach and place over DDS: recorded, trained (PoseTPGMM), reproduced with '
+    where = ('on the simulated WAM' if any(r.measured_t is not None for r in reproductions)
+             else 'over DDS')
+    fig.suptitle(f'Approach and place {where}: recorded, trained (PoseTPGMM), reproduced with '
                  'the frames moving', fontsize=10)
     fig.tight_layout(rect=(0, 0, 1, 0.97))
     tmp = path.with_name(path.name + '.tmp')
