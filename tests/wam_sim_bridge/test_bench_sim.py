@@ -14,8 +14,9 @@ def test_core_benchmark_prints_rtf_with_and_without_camera(capsys):
     bench_sim.main(['--seconds', '0.3', '--no-ros'])
     out = capsys.readouterr().out
     assert (
-        out.count('RTF') == 3
+        out.count('RTF') == 4
         and 'no camera' in out
+        and 'place scene, a teacher demonstration' in out
         and 'camera 640x480' in out
         and 'ms/frame' in out
     )

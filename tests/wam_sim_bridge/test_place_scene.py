@@ -15,7 +15,7 @@ from tp_gmm_core.tasks.approach_place import (
 )
 from wam_sim_bridge.controller import ControllerGains
 from wam_sim_bridge.kinematics import forward_kinematics, pin_down_rotation, rotation_error
-from wam_sim_bridge.place_scene import PLACE_HOME, PlaceConfig, PlaceScene
+from wam_sim_bridge.place_scene import PLACE_HOME, PlaceConfig, PlaceGeometry, PlaceScene
 from wam_sim_bridge.place_sim import PlaceSimulation
 from wam_sim_bridge.scene import WamScene
 from wam_sim_bridge.sim import Mode, SimConfig
@@ -33,11 +33,12 @@ def test_place_home_is_the_task_start_pose():
     assert np.degrees(quat.angle_between(quat.from_rotation_matrix(T[:3, :3]), start)) < 0.1
 
 
-@pytest.fixture
-def place_scene():
+@pytest.fixture(params=[True, False], ids=['centring', 'rigid'])
+def place_scene(request):
     scene = WamScene(home=PLACE_HOME)
     scene.remove_dough()
-    place = PlaceScene(scene, PlaceConfig(fixture=FIXTURE, target=TARGET))
+    place = PlaceScene(scene, PlaceConfig(PlaceGeometry(centring=request.param),
+                                          fixture=FIXTURE, target=TARGET))
     yield scene, place
     scene.close()
 
@@ -89,19 +90,41 @@ def joints_at(position, yaw, q0=PLACE_HOME):
 def test_gripper_grasps_a_slow_tool_near_the_object_and_holds_it(place_scene):
     scene, place = place_scene
     centre, _ = place.object_pose()
-    near = centre + [0.0, 0.0, 0.006]
-    scene.reset_robot(joints_at(near, FIXTURE[2]))
+    # The tool 4 mm off the object's centre across its width, 2 mm along it, 6 mm above,
+    # and turned by 8 deg from its yaw.
+    near = centre + place.fixture.rotation @ [0.002, 0.004, 0.006]
+    scene.reset_robot(joints_at(near, FIXTURE[2] + np.radians(8.0)))
     assert scene.robot_state(dynamics=False).position == pytest.approx(near, abs=1e-4)
     assert place.update(near, [0.0, 0.0, -0.05]) == [] and not place.holding     # too fast
     assert place.update(centre + [0.0, 0.0, 0.02], [0.0, 0.0, 0.0]) == []        # too far
-    assert 'grasped' in place.update(near, [0.0, 0.0, 0.0])[0] and place.holding
+    text = place.update(near, [0.0, 0.0, 0.0])[0]
+    assert text.startswith('grasped') and place.holding, text
     assert place.payload == place.geometry.object_mass
+
+    def in_tool() -> tuple[np.ndarray, np.ndarray]:
+        tool = scene.robot_state(dynamics=False)
+        p, q = place.object_pose()
+        return tool.rotation.T @ (p - tool.position), quat.multiply(
+            quat.conjugate(quat.from_rotation_matrix(tool.rotation)), q)
+
+    # Closed like a parallel gripper: centred between the fingers (tool y), turned to them
+    # (upright, its x along the tool's), its offset along the fingers and in height kept;
+    # without centring, held where it was.
+    settle(scene, 0.05)
+    offset, turned = in_tool()
+    before = pin_down_rotation(FIXTURE[2] + np.radians(8.0)).T @ (centre - near)
+    assert abs(before[1]) > 0.003 and before[2] == pytest.approx(0.006)   # z down: below
+    upright = np.degrees(quat.angle_between(turned, [1.0, 0.0, 0.0, 0.0]))
+    if place.geometry.centring:
+        assert offset == pytest.approx([before[0], 0.0, before[2]], abs=5e-4)
+        assert upright < 0.5
+    else:
+        assert offset == pytest.approx(before, abs=5e-4)
+        assert upright == pytest.approx(8.0, abs=0.5)
     # Held: carried with the tool link wherever the arm goes, not released off the target.
-    before = place.object_pose()[0] - scene.robot_state(dynamics=False).position
     scene.reset_robot(PLACE_HOME)
     settle(scene, 0.1)
-    after = place.object_pose()[0] - scene.robot_state(dynamics=False).position
-    assert np.linalg.norm(after - before) < 2e-3
+    assert in_tool()[0] == pytest.approx(offset, abs=2e-3)
     assert place.object_pose()[0][2] > 0.4                # lifted with the tool
     # Over the target but high above it: still held (released only when set down on it).
     held, _ = place.object_pose()

@@ -261,9 +261,11 @@ class PlaceExample(NodeOperator):
     def node_params(self, node: str) -> dict[str, Any]:
         """What the example sets on top of the parameters file: where the data goes."""
         common = {'data_root': str(self.root), 'bag_dir': str(self.bag_dir)}
+        # On the simulator the movement runs on its clock: if the simulation falls behind real
+        # time on a loaded host, the attractor slows down with it instead of running away.
         return {'demo_recorder': common,
                 'trainer': {**common, 'output_path': str(self.model_path)},
-                'reproducer': {}}[node]
+                'reproducer': {'use_sim_time': True} if self.simulated else {}}[node]
 
     def params_file(self) -> Path:
         """The task's parameters file with :meth:`node_params` set in each node's section,
@@ -458,7 +460,11 @@ class PlaceExample(NodeOperator):
         if len(commands) < 2:
             raise StepFailed(f'{len(commands)} impedance commands received on '
                              f'{self.config.command_topic}')
-        t = movement_times(commands[:, 0], self.config.control_rate)
+        if self.cell is not None:     # the reproducer's clock is the simulator's
+            t = self.cell.driver.simulated_times(commands[:, 0])
+            t = t - t[0]
+        else:
+            t = movement_times(commands[:, 0], self.config.control_rate)
         rep = Reproduction(case, t * (duration / t[-1]), commands[:, 1:4], commands[:, 4:8],
                            x0[0], duration, float(commands[-1, 0] - commands[0, 0]),
                            float(t[-1]), moved_at, self._products_after(move_clock))
@@ -478,7 +484,8 @@ class PlaceExample(NodeOperator):
                              'during the movement')
         before = tool[tool[:, 0] <= sent[0]]
         rep.tool_start = (before[-1] if len(before) else during[0])[2:5].copy()
-        rep.measured_t = np.interp(during[:, 0], sent, rep.t)
+        start = float(self.cell.driver.simulated_times(sent[:1])[0])
+        rep.measured_t = (during[:, 1] - start) * (rep.duration / rep.rebuilt_end)
         rep.measured_x, rep.measured_q = during[:, 2:5], during[:, 5:9]
         rep.real_time_factor = real_time_factor(during)
         rep.object_end = self.cell.object_pose()
@@ -506,8 +513,11 @@ class PlaceExample(NodeOperator):
         return moved_at, move_clock
 
     def _movement_time(self) -> float | None:
-        """The movement time now, from the commands so far (None before the first)."""
+        """The movement time now, from the commands so far (None before the first); on the
+        simulator, its clock since the first command."""
         assert self.driver is not None
+        if self.cell is not None:
+            return self.cell.driver.movement_time()
         with self.driver.lock:
             sent = np.array([c[0] for c in self.driver.commands])
         if not len(sent):

@@ -128,6 +128,27 @@ class SimDriver:
         with self.lock:
             return np.array(self.tool, dtype=float).reshape(-1, 9)
 
+    def simulated_times(self, sent: np.ndarray) -> np.ndarray:
+        """The simulated time (s) at system-clock times ``sent`` (C,): interpolated between
+        the tool poses recorded (each published at a known system time with its simulated
+        stamp); the reproducer runs on the simulator's clock (``use_sim_time``)."""
+        tool = self.measured()
+        if len(tool) < 2:
+            raise ValueError('fewer than two tool poses recorded: no simulated clock')
+        return np.interp(sent, tool[:, 0], tool[:, 1])
+
+    def movement_time(self) -> float | None:
+        """The simulated time since the first command (None before it): the reproducer's
+        movement time, on the simulator's clock."""
+        with self.lock:
+            if not self.commands or len(self.tool) < 2:
+                return None
+            sent = self.commands[0][0]
+            first = next((i for i, row in enumerate(self.tool) if row[0] >= sent),
+                         len(self.tool) - 1)
+            start = self.tool[max(first - 1, 0)][1]
+            return float(self.tool[-1][1] - start)
+
     def stop(self) -> None:
         self.recording = False
 

@@ -2,7 +2,8 @@
 
 ``python -m wam_sim_bridge.bench_sim [--seconds 10] [--no-ros]``
 
-Prints, for the driver core alone (controller + physics, no ROS) and for the full ``wam_sim``
+Prints, for the driver core alone (controller + physics, no ROS; also the place scene's
+core through a demonstration of its teacher) and for the full ``wam_sim``
 node loop in this process (ROS messages built and published at every control step, nobody
 subscribed), the control steps per second, the real-time factor (simulated seconds per wall
 second, as fast as possible) and the camera's cost per frame; then runs the node in real-time
@@ -20,7 +21,7 @@ import numpy as np
 
 from .pybullet_support import describe_numpy_support
 
-__all__ = ['bench_core', 'bench_node', 'main']
+__all__ = ['bench_core', 'bench_node', 'bench_place', 'main']
 
 
 def bench_core(seconds: float, *, camera: bool, width: int = 640, height: int = 480,
@@ -60,8 +61,39 @@ def bench_core(seconds: float, *, camera: bool, width: int = 640, height: int = 
             'frames': float(frames)}
 
 
+def bench_place(duration: float = 10.0, control_rate: float = 500.0) -> dict[str, float]:
+    """The place scene's driver core running one demonstration of the simulated teacher
+    (``duration`` simulated seconds: the grasp constraint, the carry, the release, the
+    object's contacts) as fast as possible, no camera.
+
+    Returns
+    -------
+    dict
+        ``steps_per_s``, ``rtf``, ``frame_ms`` (NaN), ``frames`` (0).
+    """
+    from .controller import ControllerGains
+    from .place_scene import PLACE_HOME
+    from .place_sim import PlaceSimulation
+    from .sim import SimConfig
+    sim = PlaceSimulation(SimConfig(control_rate=control_rate, home=PLACE_HOME,
+                                    gains=ControllerGains(rest_posture=PLACE_HOME),
+                                    teach_duration=duration))
+    try:
+        run = sim.start_teaching()
+        n = 0
+        t0 = time.perf_counter()
+        while not run.event.is_set():
+            sim.step()
+            n += 1
+        wall = time.perf_counter() - t0
+    finally:
+        sim.close()
+    return {'steps_per_s': n / wall, 'rtf': n / control_rate / wall, 'frame_ms': float('nan'),
+            'frames': 0.0}
+
+
 def bench_node(seconds: float, *, camera: bool, real_time: bool = False, width: int = 640,
-               height: int = 480) -> dict[str, float]:
+               height: int = 480, scene: str = 'dough') -> dict[str, float]:
     """Run the ``wam_sim`` node in this process for ``seconds`` wall seconds.
 
     Returns
@@ -81,7 +113,8 @@ def bench_node(seconds: float, *, camera: bool, real_time: bool = False, width: 
         overrides = [Parameter('real_time', value=real_time), Parameter('camera_enabled',
                                                                         value=camera),
                      Parameter('camera_width', value=width), Parameter('camera_height',
-                                                                       value=height)]
+                                                                       value=height),
+                     Parameter('scene', value=scene)]
         node = WamSimNode(context=context, parameter_overrides=overrides)
         time.sleep(0.5)  # warm-up
         s0, t_sim0, f0, ms0 = (
@@ -127,12 +160,15 @@ def main(argv: Sequence[str] | None = None) -> None:
     print(_row('no camera', bench_core(args.seconds, camera=False)))
     print(_row('camera 640x480', bench_core(args.seconds, camera=True)))
     print(_row('camera 320x240', bench_core(args.seconds, camera=True, width=320, height=240)))
+    print(_row('place scene, a teacher demonstration', bench_place(args.seconds)))
     if args.no_ros:
         return
     os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
     print('wam_sim node loop (messages published every step), as fast as possible:')
     print(_row('no camera', bench_node(args.seconds, camera=False)))
     print(_row('camera 640x480', bench_node(args.seconds, camera=True)))
+    print(_row('place scene, no camera', bench_node(args.seconds, camera=False,
+                                                    scene='place')))
     print('wam_sim node loop, real time (target RTF 1.00):')
     print(_row('camera 640x480', bench_node(args.seconds, camera=True, real_time=True)))
 

@@ -14,9 +14,13 @@ PyBullet bodies next to the WAM (scene ``place`` of the ``wam_sim`` node):
 
 The gripper is virtual: the rolling pin stays on the flange, shown, but in this scene it
 collides with nothing (a gripper's open fingers would pass either side of the object). The
-object is **grasped** by a fixed constraint between the tool link and the object, created at
-their relative pose of that moment, when the tool point comes within ``grasp_distance`` of
-the object's centre moving slower than ``grasp_speed``; it is **released** (the constraint
+object is **grasped** by a fixed constraint between the tool link and the object when the
+tool point comes within ``grasp_distance`` of the object's centre moving slower than
+``grasp_speed``: as a parallel gripper closing on a box (``centring``, the default), the
+object is centred between the fingers (which close along the tool's y axis) and turned
+upright to them (its x axis along the tool's, or against it: a box turned by pi is the same
+box), its offset along the fingers (tool x) and in height kept; without ``centring`` the
+constraint keeps their relative pose of that moment. It is **released** (the constraint
 removed) when the held object's lowest corner comes within ``release_gap`` of the target's
 top with its centre over the target (the place phase: the object set down). After a release
 the gripper grasps again only once the tool point has been ``rearm_distance`` away from the
@@ -68,13 +72,14 @@ class PlaceGeometry(CheckedNumbers, what='place '):
     target_height: float = 0.03
     rail_height: float = 0.015
     rail_width: float = 0.01
-    rail_clearance: float = 0.005
+    rail_clearance: float = 0.01
     friction: float = 0.6
     grasp_distance: float = 0.01
     grasp_speed: float = 0.02
     release_gap: float = 0.003
     rearm_distance: float = 0.05
     max_grip_force: float = 200.0
+    centring: bool = True
 
     @property
     def grasp_height(self) -> float:
@@ -236,25 +241,40 @@ class PlaceScene:
             return []
         speed = float(np.linalg.norm(np.asarray(tool_velocity, dtype=np.float64)))
         if distance < g.grasp_distance and speed < g.grasp_speed:
-            self._grasp()
-            return [f'grasped the object, the tool point {1e3 * distance:.1f} mm from its centre']
+            shift, turn = self._grasp()
+            return [f'grasped the object, the tool point {1e3 * distance:.1f} mm from its centre'
+                    + (f' (centred by {1e3 * shift:.1f} mm, turned by {np.degrees(turn):.1f} '
+                       'deg)' if g.centring else '')]
         return []
 
-    def _grasp(self) -> None:
-        """A fixed constraint at the tool link's and the object's relative pose now."""
+    def _grasp(self) -> tuple[float, float]:
+        """A fixed constraint between the tool link and the object, the object centred between
+        the fingers and turned to them (module doc); the shift (m) and turn (rad) that took."""
         pb, c = self._pb, self._c
         link = pb.getLinkState(self.robot, self.tool_link, computeForwardKinematics=1,
                                physicsClientId=c)
-        com_pos, com_orn = link[0], link[1]       # a constraint's parent frame is the link's COM
         obj_pos, obj_orn = pb.getBasePositionAndOrientation(self.object, physicsClientId=c)
-        inv_pos, inv_orn = pb.invertTransform(com_pos, com_orn)
+        inv_pos, inv_orn = pb.invertTransform(link[4], link[5])        # the tool point's frame
         rel_pos, rel_orn = pb.multiplyTransforms(inv_pos, inv_orn, obj_pos, obj_orn)
+        held_pos, held_orn = np.array(rel_pos), np.array(rel_orn)
+        if self.geometry.centring:
+            held_pos[1] = 0.0
+            # Upright between the fingers: the tool turned by pi about its x axis, or also by
+            # pi about its z axis, whichever is closer (a box is the same box turned by pi).
+            upright = [np.array([1.0, 0.0, 0.0, 0.0]), np.array([0.0, 1.0, 0.0, 0.0])]
+            held_orn = max(upright, key=lambda q: abs(float(q @ np.array(rel_orn))))
+        # A constraint's parent frame is the link's centre of mass.
+        com_inv = pb.invertTransform(link[0], link[1])
+        in_com = pb.multiplyTransforms(*com_inv, *pb.multiplyTransforms(
+            link[4], link[5], held_pos.tolist(), held_orn.tolist()))
         self._constraint = pb.createConstraint(
             self.robot, self.tool_link, self.object, -1, pb.JOINT_FIXED, [0.0, 0.0, 0.0],
-            rel_pos, [0.0, 0.0, 0.0], parentFrameOrientation=rel_orn,
+            in_com[0], [0.0, 0.0, 0.0], parentFrameOrientation=in_com[1],
             childFrameOrientation=[0.0, 0.0, 0.0, 1.0], physicsClientId=c)
         pb.changeConstraint(self._constraint, maxForce=self.geometry.max_grip_force,
                             physicsClientId=c)
+        turn = 2.0 * np.arccos(min(1.0, abs(float(held_orn @ np.array(rel_orn)))))
+        return float(abs(rel_pos[1] - held_pos[1])), float(turn)
 
     def release(self) -> None:
         """Open the gripper (the object falls or rests where it is); idempotent."""
