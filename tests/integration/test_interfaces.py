@@ -294,3 +294,8 @@ def test_the_driver_and_the_nodes_use_compatible_qos(offered, requested):
     assert (
         requested.reliability == offered.reliability and requested.durability == offered.durability
     )
+
+
+def test_the_gripper_strings_of_the_place_scene_are_the_documents():
+    from wam_sim_bridge.place_sim import GRIPPER_STATES
+    assert _values('/wam_sim/gripper') == list(GRIPPER_STATES)

@@ -43,7 +43,8 @@ START_M = 0.005
 
 
 def test_place_task_recorded_trained_and_reproduced_with_moving_frames(ros_domain, tmp_path):
-    outcome = run(parse_args(['--demos', '5', '--cases', '2', '--replay-speed', '0',
+    outcome = run(parse_args(['--driver', 'standin', '--demos', '5', '--cases', '2',
+                              '--replay-speed', '0',
                               '--data-root', str(tmp_path), '--bag-dir', 'bags/place',
                               '--domain', str(ros_domain), '--seed', '3']))
     assert outcome.failed == []

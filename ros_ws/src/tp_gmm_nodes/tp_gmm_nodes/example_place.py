@@ -444,7 +444,7 @@ class PlaceExample(NodeOperator):
         self.driver.follow_from(x0[0], q0[0])
         # Object and target arrive on two topics: products for the first, then for both.
         self.wait('the products for the new frames', lambda: len(self.products) > n_products
-                  and time.monotonic() - self.products.times[-1] > 2.0 / TRACKER_RATE, 30)
+                  and time.monotonic() - self.products.times[-1] > 2.0 / TRACKER_RATE, 60)
         n_status = len(self.status)
         answer = self.start_movement()
         found = re.search(r'started: ([0-9.]+) s movement', answer)
@@ -496,10 +496,14 @@ class PlaceExample(NodeOperator):
         """Move the case's frames on time until the movement ends; the movement times and
         the clock times of the moves."""
         moves, moved_at, move_clock = list(case.moves), [], []
-        deadline = time.monotonic() + timeout
+        deadline, progress = time.monotonic() + timeout, -1.0
         while not self._ended(n_status):
             self.check_alive()
             now = self._movement_time()
+            if self.cell is not None and now is not None and now > progress:
+                # On the simulator's clock a loaded host slows the movement down: the
+                # deadline is for a movement that stopped advancing.
+                deadline, progress = time.monotonic() + timeout, now
             if now is not None and moves and now >= moves[0].at * duration:
                 move = moves.pop(0)
                 self.trackers.set(move.frame, move.pose)
@@ -508,7 +512,9 @@ class PlaceExample(NodeOperator):
                 _log(f'  moved the {move.frame} to ({move.pose.x:.3f}, {move.pose.y:.3f}) m, '
                      f'{math.degrees(move.pose.yaw):.0f} deg at t = {now:.2f} s')
             if time.monotonic() > deadline:
-                raise StepFailed(f'the movement did not end within {timeout:.0f} s')
+                raise StepFailed(f'the movement did not end within {timeout:.0f} s' + (
+                    f' of its last progress (movement time {progress:.2f} s)'
+                    if self.cell is not None else ''))
             time.sleep(0.005)
         return moved_at, move_clock
 

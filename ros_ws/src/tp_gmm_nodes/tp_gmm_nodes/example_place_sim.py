@@ -203,7 +203,7 @@ class SimulatedCell:
                           lambda pub=pub: pub.get_subscription_count() > 0, 60)
             self.trackers.set(frame, pose)
             self.wait(f'the simulator to publish the {frame} frame at its new pose',
-                      lambda frame=frame, pose=pose: self._published(frame, pose), 30)
+                      lambda frame=frame, pose=pose: self._published(frame, pose), 60)
 
     def _published(self, frame: str, pose: TablePose) -> bool:
         from .messages import pose_to_arrays
@@ -222,7 +222,9 @@ class SimulatedCell:
         started = self.call('/demo_recorder/start')
         self.driver.follow_from()
         try:
-            self.call('/wam_sim/teach', timeout=DEMO_DURATION * 6 + 60)
+            # Answered after the demonstration's simulated seconds: on a loaded host the
+            # simulation runs slower than real time (0.1x seen beside other test suites).
+            self.call('/wam_sim/teach', timeout=DEMO_DURATION * 30 + 60)
         finally:
             self.driver.idle()
         stopped = self.call('/demo_recorder/stop')
@@ -238,10 +240,10 @@ class SimulatedCell:
         """The object's true pose, ``settle`` simulated seconds from now (it may be falling)."""
         from .messages import pose_to_arrays, stamp_to_seconds
         self.wait(f'the object\'s pose on {_OBJECT_TRUTH}', lambda: self.truth.last is not None,
-                  30)
+                  60)
         since = stamp_to_seconds(self.truth.last.header.stamp)
         self.wait('the object to settle', lambda: stamp_to_seconds(
-            self.truth.last.header.stamp) >= since + settle, 30)
+            self.truth.last.header.stamp) >= since + settle, 60)
         return pose_to_arrays(self.truth.last)
 
     def gripper_state(self) -> str:

@@ -7,6 +7,7 @@ wam_sim:
   ros__parameters:
     control_rate: 500.0
     real_time: true
+    scene: dough
     gui: false
     publish_clock: true
     frame_id: wam_base
@@ -29,6 +30,10 @@ wam_sim:
     pin_radius: 0.03
     pin_length: 0.3
     home_joints: [0.0, 0.4161, 0.0, 2.4075, 0.0, 0.318, 0.0]
+    place_home_joints: [0.0, 0.3471, 0.0, 2.3272, 0.0, 0.8164, 0.0]
+    fixture_pose: [0.5, 0.25, 0.0]
+    target_pose: [0.5, -0.25, 0.0]
+    object_mass: 0.1
     initial_mode: hold
     command_timeout: 0.2
     hold_stiffness: 600.0
