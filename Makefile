@@ -23,7 +23,7 @@ BAGS ?= bags/sample
 MODEL ?= models/sample_model.npz
 # e.g. make demo DEMO_ARGS=--gui
 DEMO_ARGS ?=
-# e.g. make example-place EXAMPLE_ARGS='--demos 8 --replay-speed 0'
+# e.g. make example-place EXAMPLE_ARGS='--demos 8' (--driver standin: no simulator)
 EXAMPLE_ARGS ?=
 # e.g. make bench-reproducer BENCH_ARGS='--rate 100 --seconds 20 --load 2 --realtime 50'
 BENCH_ARGS ?=
@@ -32,7 +32,7 @@ help:
 	@echo "make demo             set up .venv (if missing) and run the main job (DEMO_ARGS=--gui for the PyBullet window)"
 	@echo "make test             set up .venv (if missing) and run the whole test suite"
 	@echo "make test-faults      only the fault, bad-input and load suite"
-	@echo "make example-place    the worked example: a task of its own frames recorded, trained, reproduced (EXAMPLE_ARGS=...)"
+	@echo "make example-place    the worked example: the place task taught, trained, reproduced on the simulated WAM (EXAMPLE_ARGS=...)"
 	@echo "make lint             ruff check of the repository (part of make test)"
 	@echo "make test-noble       the whole suite with Ubuntu 24.04's numpy, scipy, OpenCV, matplotlib (.venv-noble)"
 	@echo "make train            train a model from the shipped bags (BAGS=$(BAGS)) into MODEL=$(MODEL)"

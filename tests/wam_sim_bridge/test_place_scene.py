@@ -15,7 +15,14 @@ from tp_gmm_core.tasks.approach_place import (
 )
 from wam_sim_bridge.controller import ControllerGains
 from wam_sim_bridge.kinematics import forward_kinematics, pin_down_rotation, rotation_error
-from wam_sim_bridge.place_scene import PLACE_HOME, PlaceConfig, PlaceGeometry, PlaceScene
+from wam_sim_bridge.place_scene import (
+    OBJECT_COLOR,
+    PLACE_HOME,
+    TARGET_COLOR,
+    PlaceConfig,
+    PlaceGeometry,
+    PlaceScene,
+)
 from wam_sim_bridge.place_sim import PlaceSimulation
 from wam_sim_bridge.scene import WamScene
 from wam_sim_bridge.sim import Mode, SimConfig
@@ -49,6 +56,19 @@ def settle(scene, seconds=0.2):
     for _ in range(int(seconds / scene.time_step)):
         state = scene.robot_state()
         scene.step(state.bias, state.qd)
+
+
+def test_the_camera_sees_the_object_and_the_target_where_they_are(place_scene):
+    """The bodies are in the rendered image at the projection of their tops (a colour-based
+    tracker could find them as the dough detector finds the dough)."""
+    scene, place = place_scene
+    scene.reset_robot([2.2, 0.3, 0.0, 2.6, 0.0, 0.3, 0.0])       # the arm out of the view
+    image = scene.render().astype(int)
+    for color, top in ((OBJECT_COLOR, place.situation.obj.position + [0, 0, 0.03]),
+                       (TARGET_COLOR, place.situation.target.position)):
+        v, u = np.nonzero(np.all(np.abs(image - color) <= 12, axis=2))
+        assert len(u) > 200, color
+        assert [u.mean(), v.mean()] == pytest.approx(scene.camera.project(top)[0], abs=1.5)
 
 
 def test_the_object_stands_in_the_fixture_and_moves_with_it(place_scene):
