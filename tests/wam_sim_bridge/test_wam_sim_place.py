@@ -25,13 +25,6 @@ FIXTURE = (0.45, 0.28, 0.5)
 TARGET = (0.55, -0.22, -0.6)
 
 
-@pytest.fixture
-def client(ros_context):
-    c = RosClient(ros_context, 'wam_sim_place_test')
-    yield c
-    c.close()
-
-
 def yaw_pose(x, y, yaw):
     return arrays_to_pose([x, y, 0.0], [0.0, 0.0, math.sin(yaw / 2), math.cos(yaw / 2)],
                           'arm_base')
@@ -42,7 +35,15 @@ def planar(msg):
     return np.array([p[0], p[1], p[2], 2 * math.atan2(q[2], q[3])])
 
 
-def test_place_scene_frames_teach_and_reset(processes, client):
+def test_place_scene_frames_teach_and_reset(processes, ros_context):
+    client = RosClient(ros_context, 'wam_sim_place_test')
+    try:
+        _frames_teach_and_reset(processes, client)
+    finally:
+        client.close()
+
+
+def _frames_teach_and_reset(processes, client):
     # Topics remapped as the worked example's configuration names them.
     proc = processes.start('wam_sim', node_command('wam_sim_bridge.wam_sim', params={
         'scene': 'place', 'camera_enabled': False, 'real_time': False, 'frame_id': 'arm_base',
@@ -51,11 +52,9 @@ def test_place_scene_frames_teach_and_reset(processes, client):
                                   '/arm_test/tool_pose'}))
     assert proc.wait_for_output('wam_sim ready', timeout=120.0), proc.output()
     assert 'place scene: fixture at (0.450, 0.280)' in proc.output()
-    fixture = client.collect('/arm_test/fixture', PoseStamped, RELIABLE)
-    target = client.collect('/target/pose', PoseStamped, RELIABLE)
-    truth = client.collect('/object/ground_truth', PoseStamped, RELIABLE)
+    fixture, target, truth, tool = (client.collect(topic, PoseStamped, RELIABLE) for topic in (
+        '/arm_test/fixture', '/target/pose', '/object/ground_truth', '/arm_test/tool_pose'))
     gripper = client.collect('/wam_sim/gripper', String, LATCHED)
-    tool = client.collect('/arm_test/tool_pose', PoseStamped, RELIABLE)
     assert wait_for(lambda: len(fixture) > 20 and len(target) > 20 and len(tool) > 10, 60.0)
     assert gripper.last.data == 'open'
 
