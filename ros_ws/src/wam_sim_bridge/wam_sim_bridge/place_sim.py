@@ -49,6 +49,7 @@ class PlaceSimulation(WamSimulation):
             self.scene.remove_dough()
             self.place = PlaceScene(self.scene, place)
             self._gripper_changes: deque[str] = deque([self.gripper_state])
+            self._last_tool: NDArray[np.float64] | None = None
 
     # --- the task ------------------------------------------------------------------------
     def _new_teacher(self, state: RobotState, duration: float) -> Teacher:
@@ -62,8 +63,11 @@ class PlaceSimulation(WamSimulation):
         """A control step of the base, then the gripper's grasp or release."""
         with self._lock:
             result = super().step()
-            state = self.scene.robot_state(dynamics=False)
-            for text in self.place.update(state.position, state.velocity):
+            # The tool point measured by this step, its velocity from the previous step's
+            # (a second state query per step would cost a fifth of a step).
+            last, self._last_tool = self._last_tool, result.position
+            velocity = (result.position - last) / self.dt if last is not None else np.zeros(3)
+            for text in self.place.update(result.position, velocity):
                 self._log('info', text)
                 self._gripper_changes.append(self.gripper_state)
             return result
@@ -75,6 +79,7 @@ class PlaceSimulation(WamSimulation):
             self.place.release()
             super().reset()
             self.place.reset()
+            self._last_tool = None
             if was_holding:
                 self._gripper_changes.append(self.gripper_state)
 
