@@ -20,14 +20,14 @@ NOBLE_VENV := .venv-noble
 NOBLE_PY := $(NOBLE_VENV)/bin/python
 NOBLE_STAMP := $(NOBLE_VENV)/.installed
 
-.PHONY: help venv venv-noble lint test test-noble test-faults demo example-place train reproduce bench-core bench-paper bench-place bench-selection bench-sim bench-detector bench-reproducer build clean
+.PHONY: help venv venv-noble lint test test-noble test-faults demo example-place train reproduce bench-core bench-paper bench-place bench-selection bench-sim bench-impedance bench-detector bench-reproducer build clean
 
 # Shipped demonstrations (recorded by `make demo` itself) and the model `make train` makes from them.
 BAGS ?= bags/sample
 MODEL ?= models/sample_model.npz
 # e.g. make demo DEMO_ARGS=--gui
 DEMO_ARGS ?=
-# e.g. make example-place EXAMPLE_ARGS='--demos 8 --replay-speed 0'
+# e.g. make example-place EXAMPLE_ARGS='--demos 8' (--driver standin: no simulator)
 EXAMPLE_ARGS ?=
 # e.g. make bench-reproducer BENCH_ARGS='--rate 100 --seconds 20 --load 2 --realtime 50'
 BENCH_ARGS ?=
@@ -36,7 +36,7 @@ help:
 	@echo "make demo             set up .venv (if missing) and run the main job (DEMO_ARGS=--gui for the PyBullet window)"
 	@echo "make test             set up .venv (if missing) and run the whole test suite"
 	@echo "make test-faults      only the fault, bad-input and load suite"
-	@echo "make example-place    the worked example: a task of its own frames recorded, trained, reproduced (EXAMPLE_ARGS=...)"
+	@echo "make example-place    the worked example: the place task taught, trained, reproduced on the simulated WAM (EXAMPLE_ARGS=...)"
 	@echo "make lint             ruff check of the repository (part of make test)"
 	@echo "make test-noble       the whole suite with Ubuntu 24.04's numpy, scipy, OpenCV, matplotlib (.venv-noble)"
 	@echo "make train            train a model from the shipped bags (BAGS=$(BAGS)) into MODEL=$(MODEL)"
@@ -46,8 +46,9 @@ help:
 	@echo "make bench-place      learned orientation on the three-frame approach-and-place task into results/"
 	@echo "make bench-selection  choosing K: n_jobs speed-up, a Dask cluster, k folds, pose CV vs resampling (results/)"
 	@echo "make bench-sim        real-time factor of the simulator, with and without the camera"
+	@echo "make bench-impedance  measured stiffness, damping ratio, null space, tilts of the simulated WAM into results/"
 	@echo "make bench-detector   dough detection accuracy and time per frame"
-	@echo "make bench-reproducer frame-to-products latency of the reproducer at 1 kHz (BENCH_ARGS='--load 2 ...')"
+	@echo "make bench-reproducer frame-to-products latency of the reproducer at 1 kHz (BENCH_ARGS='--load 2 ...'; '--moving --live-view 3': with and without the live view)"
 	@echo "make build            colcon build of ros_ws (install/ under ros_ws/)"
 
 venv: $(STAMP)
@@ -111,6 +112,9 @@ bench-selection: $(STAMP)
 
 bench-sim: $(STAMP)
 	$(PY) -m wam_sim_bridge.bench_sim
+
+bench-impedance: $(STAMP)
+	$(PY) -m wam_sim_bridge.bench_impedance --output results/impedance_benchmark.json
 
 bench-detector: $(STAMP)
 	PYTHONPATH=tests/support $(PY) -m bench_detector

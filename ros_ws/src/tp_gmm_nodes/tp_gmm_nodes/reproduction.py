@@ -14,8 +14,8 @@
   publication, the control tick and the visualisation.
 * :class:`ToolOrientation`: the commanded orientation, retrieved (pose models) or from a
   frame's axes (the dough's).
-* :class:`ImpedancePolicy` turns a GMR output (mean, covariance) into a stiffness:
-  the scaled precision with its eigenvalues clipped.
+* :class:`~tp_gmm_nodes.impedance.ImpedancePolicy` (re-exported here) turns a GMR output
+  into the translational and rotational stiffness of the 6-D command (``impedance_v2``).
 * :class:`Movement` advances the movement's time and pauses it while the driver is silent.
 * :class:`MovementController` is one movement: it starts where the robot is (``'lqt'``:
   planned from there; a GMR retrieval: the offset to the retrieved start blended out,
@@ -52,6 +52,7 @@ from tp_gmm_core.retrieval.lqt import (
 from tp_gmm_core.start import DEFAULT_START_DURATION, StartBlend, blend_weight
 
 from .config import parameter
+from .impedance import ImpedancePolicy, angular_velocity
 from .planning import BackgroundPlanner, PlanRequest
 from .task_layout import (
     DOUGH_FRAMES,
@@ -112,7 +113,7 @@ class ReproducerConfig(task_frame_config(runtime=False)):          # type: ignor
         '/wam/tool_pose', 'measured tool pose from the robot driver (where a movement starts; '
         'liveness of the driver)')
     command_topic: str = parameter(
-        '/wam/impedance_command', 'impedance command to the driver (19-value layout)')
+        '/wam/impedance_command', 'impedance command to the driver (impedance_v2, 33 values)')
     mode_topic: str = parameter('/wam/mode', "driver mode switch ('impedance' / 'hold')")
     base_frame: str = parameter('wam_base', 'frame of every published pose, path and marker')
     control_rate: float = parameter(
@@ -139,8 +140,9 @@ class ReproducerConfig(task_frame_config(runtime=False)):          # type: ignor
         DEFAULT_RATE, "'lqt': knots per second of the plan (the control loop interpolates)",
         gt=0)
     max_angular_speed: float = parameter(
-        3.0, "'lqt' with a pose model: the planned tool orientation turns at most this fast "
-        '(rad/s)', gt=0)
+        2.0, "the commanded tool orientation turns at most this fast (rad/s): 'lqt' plans a "
+        "pose model's orientation within it, and it bounds the feed-forward angular velocity",
+        gt=0)
     orientation: str = parameter(
         'auto', "commanded tool orientation: 'model' (the retrieved one: pose models only), "
         "'frame_axis' (orientation_frame turned by pi about its x axis: tool z down, tool y "
@@ -167,6 +169,18 @@ class ReproducerConfig(task_frame_config(runtime=False)):          # type: ignor
         'directions the demonstrations varied in (friction on the dough)', gt=0)
     stiffness_max: float = parameter(
         2000.0, 'upper bound of the stiffness eigenvalues (N/m)', gt=0)
+    rotational_stiffness_scale: float = parameter(
+        0.1, 'rotational stiffness per unit of retrieved rotational precision, pose models '
+        '(N m/rad per 1/rad^2; body-frame rotation vectors)', gt=0)
+    rotational_stiffness_min: float = parameter(
+        5.0, 'lower bound of the rotational stiffness eigenvalues (N m/rad)', gt=0)
+    rotational_stiffness_max: float = parameter(
+        60.0, 'upper bound of the rotational stiffness eigenvalues (N m/rad)', gt=0)
+    rotational_stiffness: float = parameter(
+        40.0, "isotropic rotational stiffness when the orientation is not retrieved "
+        "(position-only models, orientation 'frame_axis') (N m/rad)", gt=0)
+    damping_ratio: float = parameter(
+        1.0, 'damping ratio commanded to the driver (1 = critical on every mode)', gt=0)
     max_attractor_speed: float = parameter(
         0.5, "the commanded attractor moves at most this fast (m/s): 'lqt' plans within it, "
         'a GMR retrieval is clipped to it', gt=0)
@@ -201,6 +215,9 @@ class ReproducerConfig(task_frame_config(runtime=False)):          # type: ignor
         super()._check()
         if self.stiffness_min > self.stiffness_max:
             self._fail('stiffness_min', f'not exceed stiffness_max ({self.stiffness_max})')
+        if self.rotational_stiffness_min > self.rotational_stiffness_max:
+            self._fail('rotational_stiffness_min',
+                       f'not exceed rotational_stiffness_max ({self.rotational_stiffness_max})')
         names = list(self.frame_names)
         for name in ('orientation_frame', 'floor_frame'):
             value = getattr(self, name)
@@ -563,41 +580,6 @@ def retrieval_mismatch(model: Any, method: str) -> str | None:
             f'set retrieval:={trained}, or train again with retrieval:={method}')
 
 
-@dataclass
-class ImpedancePolicy:
-    """Stiffness from the retrieved precision: ``K = clip(scale * Sigma^-1)``.
-
-    Parameters
-    ----------
-    stiffness_scale : float
-        N/m per unit of precision (1/m^2): a 3 mm standard deviation (precision 1.1e5) gives
-        1100 N/m with the default 0.01.
-    stiffness_min, stiffness_max : float
-        Bounds of the stiffness eigenvalues (N/m); the principal directions are kept.
-    """
-
-    stiffness_scale: float = 0.01
-    stiffness_min: float = 300.0
-    stiffness_max: float = 2000.0
-
-    def __post_init__(self) -> None:
-        if not (0 < self.stiffness_min <= self.stiffness_max) or not self.stiffness_scale > 0:
-            raise ValueError('need 0 < stiffness_min <= stiffness_max and stiffness_scale > 0')
-
-    def stiffness(self, covariance: ArrayLike) -> NDArray[np.float64]:
-        """Clipped stiffness (3, 3) of a covariance (3, 3); ValueError if it is not SPD or not
-        finite."""
-        cov = np.asarray(covariance, dtype=np.float64)
-        if cov.shape != (3, 3) or not np.all(np.isfinite(cov)):
-            raise ValueError('the retrieved covariance is not a finite 3x3 matrix')
-        eigvals, eigvecs = np.linalg.eigh(0.5 * (cov + cov.T))
-        if eigvals[0] <= 0:
-            raise ValueError('the retrieved covariance is not positive definite')
-        k = np.clip(self.stiffness_scale / eigvals, self.stiffness_min, self.stiffness_max)
-        K = (eigvecs * k) @ eigvecs.T
-        return 0.5 * (K + K.T)
-
-
 class Movement:
     """Time of a running movement, paused while the robot driver is silent.
 
@@ -675,14 +657,20 @@ def safe_attractor(target: ArrayLike, velocity: ArrayLike, previous: ArrayLike |
 
 @dataclass(frozen=True)
 class Command:
-    """An impedance command: attractor position (3,), tool quaternion (4,), stiffness (3, 3),
-    velocity (3,); the planned body-frame angular velocity (3,) where a plan gives one."""
+    """An impedance command (``impedance_v2``): attractor position (3,), tool quaternion (4,),
+    stiffness (3, 3, N/m), velocity (3,), rotational stiffness (3, 3, N m/rad) and angular
+    velocity (3,, rad/s), all in ``wam_base``, and the damping ratio;
+    ``planned_angular_velocity`` (3,, body frame, not sent) is the plan's where a plan gives
+    one: a re-plan starts from it."""
 
     position: NDArray[np.float64]
     quaternion: NDArray[np.float64]
     stiffness: NDArray[np.float64]
     velocity: NDArray[np.float64]
-    angular_velocity: NDArray[np.float64] | None = None
+    rotational_stiffness: NDArray[np.float64] = field(default_factory=lambda: 40.0 * np.eye(3))
+    angular_velocity: NDArray[np.float64] = field(default_factory=lambda: np.zeros(3))
+    damping_ratio: float = 1.0
+    planned_angular_velocity: NDArray[np.float64] | None = None
 
 
 @dataclass(frozen=True)
@@ -923,6 +911,7 @@ class MovementController:
     movement: Movement = field(init=False)
     policy: ImpedancePolicy = field(init=False)
     last_attractor: NDArray[np.float64] | None = field(default=None, init=False)
+    last_quaternion: tuple[int, NDArray[np.float64]] | None = field(default=None, init=False)
     last_command_time: float = field(init=False)
     first_command: NDArray[np.float64] | None = field(default=None, init=False)
     peak_speed: float = field(default=0.0, init=False)
@@ -938,7 +927,7 @@ class MovementController:
         c = self.config
         # The first tick is at movement time 0: the first command is the start itself.
         self.movement = Movement(self.duration, max_step=10 * c.period)
-        self.policy = ImpedancePolicy(c.stiffness_scale, c.stiffness_min, c.stiffness_max)
+        self.policy = ImpedancePolicy.from_config(c)
         self.last_command_time = self.start
         if self.tool is None:
             self.tool = ToolOrientation.of(c)
@@ -1113,15 +1102,29 @@ class MovementController:
                                      z_floor=z_floor)[0]
             self.speed_clips += int(not np.array_equal(target, floored))
         assert self.tool is not None
-        quaternion = self.tool.quaternion(
-            frames, None if step.orientations is None else step.orientations[0])
+        retrieved = None if step.orientations is None else step.orientations[0]
+        quaternion = self.tool.quaternion(frames, retrieved)
         if self.plan is not None:
             quaternion = self.plan.orientation(t, quaternion)
-        values = np.concatenate([target, quaternion, stiffness.ravel(), velocity])
+        # The rotation covariance is tangent at the retrieved mean: it says nothing about an
+        # orientation taken from a frame's axes (then the constant rotational stiffness).
+        rotation_cov = None if retrieved is None else step.rotation_covariances[0]
+        rotational = self.policy.rotational(
+            rotation_cov if self.tool.source == 'model' else None, retrieved)
+        # Feed-forward only within one frame set: a new detection of the frames turns the
+        # commanded orientation at once (detector noise), which is no velocity to follow.
+        previous = self.last_quaternion
+        omega = angular_velocity(
+            previous[1] if previous is not None and previous[0] == frames.seq else None,
+            quaternion, dt, c.max_angular_speed)
+        self.last_quaternion = (frames.seq, quaternion)
+        values = np.concatenate([target, quaternion, stiffness.ravel(), velocity,
+                                 rotational.ravel(), omega])
         if not np.all(np.isfinite(values)):
             raise ValueError('refusing to send an impedance command with NaN or infinite values')
-        angular = None if step.angular_velocities is None else step.angular_velocities[0]
-        command = Command(target, quaternion, stiffness, velocity, angular)
+        planned = None if step.angular_velocities is None else step.angular_velocities[0]
+        command = Command(target, quaternion, stiffness, velocity, rotational, omega,
+                          c.damping_ratio, planned)
         self.last_command, self._last_command_t = command, t
         return command, clamped
 
@@ -1133,7 +1136,7 @@ class MovementController:
             return None if self.plan is None else self.plan.state()
         dt = t - self._last_command_t
         orientation = last.quaternion
-        if last.angular_velocity is not None:
-            orientation = quat.exp_map(orientation, last.angular_velocity * dt)
+        if last.planned_angular_velocity is not None:
+            orientation = quat.exp_map(orientation, last.planned_angular_velocity * dt)
         return RobotState(last.position + last.velocity * dt, last.velocity, orientation,
-                          last.angular_velocity)
+                          last.planned_angular_velocity)

@@ -4,7 +4,7 @@
 whether it can be set at run time, see :mod:`tp_gmm_nodes.config`) and builds the plain
 objects of the simulator from them: :meth:`~WamSimConfig.sim_config` (the driver core's
 :class:`~wam_sim_bridge.sim.SimConfig`), :meth:`~WamSimConfig.limits`,
-:meth:`~WamSimConfig.camera`, :meth:`~WamSimConfig.dough`.
+:meth:`~WamSimConfig.camera`, :meth:`~WamSimConfig.dough`, :meth:`~WamSimConfig.place_config`.
 """
 from __future__ import annotations
 
@@ -17,12 +17,13 @@ from tp_gmm_nodes.config import NodeConfig, parameter
 
 from .command import CommandLimits
 from .controller import ControllerGains
+from .place_scene import PLACE_HOME, PlaceConfig, PlaceGeometry
 from .scene import CameraModel
 from .sim import Mode, SimConfig
 from .teacher import TeacherGains
-from .wam_model import ToolGeometry
+from .wam_model import JOINT_FRICTION, ToolGeometry
 
-__all__ = ['WamSimConfig']
+__all__ = ['SCENES', 'WamSimConfig']
 
 
 def _frame_id(value: str) -> str | None:
@@ -31,6 +32,10 @@ def _frame_id(value: str) -> str | None:
 
 _MODES = tuple(m.value for m in Mode)
 _DEFAULT = SimConfig()
+_PLACE = PlaceConfig()
+SCENES = ('dough', 'place')
+"""The worlds of the simulator: the dough-rolling worktop, the place task's fixture, object and
+target (:mod:`.place_scene`)."""
 """The simulator's own defaults, which are the parameters' defaults (one definition)."""
 
 
@@ -45,6 +50,9 @@ class WamSimConfig(NodeConfig):
     real_time: bool = parameter(True,
                                 'Pace the simulation to the wall clock; false runs as fast as '
                                 'possible (use /clock).')
+    scene: str = parameter('dough',
+                           "The world: 'dough' (the dough-rolling worktop) or 'place' (the place "
+                           'task: fixture, object and target, no dough).', choices=SCENES)
     gui: bool = parameter(_DEFAULT.gui,
                           'Open the PyBullet GUI (needs a display) instead of headless DIRECT.')
     publish_clock: bool = parameter(True,
@@ -98,7 +106,20 @@ class WamSimConfig(NodeConfig):
     home_joints: list[float] = parameter(list(_DEFAULT.home),
                                          'Home configuration wam_j1..wam_j7 (rad), used at start '
                                          'and by /wam_sim/reset; also the null-space rest '
-                                         'posture.', length=7)
+                                         'posture (dough scene).', length=7)
+    place_home_joints: list[float] = parameter(list(PLACE_HOME),
+                                               'Home configuration of the place scene (rad): '
+                                               "the task's start pose, tool point (0.35, 0, "
+                                               '0.45) m tilted 20 deg; also its null-space rest '
+                                               'posture.', length=7)
+    fixture_pose: list[float] = parameter(list(_PLACE.fixture),
+                                          'Place scene: the fixture holding the object, x, y '
+                                          '(m) and yaw (rad) in frame_id at start-up.', length=3)
+    target_pose: list[float] = parameter(list(_PLACE.target),
+                                         'Place scene: the target to place the object on, x, y '
+                                         '(m) and yaw (rad) in frame_id at start-up.', length=3)
+    object_mass: float = parameter(_PLACE.geometry.object_mass,
+                                   'Place scene: mass of the object (kg).', gt=0)
     initial_mode: str = parameter('hold', 'Mode at start-up.', choices=_MODES)
     command_timeout: float = parameter(_DEFAULT.command_timeout,
                                        'In impedance mode, hold the current position when no '
@@ -108,11 +129,13 @@ class WamSimConfig(NodeConfig):
                                       'Isotropic stiffness of hold mode and of holding after a '
                                       'timeout or a rejected command (N/m).', gt=0)
     orientation_stiffness: float = parameter(_DEFAULT.gains.orientation_stiffness,
-                                             'Stiffness keeping the pin horizontal at the '
-                                             'commanded yaw (N m/rad).', ge=0)
+                                             'Isotropic rotational stiffness of hold mode and of '
+                                             'impedance_v1 commands, which carry none (N m/rad).',
+                                             ge=0)
     damping_ratio: float = parameter(_DEFAULT.gains.damping_ratio,
-                                     'Damping ratio of the Cartesian spring-dampers (1 = critical '
-                                     'on each principal axis).', ge=0)
+                                     'Damping ratio of hold mode and of impedance_v1 commands '
+                                     '(impedance_v2 commands their own; 1 = critical on every '
+                                     'mode of the 6-D apparent inertia).', ge=0)
     null_stiffness: float = parameter(_DEFAULT.gains.null_stiffness,
                                       'Null-space pull towards home_joints, an acceleration gain '
                                       'scaled by the mass matrix (1/s^2).', ge=0)
@@ -122,17 +145,41 @@ class WamSimConfig(NodeConfig):
     max_force: float = parameter(_DEFAULT.gains.max_force,
                                  'Saturation of the spring force K (x* - x) of a far attractor '
                                  '(N); the damping is added unsaturated.', ge=0)
+    max_moment: float = parameter(_DEFAULT.gains.max_moment,
+                                  'Saturation of the spring moment K_r e of a far attractor '
+                                  'orientation (N m); the damping is added unsaturated.', ge=0)
+    friction_compensation: float = parameter(1.0,
+                                             "Fraction of the plant's viscous joint friction the "
+                                             'controller cancels in hold and impedance modes (not '
+                                             'in teach mode).', ge=0, le=1)
     stiffness_min: float = parameter(_DEFAULT.limits.stiffness_min,
-                                     'Eigenvalues of a commanded K below this are raised to it '
+                                     'A command with an eigenvalue of K below this is refused '
                                      '(N/m).', gt=0)
     stiffness_max: float = parameter(_DEFAULT.limits.stiffness_max,
-                                     'Eigenvalues of a commanded K above this are clipped to it '
-                                     '(N/m).', gt=0)
-    stiffness_reject: float = parameter(_DEFAULT.limits.stiffness_reject,
-                                        'A commanded K with an eigenvalue above this is rejected '
-                                        '(N/m).', gt=0)
+                                     'A command with an eigenvalue of K above this is refused, '
+                                     'never clipped (N/m).', gt=0)
+    rotational_stiffness_min: float = parameter(_DEFAULT.limits.rotational_stiffness_min,
+                                                'An impedance_v2 command with an eigenvalue of '
+                                                'K_r below this is refused (N m/rad).', gt=0)
+    rotational_stiffness_max: float = parameter(_DEFAULT.limits.rotational_stiffness_max,
+                                                'An impedance_v2 command with an eigenvalue of '
+                                                'K_r above this is refused (N m/rad).', gt=0)
+    damping_ratio_min: float = parameter(_DEFAULT.limits.damping_ratio_min,
+                                         'Smallest accepted commanded damping ratio.', gt=0)
+    damping_ratio_max: float = parameter(_DEFAULT.limits.damping_ratio_max,
+                                         'Largest accepted commanded damping ratio.', gt=0)
+    max_stiffness_rate: float = parameter(_DEFAULT.max_stiffness_rate,
+                                          'The applied K follows the commanded one at most this '
+                                          'fast (largest eigenvalue of the change, N/m per s).',
+                                          gt=0)
+    max_rotational_stiffness_rate: float = parameter(_DEFAULT.max_rotational_stiffness_rate,
+                                                     'The applied K_r follows the commanded one '
+                                                     'at most this fast (N m/rad per s).', gt=0)
     max_command_speed: float = parameter(_DEFAULT.limits.max_speed,
                                          'Largest accepted feed-forward speed |v*| (m/s).', gt=0)
+    max_command_angular_speed: float = parameter(_DEFAULT.limits.max_angular_speed,
+                                                 'Largest accepted feed-forward angular speed '
+                                                 '|w*| (rad/s).', gt=0)
     workspace_min: list[float] = parameter(list(_DEFAULT.limits.workspace_min),
                                            'Lower corner of the accepted attractor box in '
                                            'wam_base (m).', length=3)
@@ -168,7 +215,8 @@ class WamSimConfig(NodeConfig):
             (('camera_eye', 'camera_target', 'camera_up'), self.camera),
             (('pin_radius', 'pin_length'), self.tool),
             (('workspace_min', 'workspace_max', 'stiffness_min', 'stiffness_max',
-              'stiffness_reject'),
+              'rotational_stiffness_min', 'rotational_stiffness_max', 'damping_ratio_min',
+              'damping_ratio_max'),
              self.limits),
         )
         for names, build in builders:
@@ -198,12 +246,21 @@ class WamSimConfig(NodeConfig):
                              max_reach=self.workspace_max_reach,
                              wrist_height=self.tool().wrist_height,
                              stiffness_min=self.stiffness_min, stiffness_max=self.stiffness_max,
-                             stiffness_reject=self.stiffness_reject,
-                             max_speed=self.max_command_speed)
+                             rotational_stiffness_min=self.rotational_stiffness_min,
+                             rotational_stiffness_max=self.rotational_stiffness_max,
+                             damping_ratio_min=self.damping_ratio_min,
+                             damping_ratio_max=self.damping_ratio_max,
+                             max_speed=self.max_command_speed,
+                             max_angular_speed=self.max_command_angular_speed)
+
+    def place_config(self) -> PlaceConfig:
+        """The place scene's configuration (used with ``scene: place``)."""
+        return PlaceConfig(PlaceGeometry(object_mass=self.object_mass),
+                           tuple(self.fixture_pose), tuple(self.target_pose))
 
     def sim_config(self) -> SimConfig:
         """The driver core's configuration (everything fixed at start-up)."""
-        home = tuple(self.home_joints)
+        home = tuple(self.place_home_joints if self.scene == 'place' else self.home_joints)
         return SimConfig(
             control_rate=self.control_rate, gui=self.gui, tool=self.tool(), dough=self.dough(),
             dough_color=tuple(self.dough_color), camera=self.camera(),
@@ -212,8 +269,12 @@ class WamSimConfig(NodeConfig):
                                   damping_ratio=self.damping_ratio,
                                   null_stiffness=self.null_stiffness,
                                   null_damping=self.null_damping,
-                                  rest_posture=home, max_force=self.max_force),
+                                  rest_posture=home, max_force=self.max_force,
+                                  max_moment=self.max_moment,
+                                  friction=tuple(self.friction_compensation * JOINT_FRICTION)),
             hold_stiffness=self.hold_stiffness, command_timeout=self.command_timeout,
+            max_stiffness_rate=self.max_stiffness_rate,
+            max_rotational_stiffness_rate=self.max_rotational_stiffness_rate,
             limits=self.limits(),
             teacher=TeacherGains(stiffness=self.teacher_stiffness, damping=self.teacher_damping,
                                  press_force=self.teacher_press_force),
