@@ -10,20 +10,24 @@ PKG_FILES := $(foreach p,$(PKGS),$(p)/setup.py $(p)/setup.cfg $(p)/package.xml)
 export AMENT_PREFIX_PATH := $(CURDIR)/$(VENV)
 # Keep ROS logs out of ~/.ros.
 export ROS_LOG_DIR ?= $(CURDIR)/.venv/ros_log
+# One BLAS thread: the suite's matrices are small, and on a loaded 2-core host OpenBLAS's
+# worker threads spin for each of them (an LQT plan's banded solve: 0.7 ms with one thread,
+# 200 ms and more with two beside busy processes).
+export OPENBLAS_NUM_THREADS ?= 1
 PYTEST_ARGS ?=
 # Second venv with Ubuntu 24.04's library versions (requirements-noble.txt), for make test-noble.
 NOBLE_VENV := .venv-noble
 NOBLE_PY := $(NOBLE_VENV)/bin/python
 NOBLE_STAMP := $(NOBLE_VENV)/.installed
 
-.PHONY: help venv venv-noble lint test test-noble test-faults demo example-place train reproduce bench-core bench-paper bench-place bench-sim bench-detector bench-reproducer build clean
+.PHONY: help venv venv-noble lint test test-noble test-faults demo example-place train reproduce bench-core bench-paper bench-place bench-selection bench-sim bench-impedance bench-detector bench-reproducer build clean
 
 # Shipped demonstrations (recorded by `make demo` itself) and the model `make train` makes from them.
 BAGS ?= bags/sample
 MODEL ?= models/sample_model.npz
 # e.g. make demo DEMO_ARGS=--gui
 DEMO_ARGS ?=
-# e.g. make example-place EXAMPLE_ARGS='--demos 8 --replay-speed 0'
+# e.g. make example-place EXAMPLE_ARGS='--demos 8' (--driver standin: no simulator)
 EXAMPLE_ARGS ?=
 # e.g. make bench-reproducer BENCH_ARGS='--rate 100 --seconds 20 --load 2 --realtime 50'
 BENCH_ARGS ?=
@@ -32,7 +36,7 @@ help:
 	@echo "make demo             set up .venv (if missing) and run the main job (DEMO_ARGS=--gui for the PyBullet window)"
 	@echo "make test             set up .venv (if missing) and run the whole test suite"
 	@echo "make test-faults      only the fault, bad-input and load suite"
-	@echo "make example-place    the worked example: a task of its own frames recorded, trained, reproduced (EXAMPLE_ARGS=...)"
+	@echo "make example-place    the worked example: the place task taught, trained, reproduced on the simulated WAM (EXAMPLE_ARGS=...)"
 	@echo "make lint             ruff check of the repository (part of make test)"
 	@echo "make test-noble       the whole suite with Ubuntu 24.04's numpy, scipy, OpenCV, matplotlib (.venv-noble)"
 	@echo "make train            train a model from the shipped bags (BAGS=$(BAGS)) into MODEL=$(MODEL)"
@@ -40,9 +44,11 @@ help:
 	@echo "make bench-core       core library benchmark (EM, Eq. 5 products, GMR)"
 	@echo "make bench-paper      the paper's Fig. 5 comparison into results/"
 	@echo "make bench-place      learned orientation on the three-frame approach-and-place task into results/"
+	@echo "make bench-selection  choosing K: n_jobs speed-up, a Dask cluster, k folds, pose CV vs resampling (results/)"
 	@echo "make bench-sim        real-time factor of the simulator, with and without the camera"
+	@echo "make bench-impedance  measured stiffness, damping ratio, null space, tilts of the simulated WAM into results/"
 	@echo "make bench-detector   dough detection accuracy and time per frame"
-	@echo "make bench-reproducer frame-to-products latency of the reproducer at 1 kHz (BENCH_ARGS='--load 2 ...')"
+	@echo "make bench-reproducer frame-to-products latency of the reproducer at 1 kHz (BENCH_ARGS='--load 2 ...'; '--moving --live-view 3': with and without the live view)"
 	@echo "make build            colcon build of ros_ws (install/ under ros_ws/)"
 
 venv: $(STAMP)
@@ -101,8 +107,14 @@ bench-paper: $(STAMP)
 bench-place: $(STAMP)
 	$(VENV)/bin/tp-gmm-bench-place
 
+bench-selection: $(STAMP)
+	PYTHONPATH=tests/support $(PY) -m bench_selection $(BENCH_ARGS)
+
 bench-sim: $(STAMP)
 	$(PY) -m wam_sim_bridge.bench_sim
+
+bench-impedance: $(STAMP)
+	$(PY) -m wam_sim_bridge.bench_impedance --output results/impedance_benchmark.json
 
 bench-detector: $(STAMP)
 	PYTHONPATH=tests/support $(PY) -m bench_detector

@@ -161,7 +161,10 @@ def test_the_reproducer_rejects_every_bad_model_and_keeps_serving(processes, ros
         assert wait_for(lambda: (dough_pub.publish(dough_pose(dough.x, dough.y, dough.yaw)),
                                  len(products) > 0)[1], 60)
         A, b = task_frames(dough, 1)
-        expected = TPGMM.load(good).product(A[0], b[0]).means
+        # what the served retrieval publishes (lqt: the products with frame relevance)
+        from tp_gmm_nodes.reproduction import ReproducerConfig, make_retriever
+        served = make_retriever(TPGMM.load(good), ReproducerConfig())
+        expected = served.products(A[0], b[0]).means
 
         for i, (name, data, reason) in enumerate(cases, start=1):
             model_pub.publish(UInt8MultiArray(data=data))

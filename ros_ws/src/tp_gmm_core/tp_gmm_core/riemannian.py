@@ -40,7 +40,14 @@ from numpy.typing import ArrayLike, NDArray
 from . import quaternion as quat
 from ._linalg import symmetrized
 from ._validation import as_float_array, check_choice, check_spd
-from .gmm import GMR_COVARIANCES, _regression_inputs, _regression_key, logsumexp
+from .gmm import (
+    GMR_COVARIANCES,
+    _check_near,
+    _regression_inputs,
+    _regression_key,
+    check_regression,
+    logsumexp,
+)
 
 __all__ = [
     'ManifoldGaussianMixture',
@@ -564,7 +571,9 @@ class ManifoldGaussianMixture:
         reg = self._regression(in_idx)
         steps = self.means.shape[0] if self.batched else None
         x = _regression_inputs(x_in, len(reg.in_idx), steps)
-        return reg.predict(x, covariance)
+        with np.errstate(over='ignore', invalid='ignore', under='ignore'):
+            means, covs = reg.predict(x, covariance)
+        return check_regression(means, covs)
 
     def _regression(self, in_idx: Sequence[int]) -> _ManifoldRegression:
         key = _regression_key(in_idx)
@@ -646,9 +655,10 @@ class _ManifoldRegression:
         diff = x[:, None, :] - self.mu_in                               # (T, K, Di)
         chol = np.broadcast_to(self.chol_in, (*diff.shape, diff.shape[-1]))
         z = np.linalg.solve(chol, diff[..., None])[..., 0]
-        log_h = self.log_norm - 0.5 * np.sum(z * z, axis=-1)
+        half_sq = 0.5 * np.sum(z * z, axis=-1)
+        _check_near(half_sq.min(axis=-1))
         shift = (self.gain @ diff[..., None])[..., 0]
-        return _normalised(log_h), shift
+        return _normalised(self.log_norm - half_sq), shift
 
     def predict(self, x: NDArray[np.float64], covariance: str,
                 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
@@ -671,6 +681,7 @@ class _ManifoldRegression:
         dt = x[:, None] - ax.mu_in                                      # (T, K)
         log_h = dt * dt
         log_h *= ax.half_inv_var
+        _check_near(log_h.min(axis=-1))
         np.subtract(self.log_norm, log_h, out=log_h)
         h = _normalised(log_h)
         half = dt * ax.half_rate                                        # signed, (T, K)
@@ -694,6 +705,7 @@ class _ManifoldRegression:
         dt = t - ax.mu_in                                               # (K,)
         log_h = dt * dt
         log_h *= ax.half_inv_var
+        _check_near(log_h.min())
         np.subtract(self.log_norm, log_h, out=log_h)
         log_h -= log_h.max()
         h = np.exp(log_h, out=log_h)

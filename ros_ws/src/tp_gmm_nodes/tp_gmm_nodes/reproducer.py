@@ -29,6 +29,10 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+# The 'lqt' plans' banded solver: the core imports it where a plan is first solved, which
+# took 1.4-1.8 s on a loaded host inside the first start; the node pays it at start-up.
+import scipy.linalg  # noqa: F401
 from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Path as PathMsg
 from std_msgs.msg import Float64MultiArray, String, UInt8MultiArray
@@ -39,7 +43,7 @@ from tp_gmm_core import load_model
 
 from . import qos
 from .messages import (
-    encode_impedance,
+    encode_impedance_v2,
     encode_products,
     mixture_markers,
     path_message,
@@ -47,6 +51,7 @@ from .messages import (
     stamp_to_seconds,
 )
 from .node_runtime import ConfiguredNode, run_node
+from .planning import BackgroundPlanner
 from .reproduction import (
     Event,
     MovementController,
@@ -127,6 +132,9 @@ class Reproducer(ConfiguredNode, name='reproducer', config=ReproducerConfig):
         self.create_timer(c.period, self._on_tick)
 
     def _start_visualisation(self) -> None:
+        # Re-plans of a moving frame in a thread of their own: they cost milliseconds and must
+        # not delay the products or the control ticks on the executor thread.
+        self.planner = BackgroundPlanner()
         self._visual_due = threading.Event()
         self._closing = threading.Event()
         self._visual_thread = threading.Thread(target=self._visualise_loop,
@@ -134,9 +142,11 @@ class Reproducer(ConfiguredNode, name='reproducer', config=ReproducerConfig):
         self._visual_thread.start()
 
     def close(self) -> None:
-        """Stop the visualisation thread (before the node and its publishers go)."""
+        """Stop the planning and visualisation threads (before the node and its publishers
+        go)."""
         self._closing.set()
         self._visual_due.set()
+        self.planner.close()
         self._visual_thread.join(timeout=5.0)
 
     def _realtime(self, priority: int) -> None:
@@ -362,18 +372,19 @@ class Reproducer(ConfiguredNode, name='reproducer', config=ReproducerConfig):
         frames = self.frames.current
         problem = self._start_problem(now)
         if problem is None and frames is not None:
-            retrieval = make_retriever(self.model, c, duration=self._duration()) \
-                if c.retrieval == 'lqt' else make_retriever(self.model, c)
             duration = self._duration()
+            retrieval = make_retriever(self.model, c, duration=duration)   # this movement's
             tool = ToolOrientation.of(c, self.served)
             try:
                 plan = plan_start(retrieval, frames, self.tool_position, c, duration,
                                   orientation=self.tool_orientation, tool=tool)
+                controller = MovementController(c, duration, now, retrieval, plan, tool,
+                                                planner=self.planner)
+                controller.prepare(frames)       # a plan is made here, not in the first tick
             except ValueError as exc:
                 problem = str(exc)
             else:
-                return self._started(response, MovementController(c, duration, now, retrieval,
-                                                                  plan, tool), frames)
+                return self._started(response, controller, frames)
         response.success, response.message = False, f'cannot start: {problem}'
         self.get_logger().warning(response.message)
         return response
@@ -425,8 +436,9 @@ class Reproducer(ConfiguredNode, name='reproducer', config=ReproducerConfig):
                                     last_frame_poses=self.last_frame_poses)
         if tick.command is not None:
             cmd = tick.command
-            self.pub_command.publish(encode_impedance(cmd.position, cmd.quaternion, cmd.stiffness,
-                                                      cmd.velocity))
+            self.pub_command.publish(encode_impedance_v2(
+                cmd.position, cmd.quaternion, cmd.stiffness, cmd.rotational_stiffness,
+                cmd.velocity, cmd.angular_velocity, cmd.damping_ratio))
         for event in tick.events:
             self._log(event)
         if tick.finished is not None:

@@ -14,7 +14,9 @@ Orientations (pose models) are tracked in the tangent space around the retrieved
 exp(w_t)`` and the development ``phi_t = sum_{s < t} log(qbar_s^-1 qbar_{s+1})`` of the
 retrieved orientations, the body-frame rotation between knots is ``phi_{t+1} - phi_t + w_{t+1}
 - w_t`` to first order, so position and ``phi + w`` form one 6-D linear problem whose
-precisions are the retrieved 6 x 6 ones (position and orientation coupled).
+precisions are the retrieved 6 x 6 ones (position and orientation coupled). When the plan
+departs far from the retrieved orientations (a start far from them), the problem is solved
+again around the plan itself, until the chart's first-order error is negligible.
 
 In a control loop (:meth:`LQTRetriever.step`) the plan covers the movement from the current
 time to its end; it is re-solved from the state the command comes from whenever the frames
@@ -35,15 +37,28 @@ from ..lqt import SpeedBound, track
 from .base import Retriever, check_method, check_times
 from .trajectory import RobotState, Trajectory
 
-__all__ = ['DEFAULT_CONTROL_WEIGHT', 'DEFAULT_ROTATION_CONTROL_WEIGHT', 'LQTRetriever', 'Plan']
+__all__ = ['DEFAULT_CONTROL_WEIGHT', 'DEFAULT_FRAME_RELEVANCE', 'DEFAULT_RATE',
+           'DEFAULT_REPLAN_INTERVAL',
+           'DEFAULT_ROTATION_CONTROL_WEIGHT', 'LQTRetriever', 'Plan']
 
 DEFAULT_CONTROL_WEIGHT = 3000.0
 """``r`` of the position coordinates (s^4 per 1/m^2, order 2): chosen by ``make bench-place``
 and ``make bench-paper`` (README)."""
-DEFAULT_ROTATION_CONTROL_WEIGHT = 100.0
+DEFAULT_ROTATION_CONTROL_WEIGHT = 300.0
 """``r`` of the rotation coordinates (s^4 per 1/rad^2, order 2): chosen by ``make bench-place``."""
+DEFAULT_FRAME_RELEVANCE = 0.5
+"""Frame relevance of the tracked products (:func:`~tp_gmm_core.products.frame_relevance`):
+chosen by ``make bench-place`` (closer to the nominal motion and to the placement in new
+situations than Eq. 5's own weights)."""
 DEFAULT_RATE = 50.0
 """Knots per second of the plan (the control loop interpolates between them)."""
+RELINEARISE_ABOVE = 0.05
+"""A plan departing from its chart's base path by more than this (rad) is solved again in the
+chart of its own orientations (a Gauss-Newton step on the manifold)."""
+MAX_RELINEARISATIONS = 3
+DEFAULT_REPLAN_INTERVAL = 0.04
+"""Seconds of movement time between two re-plans at most (a plan costs milliseconds: at 25 Hz a
+moving frame bends the plan within 40 ms, and the control loop keeps its period)."""
 
 
 @dataclass(frozen=True)
@@ -102,8 +117,14 @@ class LQTRetriever(Retriever):
     duration : float, optional
         End of the movement (s) for :meth:`step` (default: the model's
         ``movement_duration``).
+    replan_interval : float
+        :meth:`step` re-plans at most once per this many seconds of movement time (new
+        products meanwhile wait for the next re-plan; 0: at every change).
     covariance : {'eq3', 'total'}
         Covariance of the source's GMR.
+    **source_options
+        Further keywords of the source retrieval (``'product-gmr'``: ``frame_relevance``,
+        default :data:`DEFAULT_FRAME_RELEVANCE`).
     """
 
     method = 'lqt'
@@ -114,14 +135,17 @@ class LQTRetriever(Retriever):
                  rotation_control_weight: float = DEFAULT_ROTATION_CONTROL_WEIGHT,
                  max_speed: float | None = None, max_angular_speed: float | None = None,
                  rate: float = DEFAULT_RATE, duration: float | None = None,
-                 covariance: str = 'eq3') -> None:
+                 replan_interval: float = DEFAULT_REPLAN_INTERVAL, covariance: str = 'eq3',
+                 **source_options: Any) -> None:
         super().__init__(model)
         gmr = [m for m in model.retrievals if m != 'lqt']
         source = gmr[0] if source is None else source
         if source == 'lqt' or check_method(model, source) != source:
             raise ValueError(f'the source of an LQT retrieval must be one of {gmr}, '
                              f'got {source!r}')
-        self.source = model.retriever(source, covariance=covariance)
+        if source == 'product-gmr':
+            source_options.setdefault('frame_relevance', DEFAULT_FRAME_RELEVANCE)
+        self.source = model.retriever(source, covariance=covariance, **source_options)
         if order not in (2, 3):
             raise ValueError(f'order must be 2 (double integrator) or 3 (triple), got {order!r}')
         for name, value in (('control_weight', control_weight),
@@ -135,6 +159,12 @@ class LQTRetriever(Retriever):
         self.max_speed = _optional_positive(max_speed, 'max_speed')
         self.max_angular_speed = _optional_positive(max_angular_speed, 'max_angular_speed')
         self._duration = None if duration is None else _optional_positive(duration, 'duration')
+        if not (isinstance(replan_interval, (int, float)) and math.isfinite(replan_interval)
+                and replan_interval >= 0):
+            raise ValueError(f'replan_interval must be a number of seconds >= 0, got '
+                             f'{replan_interval!r}')
+        self.replan_interval = float(replan_interval)
+        self._planned_at = -math.inf
         self.plan: Plan | None = None
         self._planned_for: Any = None
 
@@ -183,13 +213,50 @@ class LQTRetriever(Retriever):
         return self._plan(knots, target, start).sample(t)
 
     def step(self, t: float, h: float, A: ArrayLike, b: ArrayLike, *,
-             state: RobotState | None = None, products: Any = None) -> Trajectory:
-        key = products if products is not None else (id(A), id(b))
-        if self.plan is None or key is not self._planned_for and key != self._planned_for:
-            end = max(self.duration, t + (self.order + 3) / self.rate)
-            self.plan = self.solve(t, end, A, b, start=state, products=products)
-            self._planned_for = key
+             state: RobotState | None = None, products: Any = None,
+             replan: bool = True) -> Trajectory:
+        """The plan at ``t`` and ``t + h``, re-planned first from ``state`` when the frames'
+        products changed and :attr:`replan_interval` has passed (see :meth:`needs_plan`).
+
+        ``replan=False`` only samples the current plan (a caller that re-plans elsewhere,
+        e.g. a planning thread, with :meth:`plan_for` and :meth:`adopt`); the first call
+        plans anyway.
+        """
+        if self.plan is None or (replan and self.needs_plan(t, A, b, products)):
+            self.adopt(self.plan_for(t, A, b, state=state, products=products),
+                       self.frames_key(A, b, products), t)
+        assert self.plan is not None
         return self.plan.sample(np.array([t, t + h]))
+
+    @staticmethod
+    def frames_key(A: ArrayLike, b: ArrayLike, products: Any) -> Any:
+        """What identifies the frames a plan was made for: their products (one object per
+        frame set), or the frames' values for a model without products."""
+        if products is not None:
+            return products
+        return (np.asarray(A, dtype=np.float64).tobytes(),
+                np.asarray(b, dtype=np.float64).tobytes())
+
+    def needs_plan(self, t: float, A: ArrayLike, b: ArrayLike, products: Any = None) -> bool:
+        """Whether the frames changed since the current plan and it is due for a re-plan."""
+        if self.plan is None:
+            return True
+        key = self.frames_key(A, b, products)
+        changed = key is not self._planned_for and key != self._planned_for
+        return bool(changed and t - self._planned_at >= self.replan_interval)
+
+    def plan_for(self, t: float, A: ArrayLike, b: ArrayLike, *,
+                 state: RobotState | None = None, products: Any = None) -> Plan:
+        """A plan from movement time ``t`` to the end of the movement (not adopted)."""
+        end = max(self.duration, t + (self.order + 3) / self.rate)
+        return self.solve(t, end, A, b, start=state, products=products)
+
+    def adopt(self, plan: Plan, key: Any, t: float) -> None:
+        """Make ``plan`` the current one, planned at movement time ``t`` for the frames of
+        ``key`` (:meth:`frames_key`); one assignment, so a reader of :attr:`plan` in
+        another thread always sees a whole plan."""
+        self._planned_for, self._planned_at = key, t
+        self.plan = plan
 
     def solve(self, t0: float, t1: float, A: ArrayLike, b: ArrayLike, *,
               start: RobotState | None = None, products: Any = None) -> Plan:
@@ -230,23 +297,34 @@ class LQTRetriever(Retriever):
 
     def _poses(self, knots: NDArray[np.float64], target: Trajectory, dt: float,
                start: RobotState | None) -> Plan:
+        """Position and orientation planned together in the development chart of a base path:
+        first the retrieved orientations, then (while the plan departs from its base by more
+        than :data:`RELINEARISE_ABOVE`) the previous plan, so that the chart's first-order
+        error does not grow with a start far from the retrieved orientation."""
         d = target.positions.shape[1]
         qbar = target.orientations
         assert qbar is not None
-        phi = np.zeros((knots.shape[0], 3))
-        np.cumsum(quat.log(quat.relative(qbar[:-1], qbar[1:])), axis=0, out=phi[1:])
-        x0 = v0 = None
-        if start is not None:
-            offset = np.zeros(3) if start.orientation is None else \
-                quat.log(quat.relative(qbar[0], start.orientation))
-            x0 = np.concatenate([start.position, offset])
-            v0 = np.concatenate([start.velocity, start.angular_velocity])
         weights = np.r_[np.full(d, self.control_weight), np.full(3, self.rotation_control_weight)]
-        sol = track(np.concatenate([target.positions, phi], axis=1),
-                    _precisions(target.covariances), dt, control_weights=weights,
-                    order=self.order, start=x0, start_velocity=v0,
-                    speed_bounds=self._bounds(d, True))
-        q = quat.canonical(quat.exp_map(qbar, sol.positions[:, d:] - phi))
+        precisions = _precisions(target.covariances)
+        base = qbar
+        for _ in range(MAX_RELINEARISATIONS + 1):
+            phi = np.zeros((knots.shape[0], 3))
+            np.cumsum(quat.log(quat.relative(base[:-1], base[1:])), axis=0, out=phi[1:])
+            goal = phi + quat.log(quat.relative(base, qbar))       # the retrieved, in the chart
+            x0 = v0 = None
+            if start is not None:
+                offset = np.zeros(3) if start.orientation is None else \
+                    quat.log(quat.relative(base[0], start.orientation))
+                x0 = np.concatenate([start.position, offset])
+                v0 = np.concatenate([start.velocity, start.angular_velocity])
+            sol = track(np.concatenate([target.positions, goal], axis=1), precisions, dt,
+                        control_weights=weights, order=self.order, start=x0, start_velocity=v0,
+                        speed_bounds=self._bounds(d, True))
+            departure = sol.positions[:, d:] - phi
+            q = quat.canonical(quat.exp_map(base, departure))
+            if np.abs(departure).max() <= RELINEARISE_ABOVE:
+                break
+            base = q
         ang = np.empty((knots.shape[0], 3))
         ang[:-1] = quat.log(quat.relative(q[:-1], q[1:])) / dt
         ang[-1] = ang[-2]
