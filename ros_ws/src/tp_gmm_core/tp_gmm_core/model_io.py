@@ -26,9 +26,11 @@ Files are written atomically (temporary file in the same folder, fsync, rename),
 reader sees either the old file or the new one, never a half-written one. The temporary file
 ``.<name>.<random>.tmp`` is locked (``flock``) while it is written; a writer killed before the
 rename leaves it behind, and :func:`remove_stale_temporaries` removes such leftovers (those
-no live writer holds). Loading uses
-``allow_pickle=False`` and checks every array against the header; anything else is
-rejected with a :class:`ValueError` that names the file and the problem.
+no live writer holds). Loading reads a path only if it is a regular file
+(:func:`read_model_file`), at most :data:`MAX_FILE_BYTES`; every member's ``.npy`` header
+is checked against the JSON header and against the size its zip entry declares before its
+data is inflated (never pickled objects, never more than declared); anything else is
+rejected with a :class:`ValueError` of one line that names the file and the problem.
 """
 from __future__ import annotations
 
@@ -43,12 +45,14 @@ from pathlib import Path
 from typing import IO, Any
 
 import numpy as np
+from numpy.typing import NDArray
+
+from .bounded_files import open_regular, read_at_most
 
 try:
     import fcntl
 except ImportError:  # pragma: no cover - not on Windows: temporaries are then not locked
     fcntl = None  # type: ignore[assignment]
-from numpy.typing import NDArray
 
 __all__ = [
     'FORMAT_NAME',
@@ -58,6 +62,7 @@ __all__ = [
     'model_from_bytes',
     'model_to_bytes',
     'read_header',
+    'read_model_file',
     'register_model_type',
     'remove_stale_temporaries',
     'save_model',
@@ -189,21 +194,30 @@ def remove_stale_temporaries(path: str | os.PathLike[str]) -> list[Path]:
     return removed
 
 
-def _open(source: str | os.PathLike[str] | bytes, what: str) -> IO[bytes]:
-    if isinstance(source, (bytes, bytearray, memoryview)):
-        data = bytes(source)
-    else:
-        try:
-            size = os.path.getsize(source)
-        except OSError as exc:
-            raise ValueError(f'{what}: cannot read ({exc.strerror or exc})') from None
+def read_model_file(path: str | os.PathLike[str]) -> bytes:
+    """The bytes of a model file: a regular file of at most :data:`MAX_FILE_BYTES`.
+
+    A FIFO, a device, a socket or a folder is refused without being opened blocking or read
+    (:func:`tp_gmm_core.bounded_files.open_regular`); the size limit holds while reading.
+
+    Raises
+    ------
+    ValueError
+        ``"model file '<path>': not a regular file (a FIFO); refused"``, ``cannot read``
+        (missing, permissions) or larger than the limit.
+    """
+    what = f'model file {os.fspath(path)!r}'
+    with open_regular(path, what) as f:
+        size = os.fstat(f.fileno()).st_size
         if size > MAX_FILE_BYTES:
             raise ValueError(f'{what}: {size} bytes is larger than the {MAX_FILE_BYTES} accepted')
-        try:
-            with open(source, 'rb') as f:
-                data = f.read()
-        except OSError as exc:
-            raise ValueError(f'{what}: cannot read ({exc.strerror or exc})') from None
+        data = read_at_most(f, MAX_FILE_BYTES, what)
+    return data
+
+
+def _open(source: str | os.PathLike[str] | bytes, what: str) -> IO[bytes]:
+    data = (bytes(source) if isinstance(source, (bytes, bytearray, memoryview))
+            else read_model_file(source))
     if len(data) > MAX_FILE_BYTES:
         raise ValueError(f'{what}: {len(data)} bytes is larger than the {MAX_FILE_BYTES} accepted')
     if not data.startswith(b'PK'):
@@ -212,63 +226,127 @@ def _open(source: str | os.PathLike[str] | bytes, what: str) -> IO[bytes]:
     return io.BytesIO(data)
 
 
+def _members(archive: zipfile.ZipFile, what: str) -> dict[str, zipfile.ZipInfo]:
+    """The archive's members by array name; ValueError if they would expand beyond the limit.
+
+    A compressed member can expand a thousandfold: the sizes the entries declare are summed
+    before anything is inflated (and :func:`_read_npy` never reads past them).
+    """
+    infos = archive.infolist()
+    expanded = sum(info.file_size for info in infos)
+    if expanded > MAX_FILE_BYTES:
+        raise ValueError(f'{what}: expands to {expanded} bytes when decompressed, '
+                         f'more than the {MAX_FILE_BYTES} accepted')
+    members: dict[str, zipfile.ZipInfo] = {}
+    for info in infos:
+        name = info.filename[:-4] if info.filename.endswith('.npy') else info.filename
+        if name in members:
+            raise ValueError(f'{what}: array {name!r} is stored twice')
+        members[name] = info
+    return members
+
+
+def _read_npy(archive: zipfile.ZipFile, info: zipfile.ZipInfo, name: str, dtype: np.dtype,
+              shape: list[int] | None) -> NDArray[Any]:
+    """One member as an array of ``dtype`` (and ``shape`` if given), checked before its data.
+
+    Its ``.npy`` header is read first (bounded by numpy's ``max_header_size``): a dtype
+    holding objects (a pickle), another dtype or shape, or data longer than the size its
+    zip entry declares is refused before a byte of data is inflated; the data is read
+    into an array of exactly that size, never more.
+    """
+    with archive.open(info) as f:
+        version = np.lib.format.read_magic(f)
+        readers = {(1, 0): np.lib.format.read_array_header_1_0,
+                   (2, 0): np.lib.format.read_array_header_2_0}
+        if version not in readers:
+            raise ValueError(f'array {name!r}: .npy format version {version} is not supported')
+        stored_shape, fortran, stored = readers[version](f)
+        if stored.hasobject:
+            raise ValueError(f'array {name!r} holds Python objects (pickled); never loaded')
+        if stored != dtype:
+            raise ValueError(f'array {name!r} has dtype {stored}, expected {dtype}')
+        if shape is not None and list(stored_shape) != list(shape):
+            raise ValueError(f'array {name!r} has shape {stored_shape} by its .npy header, '
+                             f'the header says {tuple(shape)}')
+        nbytes = int(np.prod(stored_shape, dtype=object)) * stored.itemsize
+        if f.tell() + nbytes != info.file_size:
+            raise ValueError(
+                f'array {name!r}: its data ({nbytes} bytes by its .npy header) expands beyond '
+                f'the {info.file_size} bytes its zip entry declares; refused before inflating it'
+                if f.tell() + nbytes > info.file_size else
+                f'array {name!r}: its zip entry declares {info.file_size} bytes, its .npy '
+                f'header {f.tell() + nbytes}; damaged')
+        data = bytearray(nbytes)
+        view, got = memoryview(data), 0
+        while got < nbytes and (n := f.readinto(view[got:])):     # CRC checked at the end
+            got += n
+    if got != nbytes:
+        raise EOFError(f'array {name!r}: {got} of its {nbytes} bytes of data')
+    return np.frombuffer(data, dtype=stored).reshape(stored_shape, order='F' if fortran else 'C')
+
+
+def _read_json_header(archive: zipfile.ZipFile, members: dict[str, zipfile.ZipInfo],
+                      what: str) -> dict[str, Any]:
+    if 'header' not in members:
+        raise ValueError(f'{what}: no header; not a tp_gmm_core model file')
+    try:
+        raw = _read_npy(archive, members['header'], 'header', np.dtype(np.uint8), None)
+    except ValueError as exc:
+        raise ValueError(f'{what}: the header must be a 1-D uint8 array of JSON text '
+                         f'({exc})') from None
+    if raw.ndim != 1:
+        raise ValueError(f'{what}: the header must be a 1-D uint8 array of JSON text')
+    try:
+        header = json.loads(raw.tobytes().decode('utf-8'))
+    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise ValueError(f'{what}: the header is not valid JSON ({exc})') from None
+    _check_header(header, what)
+    return header
+
+
+def _read_arrays(archive: zipfile.ZipFile, members: dict[str, zipfile.ZipInfo],
+                 header: dict[str, Any], what: str) -> dict[str, NDArray[np.float64]]:
+    declared = header['arrays']
+    n_values = sum(int(np.prod(shape, dtype=object)) for shape in declared.values())
+    if 8 * n_values > MAX_FILE_BYTES:
+        raise ValueError(f'{what}: the header declares arrays of {8 * n_values} bytes, '
+                         f'more than the {MAX_FILE_BYTES} accepted')
+    extra = sorted(set(members) - set(declared) - {'header'})
+    missing = sorted(set(declared) - set(members))
+    if extra or missing:
+        raise ValueError(f'{what}: arrays do not match the header (missing {missing}, '
+                         f'unexpected {extra})')
+    arrays: dict[str, NDArray[np.float64]] = {}
+    for name, shape in declared.items():
+        arr = _read_npy(archive, members[name], name, np.dtype(np.float64), shape)
+        if not np.all(np.isfinite(arr)):
+            raise ValueError(f'{what}: array {name!r} contains NaN or infinite values')
+        arrays[name] = arr
+    return arrays
+
+
 def _read(source: str | os.PathLike[str] | bytes
           ) -> tuple[dict[str, Any], dict[str, NDArray[np.float64]], str]:
     what = ('model bytes' if isinstance(source, (bytes, bytearray, memoryview))
             else f'model file {os.fspath(source)!r}')
     stream = _open(source, what)
     try:
-        # A compressed member can expand a thousandfold: check the sizes the archive declares
-        # (zipfile never reads a member past its declared size) before anything is read.
         with zipfile.ZipFile(stream) as archive:
-            expanded = sum(info.file_size for info in archive.infolist())
-        stream.seek(0)
-        if expanded > MAX_FILE_BYTES:
-            raise ValueError(f'{what}: expands to {expanded} bytes when decompressed, '
-                             f'more than the {MAX_FILE_BYTES} accepted')
-        with np.load(stream, allow_pickle=False) as npz:
-            names = list(npz.files)
-            if 'header' not in names:
-                raise ValueError(f'{what}: no header; not a tp_gmm_core model file')
-            raw_header = npz['header']
-            if raw_header.dtype != np.uint8 or raw_header.ndim != 1:
-                raise ValueError(f'{what}: the header must be a 1-D uint8 array of JSON text')
-            try:
-                header = json.loads(raw_header.tobytes().decode('utf-8'))
-            except (UnicodeDecodeError, json.JSONDecodeError) as exc:
-                raise ValueError(f'{what}: the header is not valid JSON ({exc})') from None
-            _check_header(header, what)
-            declared = header['arrays']
-            n_values = sum(int(np.prod(shape, dtype=object)) for shape in declared.values())
-            if 8 * n_values > MAX_FILE_BYTES:
-                raise ValueError(f'{what}: the header declares arrays of {8 * n_values} bytes, '
-                                 f'more than the {MAX_FILE_BYTES} accepted')
-            extra = sorted(set(names) - set(declared) - {'header'})
-            missing = sorted(set(declared) - set(names))
-            if extra or missing:
-                raise ValueError(f'{what}: arrays do not match the header (missing {missing}, '
-                                 f'unexpected {extra})')
-            arrays: dict[str, NDArray[np.float64]] = {}
-            for name, shape in declared.items():
-                arr = npz[name]
-                if arr.dtype != np.float64:
-                    raise ValueError(f'{what}: array {name!r} has dtype {arr.dtype}, '
-                                     'expected float64')
-                if list(arr.shape) != list(shape):
-                    raise ValueError(f'{what}: array {name!r} has shape {arr.shape}, the header '
-                                     f'says {tuple(shape)}')
-                if not np.all(np.isfinite(arr)):
-                    raise ValueError(f'{what}: array {name!r} contains NaN or infinite values')
-                arrays[name] = arr
+            members = _members(archive, what)
+            header = _read_json_header(archive, members, what)
+            arrays = _read_arrays(archive, members, header, what)
     except ValueError as exc:
-        msg = str(exc)
+        msg = ' '.join(str(exc).split())
         if not msg.startswith(what):
             msg = f'{what}: {msg}'
         raise ValueError(msg) from None
     except (zipfile.BadZipFile, EOFError, OSError, KeyError, MemoryError, RuntimeError,
             NotImplementedError, TypeError, AttributeError, OverflowError, IndexError,
             UnicodeDecodeError, SyntaxError, zipfile.LargeZipFile) as exc:
-        raise ValueError(f'{what}: damaged or truncated ({type(exc).__name__}: {exc})') from None
+        detail = ' '.join(str(exc).split())[:200]
+        raise ValueError(f'{what}: damaged or truncated ({type(exc).__name__}: {detail})') \
+            from None
     return header, arrays, what
 
 

@@ -476,10 +476,15 @@ class PoseTPGMM(_FrameMixtureModel):
         if d != N_EUCLIDEAN + 4:
             raise ValueError('a PoseTPGMM has n_dims = 8 ([t, x, y, z, qx, qy, qz, qw]), the '
                              f'header says {d}')
-        params = cls._stored_mixture(arrays, k, (k, p, 8), (k, p, 7, 7), f'K={k}, P={p}')
-        check_points(params[1], N_EUCLIDEAN, 'means')
-        check_spd(params[2], 'covariances')
-        return cls._from_mixture(header, arrays, params)
+        priors, means, covs = cls._stored_mixture(arrays, k, (k, p, 8), (k, p, 7, 7),
+                                                  f'K={k}, P={p}')
+        # Within the tolerance is not unit: the products (quaternion products of these means)
+        # are published as they come out. Those unit to round-off are kept bit for bit.
+        unit = check_points(means, N_EUCLIDEAN, 'means')
+        off = np.abs(np.linalg.norm(means[..., N_EUCLIDEAN:], axis=-1) - 1.0) > 1e-14
+        means = np.where(off[..., None], unit, means)
+        check_spd(covs, 'covariances')
+        return cls._from_mixture(header, arrays, (priors, means, covs))
 
     def _fitted_sizes(self) -> str:
         return f'P={self.n_frames_}'
