@@ -92,12 +92,18 @@ def make_sources(folder: Path) -> Sources:
 
 
 def warm() -> None:
-    """What every child would otherwise build again: the typestore, the YAML parser."""
-    from ruamel.yaml import YAML
+    """One good training and model load, so that every lazy import and cache (the typestore,
+    the YAML parser, the fits' modules) is made once in the worker, not in every child."""
+    import tempfile
 
-    from tp_gmm_nodes.bag_io import default_typestore
-    default_typestore()
-    YAML(typ='safe', pure=True).load('a: 1')
+    from synthetic_bags import make_demos, write_demo_bag
+    with tempfile.TemporaryDirectory(prefix='bad_input_warm_') as tmp:
+        for i, demo in enumerate(make_demos(2, seed=1, duration=2.0, rate=50.0)):
+            write_demo_bag(Path(tmp) / 'bags' / f'demo_{i}', demo,
+                           storage=('mcap', 'sqlite3')[i])
+        result = train_case(tmp)
+        assert result['success'], result['message']
+        load_model_case(os.path.join(tmp, 'models', 'm.npz'))
 
 
 # ---------------------------------------------------------------- the check functions
@@ -306,6 +312,64 @@ def _make_special(path: Path, kind: str) -> None:
         path.mkdir()
 
 
+def _compressed(mode: str, storage: str, bomb: bytes | None = None
+                ) -> Callable[[Sources, Path], Path]:
+    """A bag zstd-compressed as rosbag2 does it, per ``'message'`` (sqlite3: one tool pose
+    replaced by ``bomb``) or per ``'file'`` (the file replaced by ``bomb``)."""
+    def make(src: Sources, bag: Path) -> Path:
+        from backports import zstd
+        _bag(src, bag, storage=storage)
+        meta = bag / 'metadata.yaml'
+        text = meta.read_text().replace("compression_format: ''", 'compression_format: zstd')
+        text = text.replace("compression_mode: ''", f'compression_mode: {mode}')
+        if mode == 'message':
+            con = sqlite3.connect(next(bag.glob('*.db3')))
+            con.create_function('zc', 1, lambda data: zstd.compress(bytes(data)))
+            con.execute('UPDATE messages SET data = zc(data)')
+            if bomb is not None:
+                con.execute('UPDATE messages SET data = ? WHERE id = 5', (bomb,))
+            con.commit()
+            con.close()
+        else:
+            plain = next(bag.glob('*.mcap'))
+            packed = plain.with_name(plain.name + '.zstd')
+            packed.write_bytes(zstd.compress(plain.read_bytes()) if bomb is None else bomb)
+            plain.unlink()
+            text = text.replace(f'- {plain.name}', f'- {packed.name}')
+        meta.write_text(text)
+        return bag
+    return make
+
+
+def _truncated_metadata(src: Sources, bag: Path) -> Path:
+    _bag(src, bag)
+    text = (bag / 'metadata.yaml').read_text()
+    (bag / 'metadata.yaml').write_text(text[:len(text) // 2])
+    return bag
+
+
+def _lock_fifo(src: Sources, bag: Path) -> Path:
+    """A good bag beside a FIFO where its recording lock file would be."""
+    _bag(src, bag)
+    os.mkfifo(bag.parent / f'.{bag.name}.recording')
+    return bag
+
+
+def _sparse_metadata(src: Sources, bag: Path) -> Path:
+    _bag(src, bag)
+    with open(bag / 'metadata.yaml', 'ab') as f:
+        f.truncate(20 * 1024 * 1024)
+    return bag
+
+
+def _bare_file(data: bytes, suffix: str) -> Callable[[Sources, Path], Path]:
+    def make(src: Sources, bag: Path) -> Path:
+        path = bag.with_suffix(suffix)
+        path.write_bytes(data)
+        return path
+    return make
+
+
 def _nested_yaml(depth: int) -> str:
     return 'rosbag2_bagfile_information: ' + '[' * depth + ']' * depth + '\n'
 
@@ -350,7 +414,19 @@ BAG_CASES = [
          'metadata.yaml is not a regular file (a FIFO)'),
     Case('metadata.yaml a link to /dev/zero', 'bag', _special('device', 'metadata.yaml'),
          'metadata.yaml is not a regular file (a character device)'),
+    Case('metadata.yaml 20 MiB', 'bag', _sparse_metadata, 'metadata.yaml is too large'),
+    Case('metadata.yaml truncated', 'bag', lambda src, bag: _truncated_metadata(src, bag),
+         None),
+    Case('a FIFO as the recording lock file', 'bag', _lock_fifo, ''),
     # storage files
+    Case('an empty .mcap', 'bag', _bare_file(b'', '.mcap'), 'is empty'),
+    Case('a .mcap of random bytes', 'bag',
+         _bare_file(np.random.default_rng(5).bytes(4096), '.mcap'), 'not an mcap file'),
+    Case('a .db3 of random bytes', 'bag',
+         _bare_file(np.random.default_rng(6).bytes(4096), '.db3'),
+         'not a readable sqlite3 database'),
+    Case('sqlite3 without a messages table', 'bag',
+         _sqlite_rows('DROP TABLE messages;'), 'no topics or messages table'),
     Case('mcap truncated to 30 %', 'bag', _truncated_mcap(0.3), 'damaged'),
     Case('mcap truncated to 95 %', 'bag', _truncated_mcap(0.95), None),
     Case('mcap bit flips in the chunk', 'bag', _flipped('mcap', 1, 12, 0.05), None),
@@ -376,11 +452,26 @@ BAG_CASES = [
          'declares 1099511627776 bytes uncompressed'),
     Case('mcap record declaring 2**62 bytes', 'bag', lambda src, bag: _insert_raw(
         src, bag, bytes([0x06]) + struct.pack('<Q', 1 << 62)), 'damaged'),
+    Case('zstd per message', 'bag', _compressed('message', 'sqlite3'), ''),
+    Case('zstd per message: one declaring 4 GiB', 'bag',
+         _compressed('message', 'sqlite3', zstd_rle(1 << 32, declare=1 << 32)),
+         'declares 4294967296 bytes, more than'),
+    Case('zstd per message: one expanding beyond what it declares', 'bag',
+         _compressed('message', 'sqlite3', zstd_rle(1 << 32, declare=100)),
+         'it does not decompress'),
+    Case('zstd per message: one declaring nothing', 'bag',
+         _compressed('message', 'sqlite3', zstd_rle(1 << 20)), 'declares no size'),
+    Case('zstd per file', 'bag', _compressed('file', 'mcap'), ''),
+    Case('zstd per file: expanding beyond what it declares', 'bag',
+         _compressed('file', 'mcap', zstd_rle(1 << 32, declare=1 << 20)),
+         'expands beyond the 1048576 bytes its frame declares'),
     # wrong definitions, sqlite rows
     Case('PoseStamped stored as two floats', 'bag', _definition('float64 a\nfloat64 b\n'),
-         'messages on /wam/tool_pose are not geometry_msgs/msg/PoseStamped'),
+         'cannot be decoded'),
     Case('PoseStamped stored with a string pose', 'bag',
-         _definition('std_msgs/Header header\nstring pose\n'),
+         _definition('std_msgs/Header header\nstring pose\n'), 'cannot be decoded'),
+    Case('PoseStamped stored with other field names', 'bag',
+         _definition('std_msgs/Header head\ngeometry_msgs/Pose where\n'),
          'messages on /wam/tool_pose are not geometry_msgs/msg/PoseStamped'),
     Case('sqlite3 NULL timestamps', 'bag',
          _sqlite_rows('UPDATE messages SET timestamp = NULL WHERE id % 7 = 0;'),
@@ -490,23 +581,26 @@ def _member_bomb(src: Sources, n_values: int, declare: int | None) -> bytes:
             for start in range(0, 8 * n_values, 1 << 20):
                 f.write(zeros[:min(1 << 20, 8 * n_values - start)])
     data = bytearray(buf.getvalue())
-    if declare is not None:       # and the CRC of what it declares: zipfile finds no fault
-        npy = io.BytesIO()
+    if declare is not None and declare < 8 * n_values:   # and the CRC of what it declares:
+        npy = io.BytesIO()                               # zipfile finds no fault in it
         np.lib.format.write_array_header_1_0(npy, {'descr': '<f8', 'fortran_order': False,
                                                    'shape': (n_values,)})
         prefix = (npy.getvalue() + bytes(declare))[:declare]
         _set_declared_size(data, b'log_likelihood_trace.npy', declare, zlib.crc32(prefix))
+    elif declare is not None:
+        _set_declared_size(data, b'log_likelihood_trace.npy', declare)
     return bytes(data)
 
 
-def _set_declared_size(data: bytearray, name: bytes, size: int, crc: int) -> None:
+def _set_declared_size(data: bytearray, name: bytes, size: int, crc: int | None = None) -> None:
     """Make the local header and the central directory entry of member ``name`` declare
-    ``size`` uncompressed bytes of CRC ``crc`` (a zip without zip64 extras)."""
+    ``size`` uncompressed bytes (and CRC ``crc`` if given; a zip without zip64 extras)."""
     for signature, name_at, crc_at in ((b'PK\x03\x04', 30, 14), (b'PK\x01\x02', 46, 16)):
         pos = data.find(signature)
         while pos >= 0:
             if bytes(data[pos + name_at:pos + name_at + len(name)]) == name:
-                struct.pack_into('<I', data, pos + crc_at, crc)
+                if crc is not None:
+                    struct.pack_into('<I', data, pos + crc_at, crc)
                 struct.pack_into('<I', data, pos + crc_at + 8, size)
             pos = data.find(signature, pos + 4)
 
@@ -558,10 +652,10 @@ MODEL_CASES = [
     Case('model a raw pickle', 'model', _model_bytes(lambda src: pickle.dumps(_Marker())),
          'not a model file (not an .npz archive'),
     Case('model with a pickle inside', 'model', _model_bytes(_pickled_inside), 'pickle'),
-    Case('model zip bomb: 300 MB declared', 'model',
-         _model_bytes(lambda src: _member_bomb(src, 300_000_000 // 8, None)), 'expands to'),
+    Case('model zip bomb: a member declaring 300 MB', 'model',
+         _model_bytes(lambda src: _member_bomb(src, 1000, 300_000_000)), 'expands to'),
     Case('model zip member inflating beyond its declared size', 'model',
-         _model_bytes(lambda src: _member_bomb(src, 25_000_000, 1000)),
+         _model_bytes(lambda src: _member_bomb(src, 3_000_000, 1000)),
          'expands beyond the 1000 bytes its zip entry declares'),
     Case('model .npy header declaring 8 GB', 'model', _model_bytes(_shape_bomb),
          "array 'means' has shape (1000000000,) by its .npy header"),

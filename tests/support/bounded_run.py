@@ -12,7 +12,8 @@ milliseconds, so a case costs its own work, not an interpreter start.
 A result (dict): ``outcome`` (``'returned'``, ``'raised'``, ``'timeout'`` or ``'died'``),
 ``value`` (what the function returned), ``error`` / ``message`` / ``traceback`` (what it
 raised), ``signal`` (what ended a child that died), ``seconds`` and ``rss_growth_mib`` (the
-child's peak resident memory above the worker's at the fork).
+child's peak resident memory above the worker's own peak). :class:`BoundedPool` runs
+requests on several workers at once (the suite's cases, two at a time on two cores).
 """
 from __future__ import annotations
 
@@ -29,7 +30,7 @@ import traceback
 from pathlib import Path
 from typing import Any
 
-__all__ = ['BoundedRunner']
+__all__ = ['BoundedPool', 'BoundedRunner']
 
 _SUPPORT = Path(__file__).resolve().parent
 
@@ -65,6 +66,39 @@ class BoundedRunner:
         except subprocess.TimeoutExpired:
             self.proc.kill()
             self.proc.wait()
+
+
+class BoundedPool:
+    """``n`` workers running requests side by side (:meth:`map`); a context manager."""
+
+    def __init__(self, n: int, preload: tuple[str, ...] = ()) -> None:
+        self.workers = [BoundedRunner(preload) for _ in range(n)]
+
+    def map(self, requests: list[dict[str, Any]]) -> list[dict[str, Any]]:
+        """The result of every request (``{'op': ..., 'timeout': ..., 'memory_mib': ...,
+        **args}``), in order."""
+        from concurrent.futures import ThreadPoolExecutor
+        from queue import Queue
+        free: Queue[BoundedRunner] = Queue()
+        for worker in self.workers:
+            free.put(worker)
+
+        def one(request: dict[str, Any]) -> dict[str, Any]:
+            worker = free.get()
+            try:
+                return worker.run(**request)
+            finally:
+                free.put(worker)
+
+        with ThreadPoolExecutor(len(self.workers)) as threads:
+            return list(threads.map(one, requests))
+
+    def __enter__(self) -> BoundedPool:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        for worker in self.workers:
+            worker.close()
 
 
 # ------------------------------------------------------------------ the worker's side
