@@ -35,7 +35,10 @@ whose messages could not be decoded anyway are named in the demonstration's note
 
 A bag is **rejected** with a reason (:class:`~tp_gmm_nodes.bag_io.BagError`, message
 ``'<bag>: <reason>'``, one line; more for the log in ``detail``) when: it is unreadable or
-damaged, interrupted (unless ``use_incomplete_bags``), being recorded, lacks the tool topic
+damaged (whatever the failure: :func:`load_demonstrations` turns any exception one bag
+raises into that bag's reason), interrupted (unless ``use_incomplete_bags``), being
+recorded, holds pose messages that are not of their type (a stored definition of another
+type under that name), lacks the tool topic
 or a frame topic (the reason names the topic and its frame) or has no messages on it, has a
 topic of another type than ``pose_type`` (``frame_pose_type`` for the frame topics), has a
 NaN/inf tool position (or, learning orientation, a NaN/inf or non-unit tool quaternion), a
@@ -48,6 +51,7 @@ is rejected.
 from __future__ import annotations
 
 import os
+import traceback
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -300,6 +304,13 @@ class RecordedDemo:
                        f'{", ".join(f.spec.name for f in self.frame_poses)}')
 
 
+def _first_line(exc: BaseException, limit: int) -> str:
+    """``'<Type>: <first line of the message>'``, at most ``limit`` characters."""
+    lines = str(exc).strip().splitlines()
+    text = f'{type(exc).__name__}: {lines[0]}' if lines else type(exc).__name__
+    return text if len(text) <= limit else text[:limit - 3] + '...'
+
+
 def _first_bad_time(bad: NDArray[np.bool_], times_ns: NDArray[np.int64], start_ns: int) -> str:
     i = int(np.flatnonzero(bad)[0])
     return f'{(times_ns[i] - start_ns) * 1e-9:.3f} s'
@@ -380,7 +391,12 @@ def _read_poses(bag: Path, label: str, opts: DemoOptions,
         msgs = read.topic(topic)
         if not msgs:
             raise BagError(label, f'no messages on {topic}' + (f' ({what})' if what else ''))
-        series[topic] = poses_from_messages(msgs)
+        try:
+            series[topic] = poses_from_messages(msgs)
+        except (AttributeError, TypeError, ValueError) as exc:
+            # decoded with the definition the bag stores for that type name: another type
+            raise BagError(label, f'messages on {topic} are not {expected}: the bag stores '
+                                  f'another definition of it ({_first_line(exc, 60)})') from None
     tool = series.pop(opts.tool_pose_topic)
     return summary, tool, series, notes, ignored
 
@@ -560,6 +576,9 @@ def load_demonstrations(bags: Sequence[str | os.PathLike[str]], options: DemoOpt
             rejected.append((index, label, exc.reason))
             if exc.detail:
                 details[label] = exc.detail
+        except Exception as exc:    # whatever else one bag provokes: its reason, not the end
+            rejected.append((index, label, f'cannot be read ({_first_line(exc, 120)})'))
+            details[label] = traceback.format_exc()
     if opts.max_duration_ratio and len(demos) >= 2:
         durations = np.array([d.duration for _, d in demos])
         median = float(np.median(durations))

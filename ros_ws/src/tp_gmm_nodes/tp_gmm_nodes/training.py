@@ -530,7 +530,7 @@ def _training_metadata(config: TrainingConfig, demos: Sequence[RecordedDemo],
         'trainer': 'tp_gmm_nodes.training',
         'bag_dir': display_path(bag_dir, root),
         'bags': [d.name for d in demos],
-        'skipped': [f'{name}: {reason}' for name, reason in rejected],
+        'skipped': [_one_line(f'{name}: {reason}') for name, reason in rejected],
         'lengths': [int(v) for v in lengths],
         'durations': durations,
         't_max': max(durations),
@@ -597,6 +597,9 @@ def _usable_demonstrations(bags: list[Path], config: TrainingConfig, root: Path,
         except ValueError:
             escaping.append((name(bag), f'a link to {bag.resolve()}, outside data_root '
                                         f'{root}; refused'))
+        except (OSError, RuntimeError) as exc:      # a symlink loop, a vanished entry
+            escaping.append((name(bag), f'cannot be resolved ({type(exc).__name__}: '
+                                        f'{" ".join(str(exc).split())[:100]})'))
     demoset = load_demonstrations(inside, config, name=name)
     demos = demoset.demos
     rejected = sorted(escaping + list(demoset.rejected), key=lambda r: order.get(r[0], len(order)))

@@ -10,12 +10,12 @@ from __future__ import annotations
 
 import os
 import struct
-import sys
 from binascii import crc32
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from .bounded import MAX_CHUNK_BYTES, decompress, open_file
 from .records import BagError, TopicSummary
 
 __all__ = ['McapScan', 'MCAP_MAGIC', 'scan_mcap']
@@ -34,6 +34,7 @@ class McapScan:
     complete: bool = False
     corrupt: int = 0
     stop_reason: str = ''
+    corrupt_reason: str = ''
 
     @property
     def count(self) -> int:
@@ -77,23 +78,8 @@ def _str_at(buf: bytes | memoryview, pos: int) -> tuple[str, int]:
     return bytes(buf[pos + 4:end]).decode('utf-8'), end
 
 
-def _decompress(data: bytes, compression: str, size: int) -> bytes:
-    if compression == '':
-        return data
-    if compression == 'zstd':
-        if sys.version_info >= (3, 14):  # pragma: no cover
-            from compression import zstd
-        else:
-            from backports import zstd
-        return zstd.decompress(data)
-    if compression == 'lz4':
-        from lz4.frame import decompress
-        return decompress(data)
-    raise ValueError(f'unsupported chunk compression {compression!r}')
-
-
 _DATA_END, _FOOTER, _SCHEMA, _CHANNEL, _MESSAGE, _CHUNK = 0x0F, 0x02, 0x03, 0x04, 0x05, 0x06
-_DECODE_ERRORS = (ValueError, struct.error, UnicodeDecodeError, RuntimeError, OSError)
+_DECODE_ERRORS = (ValueError, struct.error, UnicodeDecodeError, RuntimeError, OSError, EOFError)
 
 
 def scan_mcap(path: Path, topics: set[str] | None, keep: bool) -> McapScan:
@@ -109,29 +95,34 @@ def scan_mcap(path: Path, topics: set[str] | None, keep: bool) -> McapScan:
         pos = 8
         while (record := _next_record(f, scan, pos, size)) is not None:
             op, length = record
-            if op in (_SCHEMA, _CHANNEL, _MESSAGE, _CHUNK):
+            if op == _CHUNK and length > MAX_CHUNK_BYTES + 1024:    # not read into memory
+                skipped += 1
+                if skipped == 1:
+                    scan.corrupt_reason = (f'corrupt record at byte {pos} skipped (a chunk '
+                                           f'record of {length} bytes, more than the '
+                                           f'{MAX_CHUNK_BYTES} accepted)')
+                f.seek(length, os.SEEK_CUR)
+            elif op in (_SCHEMA, _CHANNEL, _MESSAGE, _CHUNK):
                 rec = f.read(length)
                 try:
                     _take(scan, op, rec, topics, keep)
                 except _DECODE_ERRORS as exc:
                     skipped += 1
                     if skipped == 1:
-                        scan.stop_reason = f'corrupt record at byte {pos} skipped ({exc})'
+                        scan.corrupt_reason = f'corrupt record at byte {pos} skipped ({exc})'
             else:
                 f.seek(length, os.SEEK_CUR)
             pos += 9 + length
     if skipped > 1:
-        scan.stop_reason += f'; {skipped} corrupt records skipped in all'
+        scan.corrupt_reason += f'; {skipped} corrupt records skipped in all'
     scan.corrupt = skipped
     return scan
 
 
 def _open_mcap(path: Path) -> Any:
-    """The file, positioned after its magic; BagError if it cannot be opened or is no mcap."""
-    try:
-        f = open(path, 'rb')
-    except OSError as exc:
-        raise BagError(path, f'cannot open {path.name} ({exc.strerror})') from None
+    """The file, positioned after its magic; BagError if it cannot be opened (not a regular
+    file: never opened blocking) or is no mcap."""
+    f = open_file(path, path)
     size = os.fstat(f.fileno()).st_size
     if f.read(8) != MCAP_MAGIC:
         f.close()
@@ -165,9 +156,13 @@ def _take(scan: McapScan, op: int, rec: bytes, topics: set[str] | None, keep: bo
         _take_record(scan, op, rec, topics, keep)
         return
     _, _, usize, crc = struct.unpack_from('<QQQI', rec, 0)
+    if usize > MAX_CHUNK_BYTES:
+        raise ValueError(f'a chunk that declares {usize} bytes uncompressed, more than the '
+                         f'{MAX_CHUNK_BYTES} accepted')
     compression, p = _str_at(rec, 28)
     (clen,) = _U64.unpack_from(rec, p)
-    data = _decompress(bytes(rec[p + 8:p + 8 + clen]), compression, usize)
+    data = decompress(bytes(rec[p + 8:p + 8 + clen]), compression, usize, 'its data',
+                      'its chunk declares')
     if len(data) != usize or (crc and crc32(data) != crc):
         raise ValueError('chunk size or CRC mismatch')
     view = memoryview(data)

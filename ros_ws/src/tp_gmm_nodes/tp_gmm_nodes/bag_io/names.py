@@ -26,8 +26,8 @@ def lock_path_for(bag: str | os.PathLike[str]) -> Path:
 def is_recording(bag: str | os.PathLike[str]) -> bool:
     """True if a live process holds the recording lock of ``bag``."""
     lock = lock_path_for(bag)
-    try:
-        fd = os.open(lock, os.O_RDONLY)
+    try:    # O_NONBLOCK: a FIFO of that name must not block the reader
+        fd = os.open(lock, os.O_RDONLY | os.O_NONBLOCK)
     except OSError:
         return False
     try:

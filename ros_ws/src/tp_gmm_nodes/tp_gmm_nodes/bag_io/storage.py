@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import os
 import sqlite3
-import sys
 import tempfile
 from collections.abc import Iterator
 from contextlib import contextmanager
@@ -24,6 +23,17 @@ from pathlib import Path
 from typing import Any
 from urllib.parse import quote
 
+from .bounded import (
+    MAX_DECOMPRESSED_FILE_BYTES,
+    MAX_METADATA_BYTES,
+    YamlLimitError,
+    declared_frame_size,
+    decompress,
+    load_yaml,
+    open_file,
+    read_small_file,
+    zstd,
+)
 from .definitions import Definition
 from .mcap_scan import scan_mcap
 from .records import BagError
@@ -90,17 +100,16 @@ def read_metadata(bag: Path) -> BagMetadata:
         If it is not text, not YAML, not rosbag2 metadata, lacks what is needed, names an
         unsupported storage or compression, or lists files that are missing.
     """
-    from ruamel.yaml import YAML
     from ruamel.yaml.error import YAMLError
-    path = bag / 'metadata.yaml'
     try:
-        text = path.read_bytes().decode('utf-8')
+        data = read_small_file(bag / 'metadata.yaml', bag, MAX_METADATA_BYTES)
+        text = data.decode('utf-8')
     except UnicodeDecodeError as exc:
         raise _garbage(bag, 'binary data, not text', str(exc)) from None
-    except OSError as exc:
-        raise BagError(bag, f'metadata.yaml cannot be read ({exc.strerror})') from None
     try:
-        doc = YAML(typ='safe', pure=True).load(text)
+        doc = load_yaml(text)
+    except YamlLimitError as exc:
+        raise _garbage(bag, str(exc)) from None
     except YAMLError as exc:
         first = str(exc).strip().splitlines()[0] if str(exc).strip() else 'syntax error'
         raise _garbage(bag, f'not YAML: {first[:80]}', str(exc)) from None
@@ -129,6 +138,9 @@ def read_metadata(bag: Path) -> BagMetadata:
         raise BagError(bag, f'compression {mode} {fmt!r} of metadata.yaml is not supported '
                             '(none, or zstd per file or per message)')
     files = tuple(bag / Path(n).name for n in names)
+    for f in files:
+        if f.exists() and not f.is_file():
+            open_file(f, bag).close()          # BagError: not a regular file (what it is)
     missing = [f.name for f in files if not f.is_file()]
     if missing or not files:
         raise BagError(bag, f'metadata.yaml lists {", ".join(missing) or "no file"}, '
@@ -155,19 +167,12 @@ def read_storage(path: Path, storage: str, topics: set[str] | None, keep: bool, 
     return read
 
 
-def _zstd() -> Any:
-    if sys.version_info >= (3, 14):  # pragma: no cover
-        from compression import zstd
-    else:
-        from backports import zstd
-    return zstd
-
-
 def _zstd_decompress(data: bytes, bag: Path, what: str) -> bytes:
+    """A message of a per-message compressed bag, inflated to the size its frame declares."""
     try:
-        return bytes(_zstd().decompress(data))
-    except Exception as exc:
-        raise BagError(bag, f'a zstd-compressed message of {what} does not decompress',
+        return decompress(data, 'zstd', declared_frame_size(data, 'it'), 'it')
+    except ValueError as exc:
+        raise BagError(bag, f'a zstd-compressed message of {what} is refused: {exc}',
                        detail=str(exc)) from None
 
 
@@ -181,19 +186,49 @@ def _decompressed(path: Path, bag: Path, compressed: bool) -> Iterator[Path]:
     with tempfile.TemporaryDirectory(prefix='tp_gmm_bag_') as tmp:
         out = Path(tmp) / name
         try:
-            with open(path, 'rb') as src, _zstd().open(src, 'rb') as z, open(out, 'wb') as dst:
-                while block := z.read(1 << 20):
-                    dst.write(block)
-        except Exception as exc:
-            raise BagError(bag, f'{path.name} does not decompress (zstd)',
+            with open_file(path, bag) as src, open(out, 'wb') as dst:
+                _inflate_file(src, dst)
+        except BagError:
+            raise
+        except ValueError as exc:
+            raise BagError(bag, f'{path.name} does not decompress (zstd: {exc})',
                            detail=str(exc)) from None
         yield out
 
 
+def _inflate_file(src: Any, dst: Any) -> None:
+    """Stream the zstd file ``src`` into ``dst``: at most the size its first frame declares
+    (if it does) and :data:`MAX_DECOMPRESSED_FILE_BYTES`, checked at every block."""
+    head = src.read(18)
+    try:
+        declared = zstd().get_frame_info(head).decompressed_size
+    except Exception:
+        declared = None
+    src.seek(0)
+    limit = MAX_DECOMPRESSED_FILE_BYTES if declared is None else min(
+        declared, MAX_DECOMPRESSED_FILE_BYTES)
+    written = 0
+    try:
+        with zstd().open(src, 'rb') as z:
+            while block := z.read(1 << 20):
+                written += len(block)
+                if written > limit:
+                    raise ValueError(f'expands beyond the {limit} bytes '
+                                     + ('its frame declares' if declared is not None
+                                        else 'accepted'))
+                dst.write(block)
+    except ValueError:
+        raise
+    except Exception as exc:
+        raise ValueError(str(exc) or type(exc).__name__) from None
+
+
 def _read_mcap(path: Path, topics: set[str] | None, keep: bool) -> StorageRead:
     scan = scan_mcap(path, topics, keep)
+    problems = (scan.corrupt_reason if scan.corrupt else '',
+                '' if scan.complete else scan.stop_reason)
     read = StorageRead('mcap', complete=scan.complete and not scan.corrupt,
-                       problem='' if scan.complete and not scan.corrupt else scan.stop_reason)
+                       problem='; '.join(filter(None, problems)))
     for cid, (topic, sid, encoding, _) in sorted(scan.channels.items()):
         name, def_encoding, text = scan.schemas.get(sid, ('?', '', ''))
         read.topics[topic] = StoredTopic(topic, name, Definition(def_encoding, text),
@@ -215,22 +250,30 @@ def _definition_for(msgtype: str, rows: dict[str, Definition]) -> Definition:
 
 
 def _read_sqlite(path: Path, bag: Path, topics: set[str] | None, keep: bool) -> StorageRead:
+    open_file(path, bag).close()      # a FIFO or a device is refused, never handed to sqlite
     uri = 'file:' + quote(os.fspath(path.resolve())) + '?mode=ro&immutable=1'
     try:
         con = sqlite3.connect(uri, uri=True)
     except sqlite3.Error as exc:
         raise BagError(bag, f'{path.name} cannot be opened (sqlite3: {exc})') from None
     try:
-        return _query_sqlite(con, path, topics, keep)
+        return _query_sqlite(con, topics, keep)
     except sqlite3.DatabaseError as exc:
-        raise BagError(bag, f'damaged: {path.name} is not a readable sqlite3 database ({exc})',
+        cause = ' '.join(str(exc).split())[:80]
+        raise BagError(bag, f'damaged: {path.name} is not a readable sqlite3 database ({cause})',
                        detail=repr(exc)) from None
     finally:
         con.close()
 
 
-def _query_sqlite(con: sqlite3.Connection, path: Path, topics: set[str] | None,
-                  keep: bool) -> StorageRead:
+_GOOD_ROW = "typeof(topic_id) = 'integer' AND typeof(timestamp) = 'integer' " \
+            "AND typeof(data) = 'blob'"
+"""A usable row of ``messages`` (sqlite3 stores any type in any column; rosbag2 writes these)."""
+
+
+def _sqlite_topics(con: sqlite3.Connection, read: StorageRead) -> dict[int, str]:
+    """The topics table into ``read.topics``; ids -> names. Rows without an integer id or a
+    name are left out (``read.problem`` says so)."""
     tables = {r[0] for r in con.execute("SELECT name FROM sqlite_master WHERE type='table'")}
     if not {'topics', 'messages'} <= tables:
         raise sqlite3.DatabaseError('no topics or messages table')
@@ -243,24 +286,45 @@ def _query_sqlite(con: sqlite3.Connection, path: Path, topics: set[str] | None,
     columns = {r[1] for r in con.execute('PRAGMA table_info(topics)')}
     fmt = 'serialization_format' if 'serialization_format' in columns else "'cdr'"
     ids: dict[int, str] = {}
-    read = StorageRead('sqlite3')
+    bad = 0
     for tid, name, msgtype, serialization in con.execute(
             f'SELECT id, name, type, {fmt} FROM topics ORDER BY id'):
-        ids[int(tid)] = str(name)
-        read.topics[str(name)] = StoredTopic(str(name), str(msgtype),
-                                             _definition_for(str(msgtype), rows),
-                                             serialization=str(serialization or 'cdr'))
+        if not isinstance(tid, int) or not isinstance(name, str) or not name:
+            bad += 1
+            continue
+        ids[tid] = name
+        read.topics[name] = StoredTopic(name, str(msgtype), _definition_for(str(msgtype), rows),
+                                        serialization=str(serialization or 'cdr'))
+    if bad:
+        _damaged(read, f'{bad} {"row" if bad == 1 else "rows"} of the topics table without an '
+                       'integer id or a name, left out')
+    return ids
+
+
+def _damaged(read: StorageRead, problem: str) -> None:
+    read.complete = False
+    read.problem = '; '.join(filter(None, (read.problem, problem)))
+
+
+def _query_sqlite(con: sqlite3.Connection, topics: set[str] | None, keep: bool) -> StorageRead:
+    read = StorageRead('sqlite3')
+    ids = _sqlite_topics(con, read)
     for tid, count, first, last in con.execute(
             'SELECT topic_id, COUNT(*), MIN(timestamp), MAX(timestamp) FROM messages '
-            'GROUP BY topic_id'):
-        if int(tid) in ids:
-            t = read.topics[ids[int(tid)]]
+            f'WHERE {_GOOD_ROW} GROUP BY topic_id'):
+        if tid in ids:
+            t = read.topics[ids[tid]]
             t.count, t.first_ns, t.last_ns = int(count), int(first), int(last)
+    bad = con.execute(f'SELECT COUNT(*) FROM messages WHERE NOT ({_GOOD_ROW})').fetchone()[0]
+    total = con.execute('SELECT COUNT(*) FROM messages').fetchone()[0]
+    if bad:
+        _damaged(read, f'{bad} of {total} messages with a NULL or non-integer timestamp or '
+                       'no data, left out')
     wanted = [tid for tid, name in ids.items() if topics is None or name in topics]
     if keep and wanted:
         marks = ','.join('?' * len(wanted))
         for tid, ts, data in con.execute(
-                f'SELECT topic_id, timestamp, data FROM messages WHERE topic_id IN ({marks}) '
-                'ORDER BY timestamp, id', wanted):
-            read.raw.setdefault(ids[int(tid)], []).append((int(ts), bytes(data)))
+                f'SELECT topic_id, timestamp, data FROM messages WHERE {_GOOD_ROW} AND '
+                f'topic_id IN ({marks}) ORDER BY timestamp, id', wanted):
+            read.raw.setdefault(ids[tid], []).append((ts, bytes(data)))
     return read
