@@ -194,3 +194,27 @@ def test_a_three_frame_task_with_orientation_trains_over_dds(processes, ros_cont
     finally:
         client.close()
     assert processes.stop('trainer') == 0
+
+
+def test_a_data_root_under_home_is_where_the_start_up_re_publish_looks(processes, ros_context,
+                                                                        tmp_path):
+    """``data_root:=~/data``: the model the training writes there is the one re-published."""
+    from fault_helpers import small_model
+    home = tmp_path / 'home'
+    model = home / 'data' / 'models' / 'm.npz'
+    model.parent.mkdir(parents=True)
+    small_model(model)
+    proc = processes.start('trainer', node_command('tp_gmm_nodes.trainer', params={
+        'data_root': '~/data', 'output_path': 'models/m.npz'}), env={'HOME': str(home)},
+        cwd=tmp_path)
+    client = RosClient(ros_context)
+    models = client.collect('/tp_gmm/model', UInt8MultiArray, LATCHED)
+    try:
+        assert wait_for(lambda: 'published existing model' in proc.output()
+                        or 'nothing published' in proc.output(), 120), proc.output()
+        assert f'published existing model {model}' in proc.output(), proc.output()
+        assert wait_for(lambda: len(models) > 0, 60)
+        assert bytes(models.last.data) == model.read_bytes()
+    finally:
+        client.close()
+    assert processes.stop('trainer') == 0

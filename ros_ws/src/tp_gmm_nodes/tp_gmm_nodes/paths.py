@@ -4,7 +4,13 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
-__all__ = ['display_path', 'resolve_under_root']
+__all__ = ['data_root_path', 'display_path', 'resolve_under_root']
+
+
+def data_root_path(root: str | os.PathLike[str]) -> Path:
+    """The data root a parameter names: ``~`` expanded, relative to the working directory,
+    symlinks resolved. Every user of ``data_root`` goes through this one expansion."""
+    return Path(root).expanduser().resolve()
 
 
 def resolve_under_root(path: str | os.PathLike[str], root: str | os.PathLike[str], *,
@@ -28,7 +34,7 @@ def resolve_under_root(path: str | os.PathLike[str], root: str | os.PathLike[str
     """
     if not os.fspath(path):
         raise ValueError(f'{what} is empty; give a folder under data_root {os.fspath(root)!r}')
-    root_res = Path(root).expanduser().resolve()
+    root_res = data_root_path(root)
     candidate = Path(path).expanduser()
     if not candidate.is_absolute():
         candidate = root_res / candidate

@@ -32,7 +32,7 @@ from .bag_io import (
 )
 from .bag_io.names import check_prefix
 from .config import NodeConfig, parameter
-from .paths import display_path, resolve_under_root
+from .paths import data_root_path, display_path, resolve_under_root
 
 __all__ = ['DEFAULT_TOPICS', 'Recorder', 'RecorderConfig', 'TopicRegistration',
            'find_interrupted_bags']
@@ -135,7 +135,7 @@ class Recorder:
                  topics: Sequence[str] = DEFAULT_TOPICS,
                  custom_data: Mapping[str, str] | None = None,
                  log: Callable[[str, str], None] | None = None) -> None:
-        self.root = Path(data_root).expanduser().resolve()
+        self.root = data_root_path(data_root)
         self.bag_dir = resolve_under_root(bag_dir, self.root, what='bag_dir')
         next_bag_path(self.bag_dir, prefix)  # validates the prefix
         if not (isinstance(flush_interval, (int, float)) and flush_interval > 0):

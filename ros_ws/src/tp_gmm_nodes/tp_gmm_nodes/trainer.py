@@ -20,7 +20,6 @@ import sys
 import threading
 import time
 import traceback
-from pathlib import Path
 
 from rclpy.callback_groups import ReentrantCallbackGroup
 from rclpy.executors import MultiThreadedExecutor
@@ -31,8 +30,7 @@ from tp_gmm_core import model_io
 
 from . import qos
 from .node_runtime import ConfiguredNode, run_node
-from .paths import resolve_under_root
-from .training import TrainingCancelled, TrainingConfig, TrainingError, train
+from .training import TrainingCancelled, TrainingConfig, TrainingError, model_file, train
 
 __all__ = ['MODEL_TOPIC', 'Trainer', 'main', 'model_message']
 
@@ -65,10 +63,8 @@ class Trainer(ConfiguredNode, name='trainer', config=TrainingConfig):
 
     # ---------------------------------------------------------------- model
     def _publish_existing(self) -> None:
-        cfg = self.config
         try:
-            path = resolve_under_root(cfg.output_path, Path(cfg.data_root).resolve(),
-                                      what='output_path')
+            path = model_file(self.config)      # where the training writes it
         except ValueError as exc:
             self.get_logger().warning(f'no model published at start-up: {exc}')
             return
@@ -82,7 +78,7 @@ class Trainer(ConfiguredNode, name='trainer', config=TrainingConfig):
             self.get_logger().info(f'no model file at {path} yet; nothing published')
             return
         try:
-            data = path.read_bytes()
+            data = model_io.read_model_file(path)    # a FIFO or a device is refused, unread
             header = model_io.read_header(data)
             model_io.load_model(data)
         except (OSError, ValueError) as exc:

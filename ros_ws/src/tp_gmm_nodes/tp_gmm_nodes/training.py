@@ -59,7 +59,7 @@ from tp_gmm_core.selection import (
 from .bag_io import find_bags
 from .config import ParameterError, parameter
 from .demonstrations import DemoOptions, RecordedDemo, build_dataset, load_demonstrations
-from .paths import display_path, resolve_under_root
+from .paths import data_root_path, display_path, resolve_under_root
 from .task_layout import POSE_DIMS, POSITION_DIMS, TaskLayout
 
 __all__ = [
@@ -73,6 +73,7 @@ __all__ = [
     'TrainingError',
     'TrainingResult',
     'fit_model',
+    'model_file',
     'selection_summary',
     'train',
 ]
@@ -547,12 +548,24 @@ def _training_metadata(config: TrainingConfig, demos: Sequence[RecordedDemo],
     return meta
 
 
+def model_file(config: TrainingConfig) -> Path:
+    """The model file a training writes (and the trainer re-publishes at start-up).
+
+    Raises
+    ------
+    ValueError
+        If ``output_path`` resolves outside ``data_root``.
+    """
+    return resolve_under_root(config.output_path, data_root_path(config.data_root),
+                              what='output_path')
+
+
 def _resolve_paths(config: TrainingConfig) -> tuple[Path, Path, Path]:
     """The data root, the bag folder and the model file, both refused outside the root."""
-    root = Path(config.data_root).expanduser().resolve()
+    root = data_root_path(config.data_root)
     try:
         bag_dir = resolve_under_root(config.bag_dir, root, what='bag_dir')
-        out_path = resolve_under_root(config.output_path, root, what='output_path')
+        out_path = model_file(config)
     except ValueError as exc:
         raise TrainingError(str(exc)) from None
     if out_path.is_dir():
