@@ -9,7 +9,7 @@ import yaml
 
 import wam_sim_bridge
 from wam_sim_bridge.config import WamSimConfig
-from wam_sim_bridge.wam_sim import FASTDDS_PROFILE, use_large_data_profile
+from wam_sim_bridge.wam_sim import FASTDDS_PROFILE, large_data_profile, use_large_data_profile
 
 PKG = Path(wam_sim_bridge.__file__).resolve().parents[1]
 
@@ -49,10 +49,13 @@ def test_large_data_profile_is_set_only_when_nothing_else_is():
     env = {}
     path = use_large_data_profile(env)
     assert path and Path(path).is_file() and env['FASTRTPS_DEFAULT_PROFILES_FILE'] == path
-    assert path.endswith(FASTDDS_PROFILE)
-    assert '<segment_size>8388608</segment_size>' in Path(path).read_text()
+    assert large_data_profile({}) == PKG / FASTDDS_PROFILE
+    text = Path(path).read_text()       # the node's own profile with the suite's services'
+    assert '<segment_size>8388608</segment_size>' in text and 'profile_name="service"' in text
     for env in ({'FASTRTPS_DEFAULT_PROFILES_FILE': '/x.xml'},
                 {'FASTDDS_DEFAULT_PROFILES_FILE': '/x.xml'},
-                {'RMW_IMPLEMENTATION': 'rmw_cyclonedds_cpp'}, {'WAM_SIM_FASTDDS_PROFILE': '0'}):
+                {'RMW_IMPLEMENTATION': 'rmw_cyclonedds_cpp'}, {'WAM_SIM_FASTDDS_PROFILE': '0'},
+                {'TP_GMM_FASTDDS_PROFILE': '0'}):
         before = dict(env)
         assert use_large_data_profile(env) is None and env == before
+    assert large_data_profile({'WAM_SIM_FASTDDS_PROFILE': '0'}) is None

@@ -16,6 +16,8 @@
   on the signal itself (not on rclpy's signal thread shutting the context down, which can
   come after the executor looked: see :class:`_StopSignal`), and a node not gone
   ``stop_deadline`` s after the signal prints its thread stacks and exits with code 3.
+  Before ``rclpy.init`` it loads the suite's Fast DDS profile (:mod:`.dds_profile`), with the
+  node's own if it has one.
 """
 from __future__ import annotations
 
@@ -36,6 +38,7 @@ from rclpy.signals import uninstall_signal_handlers
 from rclpy.task import Future
 
 from .config import NodeConfig, ParameterError, help_text
+from .dds_profile import PROFILE_VARIABLES, use_node_profile
 
 __all__ = ['STOP_DEADLINE_EXIT_CODE', 'ConfiguredNode', 'ParameterBinding', 'run_node',
            'wants_help']
@@ -262,7 +265,8 @@ def _stop_watchdog(name: str, signals: _Signals, finished: threading.Event,
 def run_node(node_class: type[ConfiguredNode], *, args: Sequence[str] | None = None,
              summary: str = '',
              executor: Callable[[], Executor] = SingleThreadedExecutor,
-             shutdown_timeout: float = 10.0, stop_deadline: float = 30.0) -> int:
+             shutdown_timeout: float = 10.0, stop_deadline: float = 30.0,
+             dds_profile: str | os.PathLike[str] | None = None) -> int:
     """Run a node until SIGINT or SIGTERM; returns the process exit code.
 
     ``--help`` prints the parameters (from ``node_class.CONFIG``) without starting ROS.
@@ -291,6 +295,10 @@ def run_node(node_class: type[ConfiguredNode], *, args: Sequence[str] | None = N
         Seconds the executor's shutdown waits for running callbacks.
     stop_deadline : float
         Seconds from the first stop signal to the end of the process, cleanup included.
+    dds_profile : path, optional
+        A Fast DDS profile file of the node's own (e.g. a participant's transports), merged
+        with the suite's (:mod:`tp_gmm_nodes.dds_profile`: service answers wait for a caller
+        matched late), which every node loads before ``rclpy.init``.
     """
     argv = list(sys.argv if args is None else args)
     name = node_class.NAME
@@ -300,8 +308,12 @@ def run_node(node_class: type[ConfiguredNode], *, args: Sequence[str] | None = N
     signals = _Signals(backstop=stop_deadline + 5.0)
     finished = threading.Event()
     _stop_watchdog(name, signals, finished, stop_deadline)
+    use_node_profile(dds_profile)
     rclpy.init(args=argv)
     logger = rclpy.logging.get_logger(name)
+    profile = next(filter(None, (os.environ.get(v) for v in PROFILE_VARIABLES)), None)
+    if profile:
+        logger.info(f'Fast DDS profile: {profile}')
     node: ConfiguredNode | None = None
     spinner = executor()
     signals.executor = spinner

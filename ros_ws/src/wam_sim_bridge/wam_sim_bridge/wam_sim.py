@@ -15,6 +15,8 @@ import sys
 import threading
 import time
 import traceback
+from collections.abc import Mapping, MutableMapping
+from pathlib import Path
 
 import numpy as np
 import rclpy
@@ -30,6 +32,7 @@ from std_srvs.srv import Trigger
 
 from tp_gmm_core.frames import normalize_quaternion, quaternion_to_rotation
 from tp_gmm_core.tasks import Dough
+from tp_gmm_nodes.dds_profile import use_node_profile
 from tp_gmm_nodes.node_runtime import ConfiguredNode, run_node
 
 from .command import CommandError, parse_impedance_command
@@ -82,9 +85,6 @@ class WamSimNode(ConfiguredNode, name='wam_sim', config=WamSimConfig):
         self.camera_enabled = c.camera_enabled
         self.limits = c.limits()
         self.camera = c.camera()
-        profile = os.environ.get('FASTRTPS_DEFAULT_PROFILES_FILE')
-        if profile:
-            self.get_logger().info(f'Fast DDS profile: {profile}')
         self.sim = WamSimulation(c.sim_config(), log=self._log)
         initial = Mode.parse(c.initial_mode)
         if initial is not Mode.HOLD:
@@ -414,27 +414,25 @@ class WamSimNode(ConfiguredNode, name='wam_sim', config=WamSimConfig):
 FASTDDS_PROFILE = 'config/fastdds_wam_sim.xml'
 
 
-def use_large_data_profile(environ: dict[str, str] | None = None) -> str | None:
-    """Point Fast DDS at the package's profile (8 MiB shared-memory segment) for this process.
-
-    Only when the RMW is Fast DDS and no profile file is set already
-    (``FASTRTPS_DEFAULT_PROFILES_FILE``
-    or ``FASTDDS_DEFAULT_PROFILES_FILE``), and not if ``WAM_SIM_FASTDDS_PROFILE=0``. Must run
-    before ``rclpy.init``. Returns the profile path it set, or None.
-    """
+def large_data_profile(environ: Mapping[str, str] | None = None) -> Path | None:
+    """The node's own Fast DDS profile (an 8 MiB shared-memory segment: full-rate 640x480
+    images), merged by :func:`tp_gmm_nodes.node_runtime.run_node` with the suite's; None with
+    ``WAM_SIM_FASTDDS_PROFILE=0`` or if the file is not found."""
     env = os.environ if environ is None else environ
     if env.get('WAM_SIM_FASTDDS_PROFILE', '1') == '0':
         return None
-    if env.get('RMW_IMPLEMENTATION', 'rmw_fastrtps_cpp') not in ('rmw_fastrtps_cpp',
-                                                                 'rmw_fastrtps_dynamic_cpp'):
-        return None
-    if env.get('FASTRTPS_DEFAULT_PROFILES_FILE') or env.get('FASTDDS_DEFAULT_PROFILES_FILE'):
-        return None
-    path = package_file(FASTDDS_PROFILE)
-    if path is None:
-        return None
-    env['FASTRTPS_DEFAULT_PROFILES_FILE'] = str(path)
-    return str(path)
+    return package_file(FASTDDS_PROFILE)
+
+
+def use_large_data_profile(environ: MutableMapping[str, str] | None = None) -> str | None:
+    """Point Fast DDS at the suite's profile with the node's own for this process (what the
+    node loads; for a process that publishes images as it does). Only when the RMW is Fast
+    DDS and no profile file is set already, and not with ``WAM_SIM_FASTDDS_PROFILE=0``. Must
+    run before ``rclpy.init``. Returns the profile path it set, or None.
+    """
+    env = os.environ if environ is None else environ
+    extra = large_data_profile(env)
+    return None if extra is None else use_node_profile(extra, env)
 
 
 def main(args: list[str] | None = None) -> int:
@@ -445,9 +443,8 @@ def main(args: list[str] | None = None) -> int:
     ran at 0.3x real time with it during a reproduction on 2 cores, 1.0x with this one).
     The teach service is a coroutine, so it does not block the other callbacks.
     """
-    # Before rclpy.init: full-rate 640x480 images with Fast DDS (see the README).
-    use_large_data_profile()
-    return run_node(WamSimNode, args=args, summary=__doc__)
+    # Full-rate 640x480 images with Fast DDS (see the README), loaded before rclpy.init.
+    return run_node(WamSimNode, args=args, summary=__doc__, dds_profile=large_data_profile())
 
 
 if __name__ == '__main__':
