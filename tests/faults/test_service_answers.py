@@ -13,10 +13,13 @@ matches (its request writer does, and the request arrives). Each node of the sui
 process, takes the request and waits for that reader: it gives up (the warning) only
 ``SERVICE_MAX_BLOCKING_S`` after the call, not 100 ms. ``elapsed >= MIN_WAIT`` is a lower
 bound the profile guarantees however loaded the host (the node cannot give up before its
-limit), so it cannot fail spuriously; without the profile it failed here (0.13 s).
+limit), so it cannot fail spuriously; without the profile it failed here (0.12 s).
+
+Then the loss itself, on a starved trainer (see the second test).
 """
 from __future__ import annotations
 
+import signal
 import time
 
 import pytest
@@ -86,3 +89,46 @@ def _gave_up(proc, seen: dict, name: str, sent: float) -> bool:
     if name not in seen and GAVE_UP in proc.output():
         seen[name] = time.monotonic() - sent
     return name in seen
+
+
+FLOOD = 600
+"""Subscriptions the caller announces (in one burst) with each new client."""
+CALLS = 5
+
+
+@pytest.mark.slow
+def test_a_starved_trainer_answers_every_call(processes, ros_context, tmp_path):
+    """The trainer gets no CPU (SIGSTOP) while its caller announces a burst of endpoints and a
+    new client, then runs again and is called: the node discovers the caller's reply reader
+    late (its announcement repaired after the request's). Measured on 2 cores at load 20-24:
+    without the profile 3 of 8 such answers were lost (each with the warning), with it 0 of 8;
+    this test failed so without it (1 of 5 lost), but an unfixed trainer may pass it (with
+    3 of 8 lost, (5/8)^5 = 10 % of runs)."""
+    from std_msgs.msg import String
+    from std_srvs.srv import Trigger
+    (tmp_path / 'empty').mkdir()
+    proc = processes.start('trainer', node_command('tp_gmm_nodes.trainer', params={
+        'data_root': str(tmp_path), 'bag_dir': 'empty'}))
+    client = RosClient(ros_context, 'starved_caller')
+    kept, answers = [], []
+    try:
+        assert proc.wait_for_output('ready', 120), proc.output()
+        for i in range(CALLS):
+            proc.signal(signal.SIGSTOP)
+            try:
+                kept += [client.node.create_subscription(String, f'/burst_{i}_{k}', print, 10)
+                         for k in range(FLOOD)]
+                caller = client.node.create_client(Trigger, '/trainer/train')
+                kept.append(caller)
+            finally:
+                proc.signal(signal.SIGCONT)
+            assert caller.wait_for_service(timeout_sec=120)
+            future = caller.call_async(Trigger.Request())
+            answers.append(wait_for(future.done, 60) and future.result().message)
+    finally:
+        proc.signal(signal.SIGCONT)
+        client.close()
+    print(f'{sum(map(bool, answers))} of {CALLS} calls answered: {answers}')
+    assert all(a == 'no bags in empty (empty folder)' for a in answers), answers
+    assert GAVE_UP not in proc.output(), proc.output()[-3000:]
+    assert processes.stop('trainer') == 0

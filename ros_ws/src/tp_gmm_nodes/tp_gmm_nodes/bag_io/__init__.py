@@ -35,7 +35,10 @@ Reading (:func:`inspect_bag`, :func:`read_bag`)
     ``'recording'``    a live recorder holds the bag's lock.
 
     Anything that cannot be read at all raises :class:`BagError`, whose message names the
-    bag and the problem in one line (``reason``; more for a log in ``detail``).
+    bag and the problem in one line (``reason``; more for a log in ``detail``). What reading
+    may cost is bounded while reading (:mod:`.bounded`): regular files only, opened without
+    blocking; ``metadata.yaml`` size, depth and nodes; decompression at most to the sizes the
+    bag declares.
 
 Command line (:mod:`.cli`)::
 
@@ -43,7 +46,8 @@ Command line (:mod:`.cli`)::
     python -m tp_gmm_nodes.bag_io recover <interrupted bag> [<new bag>]
 
 Modules, each using only those before it: :mod:`.records` (states, summaries, messages,
-errors, the typestore), :mod:`.names` (bag names, recording locks), :mod:`.writer`,
+errors, the typestore), :mod:`.bounded` (limits on files, decompression, YAML),
+:mod:`.names` (bag names, recording locks), :mod:`.writer`,
 :mod:`.mcap_scan` (mcap files record by record, unfinished ones too), :mod:`.definitions`
 (stored definitions -> types, ignored topics), :mod:`.storage` (metadata.yaml, mcap,
 sqlite3), :mod:`.reader`, :mod:`.recovery`, :mod:`.cli`. Everything public is re-exported
