@@ -17,14 +17,11 @@ and the previous model is untouched, no temporary file left.
 from __future__ import annotations
 
 import os
-import shutil
-from pathlib import Path
 
 import pytest
 
-from bad_inputs import BAD_BAG, CASES, make_sources
+from bad_inputs import CASES, make_sources
 from bounded_run import BoundedPool
-from fault_helpers import file_digest, tree_digest
 
 pytestmark = pytest.mark.faults
 
@@ -33,12 +30,7 @@ TIMEOUT = 90.0
 MEMORY_MIB = 512
 """Memory a case may take beyond the worker's (the bombs ask for 4 GiB and more)."""
 ANSWER_LINE = 200
-PRELOAD = ('tp_gmm_nodes.training', 'bad_inputs', 'bad_inputs:warm')
-
-
-@pytest.fixture(scope='module')
-def sources(tmp_path_factory):
-    return make_sources(tmp_path_factory.mktemp('sources'))
+PRELOAD = ('tp_gmm_nodes.training', 'fault_helpers', 'bad_inputs', 'bad_inputs:warm')
 
 
 @pytest.fixture(scope='module')
@@ -50,23 +42,16 @@ def marker(tmp_path_factory):
     assert not (folder / 'UNPICKLED').exists(), 'something was unpickled'
 
 
-def _prepare(case, sources, folder: Path) -> dict:
-    """Make the case's input in ``folder``; what to run and what to compare afterwards."""
-    if case.kind == 'bag':
-        shutil.copytree(sources.good_bags, folder / 'bags', copy_function=os.link)
-        bag = case.make(sources, folder / 'bags' / BAD_BAG)
-        return {'root': folder, 'name': bag.relative_to(folder).as_posix(),
-                'before': tree_digest(folder / 'bags'),
-                'request': {'op': 'bad_inputs:train_case', 'root': str(folder)}}
-    path = case.make(sources, folder / 'model.npz')
-    return {'path': path, 'request': {'op': 'bad_inputs:load_model_case', 'path': str(path)}}
+@pytest.fixture(scope='module')
+def pool(marker):
+    """Two bounded-run workers (the machine's two cores); they warm up meanwhile."""
+    with BoundedPool(2, PRELOAD) as workers:
+        yield workers
 
 
 @pytest.fixture(scope='module')
-def pool(marker):
-    """Two bounded-run workers (the machine's two cores)."""
-    with BoundedPool(2, PRELOAD) as workers:
-        yield workers
+def sources(pool, tmp_path_factory):
+    return make_sources(tmp_path_factory.mktemp('sources'))
 
 
 def _run(pool, requests):
@@ -74,14 +59,15 @@ def _run(pool, requests):
 
 
 @pytest.fixture(scope='module')
-def outcomes(request, sources, pool, tmp_path_factory):
-    """Every selected case prepared, then run two at a time: name -> (prepared, result)."""
+def outcomes(request, pool, sources, tmp_path_factory):
+    """Every selected case made and checked in the workers, two at a time: name -> result."""
     wanted = {item.callspec.params['case'].name for item in request.session.items
               if item.originalname == 'test_bad_input'}
     cases = [c for c in CASES if c.name in wanted]
-    prepared = [_prepare(c, sources, tmp_path_factory.mktemp('case')) for c in cases]
-    results = _run(pool, [p['request'] for p in prepared])
-    return {c.name: (p, r) for c, p, r in zip(cases, prepared, results)}
+    results = _run(pool, [{'op': 'bad_inputs:run_case', 'name': c.name,
+                           'folder': str(tmp_path_factory.mktemp('case')),
+                           'sources': str(sources.folder)} for c in cases])
+    return {c.name: r for c, r in zip(cases, results)}
 
 
 def _returned(result):
@@ -111,7 +97,7 @@ def _check_bag(case, value: dict, bag: str) -> None:
     assert (case.reason or '') in line and (case.reason or '') in entry, line
 
 
-def _check_model(case, value: dict, path: Path) -> None:
+def _check_model(case, value: dict, path: str) -> None:
     for how, got in value.items():
         if case.reason == '' or (case.reason is None and got['accepted']):
             assert got['accepted'] and got['finite'], f'{how}: {got}'
@@ -120,37 +106,29 @@ def _check_model(case, value: dict, path: Path) -> None:
         message = got['message']
         assert (case.reason or '') in message and '\n' not in message, f'{how}: {message}'
         if how == 'path':
-            assert message.startswith(f'model file {os.fspath(path)!r}'), message
+            assert message.startswith(f'model file {path!r}'), message
 
 
 @pytest.mark.parametrize('case', CASES, ids=[c.name for c in CASES])
 def test_bad_input(case, outcomes):
-    prepared, result = outcomes[case.name]
-    value = _returned(result)
+    out = _returned(outcomes[case.name])
     if case.kind == 'bag':
-        root = prepared['root']
-        _check_bag(case, value, prepared['name'])
-        assert tree_digest(root / 'bags') == prepared['before'], 'reading changed a bag'
-        assert [p.name for p in (root / 'models').iterdir()] == ['m.npz']
+        _check_bag(case, out['value'], out['bag'])
+        assert out['untouched'], 'reading changed a bag'
+        assert out['models'] == ['m.npz'], out['models']       # no temporary file left
     else:
-        _check_model(case, value, prepared['path'])
+        _check_model(case, out['value'], out['path'])
 
 
-def test_a_folder_of_bad_bags_only_fails_listing_each_and_keeps_the_model(sources, pool,
+def test_a_folder_of_bad_bags_only_fails_listing_each_and_keeps_the_model(pool, sources,
                                                                           tmp_path):
-    cases = [c for c in CASES if c.kind == 'bag' and c.reason][::3]   # each one refused
-    names = [case.make(sources, tmp_path / 'bags' / f'bad_{i:02d}').relative_to(tmp_path)
-             .as_posix() for i, case in enumerate(cases)]
-    models = tmp_path / 'models'
-    models.mkdir()
-    shutil.copy(sources.model, models / 'm.npz')
-    digest = file_digest(models / 'm.npz')
-    [result] = _run(pool, [{'op': 'bad_inputs:train_case', 'root': str(tmp_path)}])
-    value = _returned(result)
+    [result] = _run(pool, [{'op': 'bad_inputs:run_bad_folder', 'folder': str(tmp_path),
+                            'sources': str(sources.folder), 'every': 3}])
+    out = _returned(result)
+    value = out['value']
     assert not value['success'], value['message']
     assert value['message'].startswith('no usable demonstration in bags'), value['message']
-    for name, case in zip(names, cases):
-        line = _line_of(value['message'], f'{name}:')
-        assert case.reason in line and len(line) <= ANSWER_LINE, f'{case.name}: {line}'
-    assert file_digest(models / 'm.npz') == digest
-    assert sorted(p.name for p in models.iterdir()) == ['m.npz']
+    for name, reason, bag in out['cases']:
+        line = _line_of(value['message'], f'{bag}:')
+        assert reason in line and len(line) <= ANSWER_LINE, f'{name}: {line}'
+    assert out['model_kept'] and out['models'] == ['m.npz'], out['models']

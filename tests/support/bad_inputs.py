@@ -20,10 +20,12 @@ operation); ``tests/faults/test_bad_input.py`` runs each as its own test.
 """
 from __future__ import annotations
 
+import functools
 import io
 import json
 import os
 import pickle
+import shutil
 import socket
 import sqlite3
 import struct
@@ -36,7 +38,8 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ['CASES', 'Case', 'Sources', 'load_model_case', 'make_sources', 'train_case', 'warm']
+__all__ = ['CASES', 'Case', 'Sources', 'load_model_case', 'make_sources', 'run_bad_folder',
+           'run_case', 'train_case', 'warm']
 
 BAD_BAG = 'demo_bad'
 """Name of the bad bag in ``<data_root>/bags`` (``bags/demo_bad`` in answers)."""
@@ -48,12 +51,33 @@ TRAINING = {'bag_dir': 'bags', 'output_path': 'models/m.npz', 'n_components': 2,
 
 @dataclass(frozen=True)
 class Sources:
-    """Good files every case starts from (written once per test session)."""
+    """Good files every case starts from, in ``folder`` (written once per test session by
+    :func:`make_sources`)."""
 
-    model: Path
-    pose_model: Path
-    good_bags: Path
-    demo: Any                       # a tp_gmm_core.tasks.Demonstration
+    folder: Path
+
+    @property
+    def model(self) -> Path:
+        return self.folder / 'model.npz'
+
+    @property
+    def pose_model(self) -> Path:
+        return self.folder / 'pose_model.npz'
+
+    @property
+    def good_bags(self) -> Path:
+        return self.folder / 'good'
+
+    @property
+    def demo(self) -> Any:
+        """The demonstration bad bags are made of (a tp_gmm_core.tasks.Demonstration)."""
+        return _demos()[2]
+
+
+@functools.lru_cache(maxsize=1)
+def _demos() -> list[Any]:
+    from synthetic_bags import make_demos
+    return make_demos(3, seed=23, duration=2.0, rate=50.0)
 
 
 @dataclass(frozen=True)
@@ -77,18 +101,18 @@ def make_sources(folder: Path) -> Sources:
     )
 
     from fault_helpers import small_model
-    from synthetic_bags import make_demos, write_demo_bag
+    from synthetic_bags import write_demo_bag
+    src = Sources(folder)
     folder.mkdir(parents=True, exist_ok=True)
-    small_model(folder / 'model.npz', duration=2.0)
+    small_model(src.model, duration=2.0)
     rng = np.random.default_rng(3)
     demos = [approach_place_demo(s, rng=rng, rate=5.0)
              for s in demonstration_place_situations(rng, 4)]
     X, A, b, lengths = place_dataset_from_demos(demos)
-    PoseTPGMM(3, max_iter=10).fit(X, A, b, lengths=lengths).save(folder / 'pose_model.npz')
-    demos = make_demos(3, seed=23, duration=2.0, rate=50.0)
-    for i, demo in enumerate(demos[:2]):
-        write_demo_bag(folder / 'good' / f'demo_{i + 1:03d}', demo)
-    return Sources(folder / 'model.npz', folder / 'pose_model.npz', folder / 'good', demos[2])
+    PoseTPGMM(3, max_iter=10).fit(X, A, b, lengths=lengths).save(src.pose_model)
+    for i, demo in enumerate(_demos()[:2]):
+        write_demo_bag(src.good_bags / f'demo_{i + 1:03d}', demo)
+    return src
 
 
 def warm() -> None:
@@ -150,6 +174,44 @@ def train_case(root: str) -> dict[str, Any]:
     training = read_header(result.path)['training']
     return {'success': True, 'message': result.message, 'skipped': training['skipped'],
             'bags': training['bags'], 'finite': _products_finite(load_model(result.path))}
+
+
+def run_case(name: str, folder: str, sources: str) -> dict[str, Any]:
+    """Make case ``name`` in ``folder`` and check it (in the bounded child: the making too).
+
+    A bag case is made beside hard links of the good bags and trained on; what comes back
+    says whether reading left the bags as they were and what ``models/`` holds.
+    """
+    from fault_helpers import tree_digest
+    case, src, root = _BY_NAME[name], Sources(Path(sources)), Path(folder)
+    if case.kind != 'bag':
+        path = case.make(src, root / 'model.npz')
+        return {'value': load_model_case(str(path)), 'path': str(path)}
+    shutil.copytree(src.good_bags, root / 'bags', copy_function=os.link)
+    bag = case.make(src, root / 'bags' / BAD_BAG)
+    before = tree_digest(root / 'bags')
+    value = train_case(str(root))
+    return {'value': value, 'bag': bag.relative_to(root).as_posix(),
+            'untouched': tree_digest(root / 'bags') == before,
+            'models': sorted(p.name for p in (root / 'models').glob('*'))}
+
+
+def run_bad_folder(folder: str, sources: str, every: int) -> dict[str, Any]:
+    """A folder of every ``every``-th refused bag case only, beside a previous model: the
+    training's answer, the bags' names and whether the model and its folder stayed as they
+    were."""
+    from fault_helpers import file_digest
+    src, root = Sources(Path(sources)), Path(folder)
+    cases = [c for c in CASES if c.kind == 'bag' and c.reason][::every]
+    names = [case.make(src, root / 'bags' / f'bad_{i:02d}').relative_to(root).as_posix()
+             for i, case in enumerate(cases)]
+    (root / 'models').mkdir()
+    shutil.copy(src.model, root / 'models' / 'm.npz')
+    digest = file_digest(root / 'models' / 'm.npz')
+    value = train_case(str(root))
+    return {'value': value, 'cases': [[c.name, c.reason, n] for c, n in zip(cases, names)],
+            'model_kept': file_digest(root / 'models' / 'm.npz') == digest,
+            'models': sorted(p.name for p in (root / 'models').glob('*'))}
 
 
 # ------------------------------------------------------------------------ bytes
@@ -673,3 +735,4 @@ MODEL_CASES = [
 
 CASES: list[Case] = BAG_CASES + MODEL_CASES
 """Every case the suite runs; the lead's numeric cases (Eq. 5, GMR) are appended here."""
+_BY_NAME = {case.name: case for case in CASES}
