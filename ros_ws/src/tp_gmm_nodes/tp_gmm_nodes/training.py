@@ -68,7 +68,7 @@ from tp_gmm_core.selection import (
 from .bag_io import find_bags
 from .config import ParameterError, parameter
 from .demonstrations import DemoOptions, RecordedDemo, build_dataset, load_demonstrations
-from .paths import display_path, resolve_under_root
+from .paths import data_root_path, display_path, resolve_under_root
 from .task_layout import POSE_DIMS, POSITION_DIMS, TaskLayout
 
 __all__ = [
@@ -82,6 +82,7 @@ __all__ = [
     'TrainingError',
     'TrainingResult',
     'fit_model',
+    'model_file',
     'selection_summary',
     'train',
 ]
@@ -583,7 +584,7 @@ def _training_metadata(config: TrainingConfig, demos: Sequence[RecordedDemo],
         'trainer': 'tp_gmm_nodes.training',
         'bag_dir': display_path(bag_dir, root),
         'bags': [d.name for d in demos],
-        'skipped': [f'{name}: {reason}' for name, reason in rejected],
+        'skipped': [_one_line(f'{name}: {reason}') for name, reason in rejected],
         'lengths': [int(v) for v in lengths],
         'durations': durations,
         't_max': max(durations),
@@ -599,12 +600,24 @@ def _training_metadata(config: TrainingConfig, demos: Sequence[RecordedDemo],
     return meta
 
 
+def model_file(config: TrainingConfig) -> Path:
+    """The model file a training writes (and the trainer re-publishes at start-up).
+
+    Raises
+    ------
+    ValueError
+        If ``output_path`` resolves outside ``data_root``.
+    """
+    return resolve_under_root(config.output_path, data_root_path(config.data_root),
+                              what='output_path')
+
+
 def _resolve_paths(config: TrainingConfig) -> tuple[Path, Path, Path]:
     """The data root, the bag folder and the model file, both refused outside the root."""
-    root = Path(config.data_root).expanduser().resolve()
+    root = data_root_path(config.data_root)
     try:
         bag_dir = resolve_under_root(config.bag_dir, root, what='bag_dir')
-        out_path = resolve_under_root(config.output_path, root, what='output_path')
+        out_path = model_file(config)
     except ValueError as exc:
         raise TrainingError(str(exc)) from None
     if out_path.is_dir():
@@ -649,6 +662,9 @@ def _usable_demonstrations(bags: list[Path], config: TrainingConfig, root: Path,
         except ValueError:
             escaping.append((name(bag), f'a link to {bag.resolve()}, outside data_root '
                                         f'{root}; refused'))
+        except (OSError, RuntimeError) as exc:      # a symlink loop, a vanished entry
+            escaping.append((name(bag), f'cannot be resolved ({type(exc).__name__}: '
+                                        f'{" ".join(str(exc).split())[:100]})'))
     demoset = load_demonstrations(inside, config, name=name)
     demos = demoset.demos
     rejected = sorted(escaping + list(demoset.rejected), key=lambda r: order.get(r[0], len(order)))
