@@ -9,7 +9,9 @@ gigabytes fails that case. What each kind must get (see ``bad_inputs``):
   the answer and in the model header, the good bags trained on, the model's products finite,
   and the bags untouched; a bag that is usable is trained on;
 * a model file: a one-line ``ValueError`` naming the file and the reason, by path and by
-  bytes, nothing unpickled; a usable one loads with finite (and unit) products.
+  bytes, nothing unpickled; a usable one loads with finite (and unit) products;
+* numbers (Eq. 5, GMR, ``reproduce``, the LQT path, a control step on odd frames, times or
+  stored values): each finite (unit quaternions) or a one-line ``ValueError``, never NaN.
 
 Then the training of a folder of bad bags only: it fails, listing each bag with its reason,
 and the previous model is untouched, no temporary file left.
@@ -109,6 +111,19 @@ def _check_model(case, value: dict, path: str) -> None:
             assert message.startswith(f'model file {path!r}'), message
 
 
+def _check_numeric(case, value: dict) -> None:
+    refusals = [got['message'] for got in value.values() if not got['accepted']]
+    for op, got in value.items():
+        if got['accepted']:
+            assert got['finite'], f'{op}: a silent NaN, infinite or non-unit result'
+        else:
+            assert '\n' not in got['message'] and got['message'], f'{op}: {got["message"]!r}'
+    if case.reason == '':
+        assert not refusals and 'load' not in value, refusals
+    elif case.reason:
+        assert any(case.reason in m for m in refusals), refusals
+
+
 @pytest.mark.parametrize('case', CASES, ids=[c.name for c in CASES])
 def test_bad_input(case, outcomes):
     out = _returned(outcomes[case.name])
@@ -116,6 +131,8 @@ def test_bad_input(case, outcomes):
         _check_bag(case, out['value'], out['bag'])
         assert out['untouched'], 'reading changed a bag'
         assert out['models'] == ['m.npz'], out['models']       # no temporary file left
+    elif case.kind == 'numeric':
+        _check_numeric(case, out['value'])
     else:
         _check_model(case, out['value'], out['path'])
 

@@ -11,6 +11,9 @@ None where either is right (random damage that may miss everything that matters)
              file) beside two good bags; :func:`train_case` trains on the folder. A bad bag
              must be skipped with its reason in the answer and in the header, the good ones
              trained on, the model finite.
+``'numeric'`` ``bad_numerics.numeric_case``: Eq. 5, GMR and the retrievals on frames,
+             times or stored numbers that are finite but odd: finite results or a one-line
+             ``ValueError``, never a silent NaN.
 ``'model'``  :func:`load_model_case` loads the file by path and, if it is a regular file, by
              its bytes (the model topic): a one-line ``ValueError`` naming the file, or a
              model whose products are finite (and unit quaternions for a pose model).
@@ -37,6 +40,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from bad_numerics import numeric_case, numeric_cases
 
 __all__ = ['CASES', 'Case', 'Sources', 'load_model_case', 'make_sources', 'run_bad_folder',
            'run_case', 'train_case', 'warm']
@@ -184,6 +188,9 @@ def run_case(name: str, folder: str, sources: str) -> dict[str, Any]:
     """
     from fault_helpers import tree_digest
     case, src, root = _BY_NAME[name], Sources(Path(sources)), Path(folder)
+    if case.kind == 'numeric':
+        path = case.make(src, root / 'model.npz')
+        return {'value': numeric_case(str(path)), 'path': str(path)}
     if case.kind != 'bag':
         path = case.make(src, root / 'model.npz')
         return {'value': load_model_case(str(path)), 'path': str(path)}
@@ -733,6 +740,6 @@ MODEL_CASES = [
          _model_bytes(_non_unit_pose_model), ''),
 ]
 
-CASES: list[Case] = BAG_CASES + MODEL_CASES
-"""Every case the suite runs; the lead's numeric cases (Eq. 5, GMR) are appended here."""
+CASES: list[Case] = BAG_CASES + MODEL_CASES + numeric_cases(Case)
+"""Every case the suite runs (the numeric ones: ``bad_numerics``)."""
 _BY_NAME = {case.name: case for case in CASES}
