@@ -598,11 +598,13 @@ def test_lqt_replans_from_the_last_command_when_the_dough_moves(dough_model):
     from tp_gmm_core.retrieval import RobotState
     from tp_gmm_nodes.reproduction import make_retriever, plan_start
     frames = _frames(0.8, 0.3, 1.3)
-    config = _config(control_rate=200.0, max_attractor_speed=0.5)
+    # a smoothing weight whose plan dips into the dough after the move (the floor's check)
+    smooth = {'control_rate': 200.0, 'max_attractor_speed': 0.5, 'lqt_control_weight': 3000.0}
+    config = _config(**smooth)
     retrieval = make_retriever(dough_model, config, duration=4.0)
     robot = _first(retrieval, frames) + np.array([0.12, -0.09, 0.10])
     ctl = _controller(retrieval, plan_start(retrieval, frames.current, robot, config, 4.0),
-                      duration=4.0, control_rate=200.0, max_attractor_speed=0.5)
+                      duration=4.0, **smooth)
     times, commands = _run(ctl, frames, 1.0)
     last, t_last, first_plan = commands[-1], ctl.movement.elapsed, retrieval.plan
     more, after = _run(ctl, frames, 5.0, t0=times[-1], moves={times[-1] + 0.005: (0.7, 0.1, 0.5)})

@@ -321,7 +321,9 @@ def test_the_products_of_a_frame_set_are_computed_once_for_publishing_ticks_and_
                                 products=frame_products(path, frames.current))
     ctl.planned_path(np.array([0.0, 0.5]), frames.current)
     assert len(calls) == 1
-    ref = product(frames.A, frames.b)
+    # the products of the served retrieval: Eq. 5 with its frame relevance ('lqt': 0.5)
+    relevance = getattr(path, 'source', path).frame_relevance
+    ref = product(frames.A, frames.b, frame_relevance=relevance)
     np.testing.assert_array_equal(published.means, ref.means)
     if method == 'product-gmr':       # the command is the retrieval of the published products
         np.testing.assert_allclose(commands[0].position, shown.positions[0], atol=1e-12)

@@ -53,6 +53,7 @@ from . import quaternion as quat
 from .bench_core import _per_call
 from .pose_tpgmm import PoseTPGMM
 from .retrieval import RobotState
+from .retrieval.lqt import DEFAULT_CONTROL_WEIGHT, HANDOVER_CONTROL_WEIGHT
 from .tasks.approach_place import (
     PLACE_AREA,
     PlaceSituation,
@@ -74,20 +75,25 @@ MODELS: dict[str, tuple[Callable[[int], Any], tuple[int, ...]]] = {
     'TP-GMM position only': (lambda k: TPGMM(k), (0, 1, 2)),
 }
 """Name -> (model factory given K, frames it is given)."""
-MAX_SPEED, MAX_ANGULAR_SPEED = 0.5, 3.0
+MAX_SPEED, MAX_ANGULAR_SPEED = 0.5, 2.0
 """The reproducer's default speed bounds (m/s, rad/s), inside the LQT retrievals."""
+_BOUNDS = {'max_speed': MAX_SPEED, 'max_angular_speed': MAX_ANGULAR_SPEED}
 RETRIEVALS: dict[str, tuple[str, dict[str, Any]]] = {
     'product-gmr': ('product-gmr', {}),
     'gmr-product': ('gmr-product', {}),
-    'lqt': ('lqt', {'max_speed': MAX_SPEED, 'max_angular_speed': MAX_ANGULAR_SPEED}),
-    'lqt eq5': ('lqt', {'max_speed': MAX_SPEED, 'max_angular_speed': MAX_ANGULAR_SPEED,
+    'lqt': ('lqt', {**_BOUNDS, 'control_weight': HANDOVER_CONTROL_WEIGHT}),
+    'lqt eq5': ('lqt', {**_BOUNDS, 'control_weight': HANDOVER_CONTROL_WEIGHT,
                         'frame_relevance': 0.0}),
+    'lqt r=3': ('lqt', {**_BOUNDS, 'control_weight': DEFAULT_CONTROL_WEIGHT}),
 }
-"""Name -> (retrieval method, its options): ``'lqt'`` with its defaults (frame relevance
-:data:`~tp_gmm_core.retrieval.lqt.DEFAULT_FRAME_RELEVANCE`), ``'lqt eq5'`` tracking the
-paper's Eq. 5 products (no frame relevance)."""
+"""Name -> (retrieval method, its options): ``'lqt'`` as the place task's configuration
+serves it (``lqt_control_weight`` :data:`~tp_gmm_core.retrieval.lqt.HANDOVER_CONTROL_WEIGHT`,
+frame relevance :data:`~tp_gmm_core.retrieval.lqt.DEFAULT_FRAME_RELEVANCE`), ``'lqt eq5'``
+tracking the paper's Eq. 5 products (no frame relevance), ``'lqt r=3'`` with the library's
+default control weight (:data:`~tp_gmm_core.retrieval.lqt.DEFAULT_CONTROL_WEIGHT`)."""
 ROWS = (('PoseTPGMM time-coupled', 'product-gmr'), ('PoseTPGMM time-coupled', 'lqt'),
-        ('PoseTPGMM time-coupled', 'lqt eq5'), ('PoseTPGMM full', 'product-gmr'),
+        ('PoseTPGMM time-coupled', 'lqt eq5'), ('PoseTPGMM time-coupled', 'lqt r=3'),
+        ('PoseTPGMM full', 'product-gmr'),
         ('PoseTPGMM full', 'lqt'), ('robot frame only', 'product-gmr'),
         ('TP-GMM position only', 'product-gmr'), ('TP-GMM position only', 'gmr-product'),
         ('TP-GMM position only', 'lqt'))
@@ -501,7 +507,8 @@ def _tool_axes(ax: Any, path: np.ndarray, colour: str, every: int = 12) -> None:
               scale_units='xy', scale=25, width=0.004, alpha=0.9)
 
 
-_STYLES = {'product-gmr': '--', 'gmr-product': ':', 'lqt': '-', 'lqt eq5': '-.'}
+_STYLES = {'product-gmr': '--', 'gmr-product': ':', 'lqt': '-', 'lqt eq5': '-.',
+           'lqt r=3': (0, (5, 1, 1, 1))}
 
 
 def _row_colour(name: str) -> str:

@@ -47,6 +47,7 @@ from ._stats import format_mean_se, paired_difference, summary
 from .baselines import MultiStreamGMR
 from .metrics import elongation_score, end_error, rmse, rolling_offset, start_error
 from .retrieval import SERVED_METHOD, RobotState
+from .retrieval.lqt import HANDOVER_CONTROL_WEIGHT
 from .selection import DEFAULT_CANDIDATES, select_n_components
 from .tasks import (
     DOUGH_TASK_FAMILY,
@@ -92,6 +93,8 @@ class Variant:
     start : {'retrieved', 'blend'}
         Start where the retrieval starts, or at the robot's pose (the start blend of GMR, the
         start state of LQT).
+    control_weight : float, optional
+        ``'lqt'``: its control weight (default the library's).
     """
 
     name: str
@@ -99,12 +102,28 @@ class Variant:
     selection: str
     retrieval: str = 'product-gmr'
     start: str = 'blend'
+    control_weight: float | None = None
+
+    @property
+    def options(self) -> dict[str, Any]:
+        """Keywords of ``model.retriever``: LQT within the reproducer's speed bound."""
+        if self.retrieval != 'lqt':
+            return {}
+        weight = {} if self.control_weight is None else {'control_weight': self.control_weight}
+        return {'max_speed': MAX_SPEED, **weight}
 
 
-def _variant(model: str, selection: str, retrieval: str, start: str) -> Variant:
+MAX_SPEED = 0.5
+"""The reproducer's default ``max_attractor_speed`` (m/s), inside the LQT retrievals."""
+
+
+def _variant(model: str, selection: str, retrieval: str, start: str,
+             control_weight: float | None = None) -> Variant:
     short = 'TP-GMM' if model == 'TP-GMM' else 'multi-streams'
     shown = '' if retrieval == 'model' else f' {retrieval}'
-    return Variant(f'{short} {selection}{shown} {start}', model, selection, retrieval, start)
+    shown += '' if control_weight is None else f' r={control_weight:g}'
+    return Variant(f'{short} {selection}{shown} {start}', model, selection, retrieval, start,
+                   control_weight)
 
 
 def _variants() -> list[Variant]:
@@ -114,6 +133,8 @@ def _variants() -> list[Variant]:
             for start in ('retrieved', 'blend'):
                 out.append(_variant('TP-GMM', selection, retrieval, start))
         out.append(_variant('TP-GMM', selection, 'lqt', 'blend'))
+    # the place task's weight (docs/retrieval.md, "Choosing the control weight")
+    out.append(_variant('TP-GMM', 'cv', 'lqt', 'blend', HANDOVER_CONTROL_WEIGHT))
     out.append(_variant('TP-GMM', 'cv-1se', SERVED_METHOD, 'blend'))
     for selection in ('K=6', 'cv'):
         for start in ('retrieved', 'blend'):
@@ -153,14 +174,15 @@ def _situations(seed: int, n_demos: int, n_new: int,
 
 
 def _evaluate(model: Any, task: DoughTask, doughs: Sequence[Dough], *, start: str,
-              retrieval: str | None) -> dict[str, list[float]]:
+              retrieval: str | None, options: dict[str, Any] | None = None,
+              ) -> dict[str, list[float]]:
     """Every metric of every situation, reproduced at the nominal motion's times."""
     rec: dict[str, list[float]] = {m: [] for m in _METRICS}
     for dough in doughs:
         nominal = task.nominal(dough)
         state = RobotState(nominal.x[0]) if start == 'blend' else None
-        mu = model.retriever(retrieval).path(nominal.t, *_bench.dough_frames(dough),
-                                             start=state).positions
+        retriever = model.retriever(retrieval, **(options or {}))
+        mu = retriever.path(nominal.t, *_bench.dough_frames(dough), start=state).positions
         s = nominal.t / nominal.t[-1]
         rolling = (s >= _ROLLING[0]) & (s <= _ROLLING[1])
         score, nominal_score = elongation_score(mu, dough), elongation_score(nominal.x, dough)
@@ -219,7 +241,8 @@ def _run_seed(seed: int, *, n_demos: int, n_new: int, sweep_ks: Sequence[int],
     for variant in variants:
         model = _fit(variant, data, candidates, cache)
         rec = {key: _evaluate(model, task, sit[key], start=variant.start,
-                              retrieval=variant.retrieval) for key in ('interp', 'extrap')}
+                              retrieval=variant.retrieval, options=variant.options)
+               for key in ('interp', 'extrap')}
         rec['n_components'] = int(model.dims[0])
         out['variants'][variant.name] = rec
     return out

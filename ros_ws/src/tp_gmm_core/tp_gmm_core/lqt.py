@@ -43,7 +43,8 @@ __all__ = ['DIFFERENCES', 'SpeedBound', 'TrackingSolution', 'track']
 DIFFERENCES = {1: (-1.0, 1.0), 2: (1.0, -2.0, 1.0), 3: (-1.0, 3.0, -3.0, 1.0)}
 """Finite-difference coefficients of each order (forward differences)."""
 _SPEED_MARGIN = 0.995     # the penalty rounds stop once every step is below this x v_max
-_MAX_ROUNDS = 60
+_MAX_ROUNDS = 120          # a small control weight needs ~50 rounds to hold a lagging path (tests)
+_NEIGHBOURS = 5            # steps on either side of a too fast one that get the first cost
 
 
 @dataclass(frozen=True)
@@ -163,8 +164,12 @@ def track(means: ArrayLike, precisions: ArrayLike, dt: float, *, control_weights
             break
         for w, s, o, bound in zip(weights, speeds, over, speed_bounds):
             # Grow the velocity cost where a step is too fast, by the square of the excess;
-            # a first cost comparable with the tracking weight of that step.
+            # a first cost comparable with the tracking weight of that step. Its neighbours
+            # get the first cost too: a path lagging behind its target otherwise catches up
+            # in the steps next to the ones held back, round after round.
             base = np.trace(Q, axis1=1, axis2=2)[:-1] * dt * dt + r[list(bound.dims)].max()
+            near = _dilated(o, _NEIGHBOURS)
+            w[near] = np.maximum(w[near], base[near])
             w[o] = np.maximum(w[o] * 2.0 * (s[o] / bound.limit) ** 2, base[o])
     peaks = tuple(float(s.max(initial=0.0)) for s in speeds)
     met = all(p <= bound.limit * (1 + 1e-9) for p, bound in zip(peaks, speed_bounds))
@@ -172,6 +177,15 @@ def track(means: ArrayLike, precisions: ArrayLike, dt: float, *, control_weights
     vel[:-1] = np.diff(x, axis=0) / dt
     vel[-1] = vel[-2]
     return TrackingSolution(x, vel, rounds, peaks, met)
+
+
+def _dilated(mask: NDArray[np.bool_], k: int) -> NDArray[np.bool_]:
+    """``mask`` grown by ``k`` entries on either side."""
+    out = mask.copy()
+    for shift in range(1, k + 1):
+        out[shift:] |= mask[:-shift]
+        out[:-shift] |= mask[shift:]
+    return out
 
 
 def _mask(dims: tuple[int, ...], n: int) -> NDArray[np.float64]:

@@ -20,7 +20,7 @@ reproducer:
     duration: 0.0                           # movement duration (s); 0 = from the model (longest demonstration)
     retrieval: "lqt"                        # how the movement is retrieved: 'lqt' (optimal control: the products' Gaussians tracked with a double or triple integrator and max_attractor_speed inside the optimisation, re-planned when a frame moves; every model), 'product-gmr' (the paper's Eq. 5 products, then GMR), 'gmr-product' (GMR in each frame, then the product; TP-GMM) or 'model' (a baseline's own GMR)
     lqt_order: 2                            # 'lqt': 2 (double integrator, acceleration cost) or 3 (triple, jerk cost)
-    lqt_control_weight: 3000.0              # 'lqt': weight of the control cost of the position against the tracking of the retrieved precision (s^4 per 1/m^2 for order 2): larger is smoother and follows imprecise phases less
+    lqt_control_weight: 3.0                 # 'lqt': weight of the control cost of the position against the tracking of the retrieved precision (s^4 per 1/m^2 for order 2): larger is smoother and follows imprecise phases less; 3 keeps fast precise strokes (the dough), 3000 smooths slow hand-overs (the place task; docs/retrieval.md)
     lqt_rotation_control_weight: 300.0      # 'lqt': the same for the orientation of pose models (s^4 per 1/rad^2)
     lqt_rate: 50.0                          # 'lqt': knots per second of the plan (the control loop interpolates)
     max_angular_speed: 2.0                  # the commanded tool orientation turns at most this fast (rad/s): 'lqt' plans a pose model's orientation within it, and it bounds the feed-forward angular velocity

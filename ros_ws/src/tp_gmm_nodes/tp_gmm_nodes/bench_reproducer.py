@@ -154,10 +154,12 @@ _PLACE_FRAMES = (FrameSpec('robot', ''), FrameSpec('object', '/place/object'),
 
 
 def _tasks() -> dict[str, BenchTask]:
+    from tp_gmm_core.retrieval.lqt import HANDOVER_CONTROL_WEIGHT
     place_params = {'frame_names': [f.name for f in _PLACE_FRAMES],
                     'frame_topics': [f.topic for f in _PLACE_FRAMES],
                     'frame_modes': [f.mode for f in _PLACE_FRAMES],
-                    'orientation_frame': '', 'floor_frame': '', 'frame_status_topic': ''}
+                    'orientation_frame': '', 'floor_frame': '', 'frame_status_topic': '',
+                    'lqt_control_weight': HANDOVER_CONTROL_WEIGHT}     # as place_task.yaml
     return {
         'dough': BenchTask('dough', _train_model, {}, _dough_pose, _dough_frames,
                            'TP-GMM K=6, P=2, D=4, the dough moving'),

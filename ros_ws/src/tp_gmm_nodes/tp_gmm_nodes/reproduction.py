@@ -132,7 +132,8 @@ class ReproducerConfig(task_frame_config(runtime=False)):          # type: ignor
     lqt_control_weight: float = parameter(
         DEFAULT_CONTROL_WEIGHT, "'lqt': weight of the control cost of the position against "
         'the tracking of the retrieved precision (s^4 per 1/m^2 for order 2): larger is '
-        'smoother and follows imprecise phases less', gt=0)
+        'smoother and follows imprecise phases less; 3 keeps fast precise strokes (the '
+        'dough), 3000 smooths slow hand-overs (the place task; docs/retrieval.md)', gt=0)
     lqt_rotation_control_weight: float = parameter(
         DEFAULT_ROTATION_CONTROL_WEIGHT, "'lqt': the same for the orientation of pose models "
         '(s^4 per 1/rad^2)', gt=0)
