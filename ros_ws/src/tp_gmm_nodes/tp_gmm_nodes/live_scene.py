@@ -316,7 +316,8 @@ class SceneState:
 
     def _take_command(self, msg: Any) -> Events:
         cmd = decode_impedance(msg)
-        if not all(np.all(np.isfinite(v)) for v in cmd):
+        # an impedance_v1 command leaves the v2-only fields None
+        if not all(np.all(np.isfinite(v)) for v in cmd if v is not None):
             raise ValueError('the command holds NaN or infinite values')
         self.command = cmd
         self._dirty.update(('attractor', 'tracking'))
