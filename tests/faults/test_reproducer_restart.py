@@ -23,7 +23,7 @@ from tp_gmm_core.tasks import Dough, task_frames
 from tp_gmm_nodes.launching import node_command
 from tp_gmm_nodes.messages import decode_impedance, decode_products
 
-from fault_helpers import FakeToolPoses, dough_pose
+from fault_helpers import FakeToolPoses, dough_pose, served_products
 from ros_helpers import LATCHED, Repeater, RosClient, wait_for
 from synthetic_bags import make_demos, write_demo_bag
 
@@ -41,7 +41,7 @@ class DoughPoses(Repeater):
 
 def _products_for(products, model, dough):
     A, b = task_frames(dough, 1)
-    ref = model.product(A[0], b[0])
+    ref = served_products(model, A[0], b[0])
 
     def ok():
         last = products.last

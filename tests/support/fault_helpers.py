@@ -156,3 +156,11 @@ class InotifyWatch:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+
+def served_products(model, A, b, **params):
+    """The products a reproducer with ``params`` publishes for frames ``A`` (P, D, D), ``b``:
+    those of its retrieval (the default 'lqt' tracks Eq. 5 with frame relevance 0.5)."""
+    from tp_gmm_nodes.reproduction import ReproducerConfig, make_retriever
+    return make_retriever(model, ReproducerConfig.from_mapping(params,
+                                                               ignore_unknown=True)).products(A, b)

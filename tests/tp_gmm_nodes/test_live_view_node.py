@@ -18,7 +18,7 @@ from tp_gmm_nodes.live_scene import LiveViewConfig, parse_serving_url
 from tp_gmm_nodes.messages import arrays_to_pose, decode_impedance
 from tp_gmm_nodes.scene import CHANNELS
 
-from fault_helpers import small_model
+from fault_helpers import served_products, small_model
 from ros_helpers import LATCHED, Repeater, RosClient, start_reproducer, wait_for
 
 pytestmark = pytest.mark.ros
@@ -61,6 +61,7 @@ def test_a_client_receives_the_products_frames_attractor_and_arm_as_computed(
     client = RosClient(ros_context)
     commands = client.collect('/wam/impedance_command', Float64MultiArray)
     status = client.collect('/reproducer/status', String, LATCHED)
+    products = client.collect('/tp_gmm/products', Float64MultiArray, LATCHED)
     dough = client.publisher('/dough/pose', PoseStamped)
     q_dough = rotation_to_quaternion(yaw_rotation(DOUGH.yaw))
     joints_pub = client.publisher('/wam/joint_states', JointState)
@@ -81,6 +82,8 @@ def test_a_client_receives_the_products_frames_attractor_and_arm_as_computed(
     try:
         assert wait_for(lambda: status.last is not None and 'model loaded' in status.last.data,
                         60)
+        # a start needs the dough: wait for the products of its first pose
+        assert wait_for(lambda: len(products) > 0, 60)
         res = start_reproducer(client)
         assert res.success, res.message
         wanted = ['gaussians', 'frames', 'transforms', 'attractor', 'robot', 'tracking', 'path',
@@ -89,7 +92,7 @@ def test_a_client_receives_the_products_frames_attractor_and_arm_as_computed(
                                            until=lambda r: _has_all(r, wanted))
         assert _has_all(received, wanted), sorted(received)
         A, b = task_frames(DOUGH, 1)
-        expected = model.product(A[0], b[0])
+        expected = served_products(model, A[0], b[0])
         _check_gaussians(received[TOPIC['gaussians']][-1].message, expected)
         _check_frames(received[TOPIC['transforms']][-1].message)
         _check_attractor(received[TOPIC['attractor']], [decode_impedance(m)

@@ -15,7 +15,7 @@ from tp_gmm_core.tasks import Dough, task_frames
 from tp_gmm_nodes.launching import node_command
 from tp_gmm_nodes.messages import arrays_to_pose, decode_impedance, decode_products
 
-from fault_helpers import small_model
+from fault_helpers import served_products, small_model
 from ros_helpers import LATCHED, RosClient, collect_sent, quiet, start_reproducer, wait_for
 
 pytestmark = pytest.mark.ros
@@ -74,7 +74,7 @@ def test_products_commands_driver_loss_and_bad_frames(processes, ros_context, mo
                                  len(products) > 0)[1], 60)
         got = decode_products(products.last)
         A, b = task_frames(dough, 1)
-        ref = model.product(A[0], b[0])
+        ref = served_products(model, A[0], b[0])
         np.testing.assert_allclose(got.means, ref.means, atol=1e-9)
         np.testing.assert_allclose(got.covariances, ref.covariances, atol=1e-12)
         first_seq = got.frames_seq
@@ -134,7 +134,8 @@ def test_products_commands_driver_loss_and_bad_frames(processes, ros_context, mo
         assert wait_for(lambda: decode_products(products.last).frames_seq > first_seq, 60)
         A2, b2 = task_frames(moved, 1)
         np.testing.assert_allclose(
-            decode_products(products.last).means, model.product(A2[0], b2[0]).means, atol=1e-9
+            decode_products(products.last).means, served_products(model, A2[0], b2[0]).means,
+            atol=1e-9
         )
 
         assert wait_for(lambda: status.last.data == 'done', 60), status.last.data
@@ -214,7 +215,7 @@ def test_products_never_wait_for_a_slow_visualisation(processes, ros_context, mo
         assert seqs == list(range(1, n + 1))            # every pose, in order
         A, b = task_frames(Dough(0.6 + 0.01 * (n - 1), 0.0, 0.05 * (n - 1)), 1)
         np.testing.assert_allclose(decode_products(products.last).means,
-                                   model.product(A[0], b[0]).means, atol=1e-9)
+                                   served_products(model, A[0], b[0]).means, atol=1e-9)
         assert wait_for(lambda: len(markers) > 0, 10)   # the visualisation did run
         assert proc.running
     finally:

@@ -28,7 +28,7 @@ from tp_gmm_nodes.launching import node_command
 from tp_gmm_nodes.messages import arrays_to_pose, decode_impedance, decode_products
 from tp_gmm_nodes.task_layout import POSE_DIMS, FrameSpec, TaskLayout
 
-from fault_helpers import small_model
+from fault_helpers import served_products, small_model
 from ros_helpers import LATCHED, RosClient, collect_sent, quiet, start_reproducer, wait_for
 
 pytestmark = pytest.mark.ros
@@ -101,7 +101,7 @@ def test_a_three_frame_pose_model_is_served_with_the_frames_moving(processes, ro
         assert wait_for(lambda: (poses.publish(first), len(products) > 0)[1], 60)
         got = decode_products(products.last)
         A, b = first.frames()
-        ref = model.product(A, b)
+        ref = served_products(model, A, b, **PARAMS)
         assert (got.kind, got.n_frames, got.means.shape) == ('pose', 3, (8, 8))
         np.testing.assert_allclose(got.means, ref.means, atol=1e-9)
         np.testing.assert_allclose(got.covariances, ref.covariances, rtol=1e-6, atol=1e-12)
@@ -122,7 +122,7 @@ def test_a_three_frame_pose_model_is_served_with_the_frames_moving(processes, ro
         assert wait_for(lambda: decode_products(products.last).frames_seq > seq, 60)
         A2, b2 = moved.frames()
         np.testing.assert_allclose(decode_products(products.last).means,
-                                   model.product(A2, b2).means, atol=1e-6)
+                                   served_products(model, A2, b2, **PARAMS).means, atol=1e-6)
         assert wait_for(lambda: status.last.data == 'done', 60), status.last.data
         assert wait_for(lambda: quiet(commands, 1.0), 60)
         final = decode_impedance(commands.last)                  # at t = duration = 3 s
