@@ -186,7 +186,7 @@ class BenchResult:
     latency_ms: np.ndarray = field(repr=False)          # per products message, in arrival order
     arrival: np.ndarray = field(repr=False)             # monotonic arrival time of each
     frames_seq: np.ndarray = field(repr=False)          # the reproducer's frame counter of each
-    final_error: float | None  # max |mean - model.product(last pose)|, m
+    final_error: float | None  # max |mean - the served products (last pose)|, m
     final_is_last_pose: bool  # the last products carry the last pose's stamp
     alive: bool                                         # the reproducer still runs at the end
     output: str = field(repr=False)
@@ -224,8 +224,8 @@ class BenchResult:
                        f'{np.percentile(tail, 50):.2f} ms, p99 {np.percentile(tail, 99):.2f} ms '
                        '(no growing backlog if alike)')
         if self.final_error is not None:
-            out.append(f'  last products vs. model.product(last pose): max |mean difference| = '
-                       f'{self.final_error:.2e} m '
+            out.append(f'  last products vs. those served for the last pose: max |mean '
+                       f'difference| = {self.final_error:.2e} m '
                        f'({"the last pose" if self.final_is_last_pose else "NOT the last pose"})')
         if self.tick_ms is not None and self.tick_ms.size:
             tick = self.tick_ms
@@ -413,7 +413,7 @@ def run(rate: float = 100.0, seconds: float = 10.0, *, task: str = 'dough', load
             handle.close()
     n, sent_for, last_stamp, rec, final, ticks = measured
     model = load_model(model_path)
-    final_error, final_is_last = _final_check(final, n, last_stamp, model, bench)
+    final_error, final_is_last = _final_check(final, n, last_stamp, model, bench, params)
     return BenchResult(rate=rate, seconds=seconds, task=task, load=load, moving=moving,
                        n_poses=n,
                        sent_for=sent_for,
@@ -702,14 +702,16 @@ def _seconds(stamp: Any) -> float:
     return stamp.sec + 1e-9 * stamp.nanosec
 
 
-def _final_check(final: Any, n: int, last_stamp: Any, model: Any,
-                 bench: BenchTask) -> tuple[float | None, bool]:
-    """Max distance of the last products' means to the model's for the last poses; are they
-    those of the last pose."""
+def _final_check(final: Any, n: int, last_stamp: Any, model: Any, bench: BenchTask,
+                 params: dict[str, Any]) -> tuple[float | None, bool]:
+    """Max distance of the last products' means to those the reproducer with ``params``
+    serves for the last poses; are they those of the last pose."""
+    from .reproduction import ReproducerConfig, make_retriever
     if final is None or n == 0:
         return None, False
     A, b = bench.frames(n)
-    error = float(np.abs(final.means - model.product(A, b).means).max())
+    served = make_retriever(model, ReproducerConfig.from_mapping(params, ignore_unknown=True))
+    error = float(np.abs(final.means - served.products(A, b).means).max())
     return error, abs(final.frames_stamp - _seconds(last_stamp)) < 1e-6
 
 

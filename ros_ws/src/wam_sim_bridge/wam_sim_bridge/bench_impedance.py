@@ -348,9 +348,9 @@ def _reproduce(model: Any, dough: Any) -> NDArray[np.float64]:
         frames.update([dough.x, dough.y, dough.thickness],
                       rotation_to_quaternion(yaw_rotation(dough.yaw)), 'dough')
         tool = rp.ToolOrientation.of(cfg, rp.check_model(model, cfg))
-        retrieval = rp.Retrieval(model, cfg.retrieval_order)
         st = sim.state()
         duration = rp.model_duration(model)
+        retrieval = rp.make_retriever(model, cfg, duration=duration)   # the served one
         plan = rp.plan_start(retrieval, frames.current, st.position, cfg, duration,
                              orientation=rotation_to_quaternion(st.rotation), tool=tool)
         ctl = rp.MovementController(cfg, duration, 0.0, retrieval, plan, tool)
