@@ -38,12 +38,16 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-__all__ = ['DIFFERENCES', 'SpeedBound', 'TrackingSolution', 'track']
+from .keepout import KeepOut, push_normals, segment_minima
+
+__all__ = ['DIFFERENCES', 'KeepOut', 'PointTarget', 'SpeedBound', 'TrackingSolution', 'track']
 
 DIFFERENCES = {1: (-1.0, 1.0), 2: (1.0, -2.0, 1.0), 3: (-1.0, 3.0, -3.0, 1.0)}
 """Finite-difference coefficients of each order (forward differences)."""
 _SPEED_MARGIN = 0.995     # the penalty rounds stop once every step is below this x v_max
 _MAX_ROUNDS = 60
+_MAX_PENALTY = 1e8        # via-point and keep-out costs grow to this x their first weight
+_STILL = 1e-7             # a round that moves the solution less than this (m, rad) is the last
 
 
 @dataclass(frozen=True)
@@ -62,14 +66,21 @@ class SpeedBound:
 @dataclass(frozen=True)
 class TrackingSolution:
     """The tracking path ``positions`` (T, n) at the knots, its ``velocities`` (T, n) (forward
-    differences; the last repeats the one before), how many penalty ``rounds`` the speed bound
-    took, and the ``peak_speeds`` of each bound's coordinates (same order as the bounds)."""
+    differences; the last repeats the one before), how many penalty ``rounds`` the bounds
+    took, the ``peak_speeds`` of each bound's coordinates (same order as the bounds), each
+    via-point's error (``target_errors``, norm over its coordinates) and each keep-out
+    region's ``clearances`` (the smallest signed distance of the path's segments, m;
+    negative: it enters), with whether all are met."""
 
     positions: NDArray[np.float64]
     velocities: NDArray[np.float64]
     rounds: int
     peak_speeds: tuple[float, ...]
     bounds_met: bool
+    target_errors: tuple[float, ...] = ()
+    targets_met: bool = True
+    clearances: tuple[float, ...] = ()
+    keep_out_met: bool = True
 
 
 def _difference_band(weights: NDArray[np.float64], order: int) -> NDArray[np.float64]:
@@ -85,10 +96,9 @@ def _difference_band(weights: NDArray[np.float64], order: int) -> NDArray[np.flo
 
 
 def _banded_system(precisions: NDArray[np.float64], dt: float, order: int,
-                   control: NDArray[np.float64], penalties: Sequence[tuple[NDArray[np.float64],
-                                                                           NDArray[np.float64]]],
-                   ) -> NDArray[np.float64]:
-    """The problem's matrix in LAPACK's upper band storage ``ab[u + i - j, j] = H[i, j]``."""
+                   control: NDArray[np.float64]) -> NDArray[np.float64]:
+    """The problem's matrix without penalties in LAPACK's upper band storage
+    ``ab[u + i - j, j] = H[i, j]``."""
     T, n = precisions.shape[:2]
     u = (order + 1) * n - 1
     ab = np.zeros((u + 1, T * n))
@@ -98,8 +108,6 @@ def _banded_system(precisions: NDArray[np.float64], dt: float, order: int,
             ab[u - (b - a), np.arange(T) * n + b] += precisions[:, a, b]
     _add_scalar_band(ab, u, n, _difference_band(np.full(T - order, 1.0 / dt ** (2 * order - 1)),
                                                 order), control)
-    for weights, mask in penalties:                        # speed bounds: velocity costs
-        _add_scalar_band(ab, u, n, _difference_band(weights / dt, 1), mask)
     return ab
 
 
@@ -112,9 +120,242 @@ def _add_scalar_band(ab: NDArray[np.float64], u: int, n: int, band: NDArray[np.f
                 ab[u - d * n, i::n] += scale[i] * band[d]
 
 
+def _add_point_costs(ab: NDArray[np.float64], rhs: NDArray[np.float64], n: int,
+                     costs: _PointCosts) -> None:
+    """Add ``w |G ((1 - s) x_i[dims] + s x_{i+1}[dims]) - g|^2`` for every cost (band and
+    right-hand side): a block over the coordinates ``dims`` of two consecutive knots."""
+    if not costs.weights.size:
+        return
+    u = ab.shape[0] - 1
+    dims = np.asarray(costs.dims)
+    s = costs.fractions[:, None, None]
+    C = np.concatenate([(1.0 - s) * costs.rows, s * costs.rows], axis=2)      # (M, m, 2k)
+    idx = np.concatenate([costs.knots[:, None] * n + dims,
+                          (costs.knots[:, None] + 1) * n + dims], axis=1)      # (M, 2k)
+    w = costs.weights[:, None, None]
+    block = w * np.einsum('mri,mrj->mij', C, C)
+    np.add.at(rhs, idx, costs.weights[:, None] * np.einsum('mri,mr->mi', C, costs.values))
+    ii, jj = np.broadcast_arrays(idx[:, :, None], idx[:, None, :])
+    upper = ii <= jj
+    np.add.at(ab, (u + ii[upper] - jj[upper], jj[upper]), block[upper])
+
+
+@dataclass
+class _PointCosts:
+    """Quadratic costs on the interpolated coordinates ``dims`` of consecutive knots: knot
+    ``i`` (M,), fraction ``s`` (M,), rows ``G`` (M, m, k), values ``g`` (M, m), weights (M,)."""
+
+    dims: tuple[int, ...]
+    knots: NDArray[np.intp]
+    fractions: NDArray[np.float64]
+    rows: NDArray[np.float64]
+    values: NDArray[np.float64]
+    weights: NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class PointTarget:
+    """A via-point: ``(1 - fraction) x_knot + fraction x_{knot+1}`` over the coordinates
+    ``dims`` within ``tolerance`` (Euclidean norm) of ``value`` (the plan's linear
+    interpolation passes there at the via-point's time)."""
+
+    knot: int
+    fraction: float
+    dims: tuple[int, ...]
+    value: NDArray[np.float64]
+    tolerance: float
+
+    def __post_init__(self) -> None:
+        value = np.asarray(self.value, dtype=np.float64).reshape(-1)
+        if value.shape != (len(self.dims),) or not np.isfinite(value).all():
+            raise ValueError(f'a via-point needs {len(self.dims)} finite values, got '
+                             f'{value.tolist()}')
+        if not (self.knot >= 0 and 0.0 <= self.fraction <= 1.0):
+            raise ValueError(f'a via-point needs a knot >= 0 and a fraction in [0, 1], got '
+                             f'{self.knot}, {self.fraction}')
+        if not (np.isfinite(self.tolerance) and self.tolerance > 0):
+            raise ValueError(f'a via-point tolerance must be > 0, got {self.tolerance!r}')
+        object.__setattr__(self, 'value', value)
+
+
+class _SpeedPenalties:
+    """Velocity costs grown where a step is too fast (the speed bounds)."""
+
+    def __init__(self, bounds: Sequence[SpeedBound], Q: NDArray[np.float64],
+                 r: NDArray[np.float64], dt: float) -> None:
+        T, n = Q.shape[:2]
+        self.bounds, self.dt = list(bounds), dt
+        self.weights = [np.zeros(T - 1) for _ in self.bounds]
+        self.masks = [_mask(bound.dims, n) for bound in self.bounds]
+        # A first cost comparable with the tracking weight of that step.
+        self._base = [np.trace(Q, axis1=1, axis2=2)[:-1] * dt * dt + r[list(b.dims)].max()
+                      for b in self.bounds]
+        self.peaks = tuple(0.0 for _ in self.bounds)
+
+    def add(self, ab: NDArray[np.float64], n: int) -> None:
+        u = ab.shape[0] - 1
+        for weights, mask in zip(self.weights, self.masks):
+            if weights.any():
+                _add_scalar_band(ab, u, n, _difference_band(weights / self.dt, 1), mask)
+
+    def update(self, x: NDArray[np.float64]) -> bool:
+        """Grow the costs where a step of ``x`` is too fast; True when none is."""
+        ok = True
+        peaks = []
+        for w, base, bound in zip(self.weights, self._base, self.bounds):
+            speed = _speeds(x, bound.dims, self.dt)
+            peaks.append(float(speed.max(initial=0.0)))
+            over = speed > _SPEED_MARGIN * bound.limit
+            if over.any():
+                ok = False
+                # By the square of the excess, from a first cost of the step's stiffness.
+                w[over] = np.maximum(w[over] * 2.0 * (speed[over] / bound.limit) ** 2,
+                                     base[over])
+        self.peaks = tuple(peaks)
+        return ok
+
+    @property
+    def met(self) -> bool:
+        return all(p <= b.limit * (1 + 1e-9) for p, b in zip(self.peaks, self.bounds))
+
+
+def _stiffness(ab: NDArray[np.float64], n: int, knots: NDArray[np.intp],
+               dims: tuple[int, ...]) -> NDArray[np.float64]:
+    """The diagonal of the problem at the coordinates ``dims`` of ``knots`` (largest): the
+    scale of a first penalty there."""
+    u = ab.shape[0] - 1
+    return ab[u][knots[:, None] * n + np.asarray(dims)].max(axis=1)
+
+
+class _TargetPenalties:
+    """Via-point costs grown until each passes within half its tolerance."""
+
+    def __init__(self, targets: Sequence[PointTarget], T: int, n_fixed_knots: int,
+                 ab: NDArray[np.float64], n: int) -> None:
+        self.targets = list(targets)
+        for tg in self.targets:
+            if tg.knot + (tg.fraction > 0) >= T or max(tg.dims) >= n:
+                raise ValueError(f'a via-point at knot {tg.knot} (+{tg.fraction:.3g}) over '
+                                 f'{tg.dims} is outside the problem ({T} knots, {n} coordinates)')
+        # The segment each lies on (the last knot: the end of the last segment).
+        self.knots = np.array([min(tg.knot, T - 2) for tg in self.targets], dtype=np.intp)
+        self.fractions = np.array([tg.fraction if tg.knot <= T - 2 else 1.0
+                                   for tg in self.targets])
+        # Between two fixed knots (the start state) a target cannot be moved to: no cost.
+        self.free = self.knots + (self.fractions > 0) >= n_fixed_knots
+        self.weights = np.array([float(_stiffness(ab, n, np.array([k + 1]), tg.dims)[0])
+                                 for k, tg in zip(self.knots, self.targets)])
+        self.caps = self.weights * _MAX_PENALTY
+        self.errors = np.full(len(self.targets), np.inf)
+
+    def costs(self) -> list[_PointCosts]:
+        groups: dict[tuple[int, ...], list[int]] = {}
+        for i, tg in enumerate(self.targets):
+            if self.free[i]:
+                groups.setdefault(tg.dims, []).append(i)
+        out = []
+        for dims, idx in groups.items():
+            rows = np.broadcast_to(np.eye(len(dims)), (len(idx), len(dims), len(dims)))
+            values = np.stack([self.targets[i].value for i in idx])
+            out.append(_PointCosts(dims, self.knots[idx], self.fractions[idx], rows, values,
+                                   self.weights[idx]))
+        return out
+
+    def update(self, x: NDArray[np.float64]) -> bool:
+        """Measure each target's error in ``x``; grow the weights of those not within half
+        their tolerance. True when all are."""
+        ok = True
+        for i, (tg, k, s) in enumerate(zip(self.targets, self.knots, self.fractions)):
+            dims = list(tg.dims)
+            y = (1 - s) * x[k, dims] + s * x[k + 1, dims]
+            self.errors[i] = float(np.linalg.norm(y - tg.value))
+            if self.free[i] and self.errors[i] > 0.5 * tg.tolerance:
+                ok = False
+                self.weights[i] = min(self.weights[i] * max(4.0, 2.0 * self.errors[i] / (
+                    0.5 * tg.tolerance)), self.caps[i])
+        return ok
+
+    @property
+    def met(self) -> bool:
+        return all(e <= tg.tolerance for e, tg in zip(self.errors, self.targets))
+
+
+class _KeepOutPenalties:
+    """Sequential convexification of the keep-out regions: each segment of the path closer
+    than a region's margin gets the linearised half-space (re-linearised at every round) as
+    a cost, grown until it keeps half the margin; a segment that ends up strictly inside its
+    half-space (the cost pulls it in: a negative multiplier) loses it, its weight kept for
+    when it comes back."""
+
+    def __init__(self, regions: Sequence[KeepOut], T: int, n_fixed_knots: int,
+                 ab: NDArray[np.float64], n: int) -> None:
+        self.regions = list(regions)
+        for region in self.regions:
+            if max(region.dims) >= n or (region.centre.ndim == 2 and region.centre.shape[0] < T):
+                raise ValueError(f'a keep-out region over {region.dims} (centre '
+                                 f'{region.centre.shape}) does not fit the problem ({T} knots, '
+                                 f'{n} coordinates)')
+        self.n_fixed = n_fixed_knots
+        self.stiffness = [_stiffness(ab, n, np.arange(1, T), r.dims) for r in self.regions]
+        self.weights = [np.zeros(T - 1) for _ in self.regions]
+        self.active = [np.zeros(T - 1, dtype=bool) for _ in self.regions]
+        self.lin: list[tuple[NDArray[np.float64], ...]] = [() for _ in self.regions]
+        self.clearances = tuple(np.inf for _ in self.regions)
+
+    def update(self, x: NDArray[np.float64]) -> bool:
+        """Re-linearise at ``x``, activate, grow and drop the segments' costs; True when every
+        free segment keeps at least half the margin."""
+        ok = True
+        clear = []
+        for j, region in enumerate(self.regions):
+            path = x[:, list(region.dims)]
+            frac, dist, grad = segment_minima(region, path)
+            clear.append(float(dist.min()))
+            seg = np.arange(frac.shape[0])
+            delta = np.diff(path, axis=0)
+            point = path[:-1] + frac[:, None] * delta
+            normal = push_normals(region, point, grad, dist, delta, seg)
+            value = np.einsum('mi,mi->m', normal, region.centres(seg, seg.size)) + \
+                region.support(normal, seg) + region.margin
+            w, act = self.weights[j], self.active[j]
+            # A segment's closest point on a fixed knot (the start state) cannot be moved.
+            free = ~((seg + 1 < self.n_fixed) | ((seg < self.n_fixed) & (frac < 1e-9)))
+            if self.lin[j]:                     # the half-spaces of the round just solved
+                f_old, n_old, v_old = self.lin[j]
+                slack = np.einsum('mi,mi->m', n_old, path[:-1] + f_old[:, None] * delta) - v_old
+                act &= ~(slack > 0)
+            new = free & ~act & (dist < region.margin)
+            w[new & (w == 0)] = self.stiffness[j][new & (w == 0)]
+            act |= new
+            weak = act & (dist < 0.5 * region.margin)
+            ok = ok and not (free & (dist < 0.5 * region.margin)).any()
+            w[weak] = np.minimum(w[weak] * np.maximum(
+                4.0, 4.0 * (region.margin - dist[weak]) / region.margin),
+                self.stiffness[j][weak] * _MAX_PENALTY)
+            self.lin[j] = (frac, normal, value)
+        self.clearances = tuple(clear)
+        return ok
+
+    def costs(self) -> list[_PointCosts]:
+        out = []
+        for region, w, act, lin in zip(self.regions, self.weights, self.active, self.lin):
+            if not lin or not act.any():
+                continue
+            frac, normal, value = lin
+            idx = np.flatnonzero(act)
+            out.append(_PointCosts(region.dims, idx, frac[idx], normal[idx, None, :],
+                                   value[idx, None], w[idx]))
+        return out
+
+    @property
+    def met(self) -> bool:
+        return all(c >= 0 for c in self.clearances)
+
+
 def track(means: ArrayLike, precisions: ArrayLike, dt: float, *, control_weights: ArrayLike,
           order: int = 2, start: ArrayLike | None = None, start_velocity: ArrayLike | None = None,
-          speed_bounds: Sequence[SpeedBound] = ()) -> TrackingSolution:
+          speed_bounds: Sequence[SpeedBound] = (), targets: Sequence[PointTarget] = (),
+          keep_out: Sequence[KeepOut] = ()) -> TrackingSolution:
     """Batch LQT of Gaussians at uniform knots (see the module notes).
 
     Parameters
@@ -132,6 +373,10 @@ def track(means: ArrayLike, precisions: ArrayLike, dt: float, *, control_weights
         The state at the first knot; without ``start`` the first knot is free.
     speed_bounds : sequence of SpeedBound
         Bounds on the speed of groups of coordinates.
+    targets : sequence of PointTarget
+        Via-points, each passed within its tolerance (a cost grown until it is).
+    keep_out : sequence of KeepOut
+        Convex regions the path (its straight segments between knots) stays out of.
 
     Raises
     ------
@@ -149,29 +394,44 @@ def track(means: ArrayLike, precisions: ArrayLike, dt: float, *, control_weights
     if not (np.isfinite(mu).all() and np.isfinite(Q).all() and np.all(r > 0) and dt > 0):
         raise ValueError('track needs finite means and precisions, control weights > 0 and dt > 0')
     fixed = _fixed_values(start, start_velocity, n, dt)
-    rhs = np.einsum('tij,tj->ti', Q, mu).reshape(-1)
-    weights = [np.zeros(T - 1) for _ in speed_bounds]
-    masks = [_mask(bound.dims, n) for bound in speed_bounds]
-    rounds = 0
-    while rounds < _MAX_ROUNDS:
-        rounds += 1
-        ab = _banded_system(Q, dt, order, r, list(zip(weights, masks)))
-        x = _solve_fixed(ab, rhs, fixed, n, order)
-        speeds = [_speeds(x, bound.dims, dt) for bound in speed_bounds]
-        over = [s > _SPEED_MARGIN * bound.limit for s, bound in zip(speeds, speed_bounds)]
-        if not any(o.any() for o in over):
-            break
-        for w, s, o, bound in zip(weights, speeds, over, speed_bounds):
-            # Grow the velocity cost where a step is too fast, by the square of the excess;
-            # a first cost comparable with the tracking weight of that step.
-            base = np.trace(Q, axis1=1, axis2=2)[:-1] * dt * dt + r[list(bound.dims)].max()
-            w[o] = np.maximum(w[o] * 2.0 * (s[o] / bound.limit) ** 2, base[o])
-    peaks = tuple(float(s.max(initial=0.0)) for s in speeds)
-    met = all(p <= bound.limit * (1 + 1e-9) for p, bound in zip(peaks, speed_bounds))
+    base = _banded_system(Q, dt, order, r)
+    rhs0 = np.einsum('tij,tj->ti', Q, mu).reshape(-1)
+    n_fixed = fixed.shape[0] // n
+    speed = _SpeedPenalties(speed_bounds, Q, r, dt)
+    vias = _TargetPenalties(targets, T, n_fixed, base, n)
+    regions = _KeepOutPenalties(keep_out, T, n_fixed, base, n)
+    x, rounds = _penalty_rounds(base, rhs0, fixed, n, order, (speed, vias, regions))
     vel = np.empty_like(x)
     vel[:-1] = np.diff(x, axis=0) / dt
     vel[-1] = vel[-2]
-    return TrackingSolution(x, vel, rounds, peaks, met)
+    return TrackingSolution(x, vel, rounds, speed.peaks, speed.met,
+                            tuple(float(e) for e in vias.errors), vias.met,
+                            regions.clearances, regions.met)
+
+
+def _penalty_rounds(base: NDArray[np.float64], rhs0: NDArray[np.float64],
+                    fixed: NDArray[np.float64], n: int, order: int,
+                    penalties: tuple[_SpeedPenalties, _TargetPenalties, _KeepOutPenalties],
+                    ) -> tuple[NDArray[np.float64], int]:
+    """Solve, then grow the penalties until every bound, target and region is honoured (one
+    banded solve per round); stops after :data:`_MAX_ROUNDS`, or when a round no longer
+    moves the solution (the capped penalties balance: the goals are out of reach)."""
+    speed, vias, regions = penalties
+    rounds = 0
+    x = previous = None
+    while rounds < _MAX_ROUNDS:
+        rounds += 1
+        ab, rhs = base.copy(), rhs0.copy()
+        speed.add(ab, n)
+        for costs in vias.costs() + regions.costs():
+            _add_point_costs(ab, rhs, n, costs)
+        x = _solve_fixed(ab, rhs, fixed, n, order)
+        flags = (speed.update(x), vias.update(x), regions.update(x))
+        if all(flags) or (previous is not None and np.abs(x - previous).max() < _STILL):
+            break
+        previous = x
+    assert x is not None
+    return x, rounds
 
 
 def _mask(dims: tuple[int, ...], n: int) -> NDArray[np.float64]:

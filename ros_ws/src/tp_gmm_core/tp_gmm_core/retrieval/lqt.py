@@ -26,15 +26,28 @@ the movement without a jump.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from collections.abc import Sequence
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from .. import quaternion as quat
-from ..lqt import SpeedBound, track
+from ..keepout import KeepOut
+from ..lqt import PointTarget, SpeedBound, TrackingSolution, track
 from .base import Retriever, check_method, check_times
+from .steering import (
+    DEFAULT_KEEP_OUT_MARGIN,
+    KeepOutRegion,
+    SteeringReport,
+    ViaPoint,
+    ViaResult,
+    check_steering,
+    resolve_region,
+    resolve_via_point,
+    vias_in_regions,
+)
 from .trajectory import RobotState, Trajectory
 
 __all__ = ['DEFAULT_CONTROL_WEIGHT', 'DEFAULT_FRAME_RELEVANCE', 'DEFAULT_RATE',
@@ -66,7 +79,8 @@ class Plan:
     """A solved tracking problem at uniform knots: times (T,), positions (T, d), velocities
     (T, d), orientations (T, 4) or None, angular velocities (T, 3) or None, and the source's
     covariances (T, m, m); sampled at any time by :meth:`sample` (positions linear between
-    knots with the interval's velocity, orientations along the geodesic)."""
+    knots with the interval's velocity, orientations along the geodesic); ``steering``: how
+    its via-points and keep-out regions were honoured."""
 
     t: NDArray[np.float64]
     positions: NDArray[np.float64]
@@ -76,6 +90,7 @@ class Plan:
     angular_velocities: NDArray[np.float64] | None
     peak_speeds: tuple[float, ...]
     bounds_met: bool
+    steering: SteeringReport = SteeringReport()
 
     def sample(self, t: NDArray[np.float64]) -> Trajectory:
         """The plan at times ``t`` (clamped to its span)."""
@@ -122,6 +137,12 @@ class LQTRetriever(Retriever):
         products meanwhile wait for the next re-plan; 0: at every change).
     covariance : {'eq3', 'total'}
         Covariance of the source's GMR.
+    via_points : sequence of ViaPoint
+        Poses the plan passes at given times (:mod:`.steering`; changed by :meth:`steer`).
+    keep_out : sequence of KeepOutRegion
+        Regions the planned tool point stays out of.
+    keep_out_margin : float
+        Clearance (m) the plan aims at beyond a region's surface (it keeps at least half).
     **source_options
         Further keywords of the source retrieval (``'product-gmr'``: ``frame_relevance``,
         default :data:`DEFAULT_FRAME_RELEVANCE`).
@@ -136,6 +157,8 @@ class LQTRetriever(Retriever):
                  max_speed: float | None = None, max_angular_speed: float | None = None,
                  rate: float = DEFAULT_RATE, duration: float | None = None,
                  replan_interval: float = DEFAULT_REPLAN_INTERVAL, covariance: str = 'eq3',
+                 via_points: Sequence[ViaPoint] = (), keep_out: Sequence[KeepOutRegion] = (),
+                 keep_out_margin: float = DEFAULT_KEEP_OUT_MARGIN,
                  **source_options: Any) -> None:
         super().__init__(model)
         gmr = [m for m in model.retrievals if m != 'lqt']
@@ -164,9 +187,15 @@ class LQTRetriever(Retriever):
             raise ValueError(f'replan_interval must be a number of seconds >= 0, got '
                              f'{replan_interval!r}')
         self.replan_interval = float(replan_interval)
+        self.keep_out_margin = _optional_positive(keep_out_margin, 'keep_out_margin')
         self._planned_at = -math.inf
         self.plan: Plan | None = None
         self._planned_for: Any = None
+        self._cached_target: tuple[Any, Trajectory] | None = None
+        self.via_points: tuple[ViaPoint, ...] = ()
+        self.keep_out: tuple[KeepOutRegion, ...] = ()
+        self._steered = False
+        self.steer(via_points=via_points, keep_out=keep_out)
 
     @property
     def duration(self) -> float:
@@ -179,8 +208,11 @@ class LQTRetriever(Retriever):
     def description(self) -> str:
         integrator = 'double' if self.order == 2 else 'triple'
         bound = f', speed <= {self.max_speed:g} m/s' if self.max_speed else ''
+        steering = ''.join(f', {len(items)} {what}' for items, what in
+                           ((self.via_points, 'via-points'), (self.keep_out, 'keep-out regions'))
+                           if items)
         return (f'retrieval lqt ({integrator} integrator tracking {self.source.method}'
-                f'{" on R^3 x S^3" if self.pose else ""}{bound})')
+                f'{" on R^3 x S^3" if self.pose else ""}{bound}{steering})')
 
     @property
     def reference(self) -> Retriever:
@@ -210,36 +242,139 @@ class LQTRetriever(Retriever):
         knots = self._knots(float(t[0]), float(t[-1]))
         pick = np.clip(np.searchsorted(t, knots, side='right') - 1, 0, t.shape[0] - 1)
         target = self.source.path(knots, A[pick], b[pick])
-        return self._plan(knots, target, start).sample(t)
+        return self._plan(knots, target, start, self._resolve(knots, A[pick], b[pick])).sample(t)
 
     def step(self, t: float, h: float, A: ArrayLike, b: ArrayLike, *,
              state: RobotState | None = None, products: Any = None) -> Trajectory:
         key = products if products is not None else (id(A), id(b))
         changed = key is not self._planned_for and key != self._planned_for
         due = t - self._planned_at >= self.replan_interval
-        if self.plan is None or (changed and due):
-            end = max(self.duration, t + (self.order + 3) / self.rate)
-            self.plan = self.solve(t, end, A, b, start=state, products=products)
-            self._planned_for, self._planned_at = key, t
+        if self.plan is None or self._steered or (changed and due):
+            self.plan = self.solve(t, self._end(t), A, b, start=state, products=products)
+            self._planned_for, self._planned_at, self._steered = key, t, False
         return self.plan.sample(np.array([t, t + h]))
+
+    def _end(self, t: float) -> float:
+        return max(self.duration, t + (self.order + 3) / self.rate)
+
+    def steer(self, *, via_points: Sequence[ViaPoint] | None = None,
+              keep_out: Sequence[KeepOutRegion] | None = None) -> None:
+        """Replace the via-points and/or the keep-out regions (None: keep them); the next
+        :meth:`step` re-plans with them (whatever ``replan_interval`` says). ValueError with
+        one line (nothing changed) on one the model cannot take (:func:`check_steering`)."""
+        vias = self.via_points if via_points is None else via_points
+        regions = self.keep_out if keep_out is None else keep_out
+        self.via_points, self.keep_out = check_steering(
+            vias, regions, n_frames=int(self.model.n_frames_),
+            d=int(self.model.frame_dims) - 1, poses=self.pose, duration=self.duration)
+        self._steered = True
+
+    def try_steer(self, t: float, A: ArrayLike, b: ArrayLike, *,
+                  via_points: Sequence[ViaPoint] | None = None,
+                  keep_out: Sequence[KeepOutRegion] | None = None,
+                  state: RobotState | None = None, products: Any = None) -> Plan:
+        """:meth:`steer`, then re-plan now from ``state`` at movement time ``t``; if the plan
+        cannot honour the steering (:meth:`SteeringReport.refusal`: a region containing the
+        start, an unreachable via-point, a region no path avoids), ValueError with that line
+        and the retriever is left as it was (its steering and its plan)."""
+        before = (self.via_points, self.keep_out, self._steered)
+        try:
+            self.steer(via_points=via_points, keep_out=keep_out)
+            plan = self.solve(t, self._end(t), A, b, start=state, products=products)
+            refusal = plan.steering.refusal()
+            if refusal:
+                raise ValueError(refusal)
+        except ValueError:
+            self.via_points, self.keep_out, self._steered = before
+            raise
+        key = products if products is not None else (id(A), id(b))
+        self.plan, self._planned_for, self._planned_at, self._steered = plan, key, t, False
+        return plan
 
     def solve(self, t0: float, t1: float, A: ArrayLike, b: ArrayLike, *,
               start: RobotState | None = None, products: Any = None) -> Plan:
         """The plan from ``t0`` to ``t1`` (s) at :attr:`rate` knots per second."""
         knots = self._knots(t0, t1)
-        return self._plan(knots, self.source.path(knots, A, b, products=products), start)
+        target = self._target(knots, A, b, products)
+        base = None
+        plan = self.plan
+        if plan is not None and plan.orientations is not None and \
+                plan.t[0] <= knots[0] and knots[-1] <= plan.t[-1]:
+            base = plan.sample(knots).orientations     # the chart around the current plan
+        return self._plan(knots, target, start, self._resolve(knots, np.asarray(A),
+                                                              np.asarray(b)), base)
+
+    def _target(self, knots: NDArray[np.float64], A: ArrayLike, b: ArrayLike,
+                products: Any) -> Trajectory:
+        """The source's Gaussians at ``knots``; for the products of the last plan (a re-plan
+        for new via-points or regions) interpolated from that plan's, between knots
+        ``1 / rate`` apart (the retrieval is smooth at that scale): a steering change
+        re-plans without a GMR."""
+        cached = self._cached_target
+        if products is not None and cached is not None and cached[0] is products and \
+                cached[1].t[0] <= knots[0] and knots[-1] <= cached[1].t[-1]:
+            return _interpolate(cached[1], knots)
+        target = self.source.path(knots, A, b, products=products)
+        self._cached_target = None if products is None else (products, target)
+        return target
 
     def _knots(self, t0: float, t1: float) -> NDArray[np.float64]:
         """Uniform knots from ``t0`` to ``t1`` at most ``1 / rate`` apart (at least order + 3)."""
         n_knots = max(int(math.ceil((t1 - t0) * self.rate)) + 1, self.order + 3)
         return np.linspace(t0, max(t1, t0 + (n_knots - 1) / self.rate), n_knots)
 
+    def _resolve(self, knots: NDArray[np.float64], A: NDArray[np.float64],
+                 b: NDArray[np.float64]) -> _Steering:
+        """The via-points and regions in the base frame for a plan at ``knots``, frames ``A``
+        (P, n, n) or one set per knot (T, P, n, n)."""
+        if not (self.via_points or self.keep_out):
+            return _Steering()
+        dt = float(knots[1] - knots[0])
+        vias, passed = [], []
+        for via in self.via_points:
+            tv = via.at(self.duration)
+            if tv < knots[0] - 1e-9:                 # behind the plan: not planned again
+                passed.append(ViaResult(via, tv, 0.0, passed=True))
+                continue
+            x = (tv - knots[0]) / dt
+            k = min(int(math.floor(x)), knots.shape[0] - 2)
+            frames = (A, b) if A.ndim == 3 else (A[min(int(round(x)), A.shape[0] - 1)],
+                                                 b[min(int(round(x)), b.shape[0] - 1)])
+            position, orientation = resolve_via_point(via, *frames)
+            vias.append(_Via(via, tv, k, min(x - k, 1.0), position, orientation))
+        regions = tuple(resolve_region(r, A, b, margin=float(self.keep_out_margin))
+                        for r in self.keep_out)
+        conflict = vias_in_regions([(v.via, v.position) for v in vias],
+                                   list(zip(self.keep_out, regions)))
+        return _Steering(tuple(vias), tuple(passed), regions, conflict)
+
     def _plan(self, knots: NDArray[np.float64], target: Trajectory,
-              start: RobotState | None) -> Plan:
+              start: RobotState | None, steering: _Steering | None = None,
+              base: NDArray[np.float64] | None = None) -> Plan:
+        steering = _Steering() if steering is None else steering
         dt = float(knots[1] - knots[0])
         if target.orientations is None:
-            return self._positions(knots, target, dt, start)
-        return self._poses(knots, target, dt, start)
+            plan, sol = self._positions(knots, target, dt, start, steering)
+        else:
+            plan, sol = self._poses(knots, target, dt, start, steering, base)
+        if not (self.via_points or self.keep_out):
+            return plan
+        return replace(plan, steering=self._report(plan, sol, steering, start))
+
+    def _report(self, plan: Plan, sol: TrackingSolution, steering: _Steering,
+                start: RobotState | None) -> SteeringReport:
+        results = list(steering.passed)
+        for v in steering.vias:
+            at = plan.sample(np.array([v.time]))
+            angle = float('nan') if v.orientation is None or at.orientations is None else \
+                float(quat.angle_between(at.orientations[0], v.orientation))
+            results.append(ViaResult(v.via, v.time, float(np.linalg.norm(
+                at.positions[0] - v.position)), angle))
+        inside = () if start is None else tuple(
+            float(r.signed_distance(start.position[None], np.zeros(1, dtype=np.intp))[0][0])
+            for r in steering.regions)
+        return SteeringReport(tuple(results), self.keep_out, sol.clearances, inside,
+                              sol.bounds_met, steering.conflict)
 
     def _bounds(self, d: int, rotation: bool) -> list[SpeedBound]:
         bounds = []
@@ -250,28 +385,32 @@ class LQTRetriever(Retriever):
         return bounds
 
     def _positions(self, knots: NDArray[np.float64], target: Trajectory, dt: float,
-                   start: RobotState | None) -> Plan:
+                   start: RobotState | None, steering: _Steering
+                   ) -> tuple[Plan, TrackingSolution]:
         d = target.positions.shape[1]
         sol = track(target.positions, _precisions(target.covariances), dt,
                     control_weights=np.full(d, self.control_weight), order=self.order,
                     start=None if start is None else start.position,
                     start_velocity=None if start is None else start.velocity,
-                    speed_bounds=self._bounds(d, False))
+                    speed_bounds=self._bounds(d, False), targets=steering.position_targets(d),
+                    keep_out=steering.regions)
         return Plan(knots, sol.positions, sol.velocities, target.covariances, None, None,
-                    sol.peak_speeds, sol.bounds_met)
+                    sol.peak_speeds, sol.bounds_met), sol
 
     def _poses(self, knots: NDArray[np.float64], target: Trajectory, dt: float,
-               start: RobotState | None) -> Plan:
+               start: RobotState | None, steering: _Steering,
+               base: NDArray[np.float64] | None = None) -> tuple[Plan, TrackingSolution]:
         """Position and orientation planned together in the development chart of a base path:
-        first the retrieved orientations, then (while the plan departs from its base by more
-        than :data:`RELINEARISE_ABOVE`) the previous plan, so that the chart's first-order
-        error does not grow with a start far from the retrieved orientation."""
+        first ``base`` (default: the retrieved orientations; a re-plan: the current plan's),
+        then (while the plan departs from its base by more than :data:`RELINEARISE_ABOVE`)
+        the previous solution, so that the chart's first-order error does not grow with a
+        start far from the retrieved orientation (or a via-point's orientation far from it)."""
         d = target.positions.shape[1]
         qbar = target.orientations
         assert qbar is not None
         weights = np.r_[np.full(d, self.control_weight), np.full(3, self.rotation_control_weight)]
         precisions = _precisions(target.covariances)
-        base = qbar
+        base = qbar if base is None else base
         for _ in range(MAX_RELINEARISATIONS + 1):
             phi = np.zeros((knots.shape[0], 3))
             np.cumsum(quat.log(quat.relative(base[:-1], base[1:])), axis=0, out=phi[1:])
@@ -284,7 +423,10 @@ class LQTRetriever(Retriever):
                 v0 = np.concatenate([start.velocity, start.angular_velocity])
             sol = track(np.concatenate([target.positions, goal], axis=1), precisions, dt,
                         control_weights=weights, order=self.order, start=x0, start_velocity=v0,
-                        speed_bounds=self._bounds(d, True))
+                        speed_bounds=self._bounds(d, True),
+                        targets=steering.position_targets(d)
+                        + steering.orientation_targets(d, phi, base),
+                        keep_out=steering.regions)
             departure = sol.positions[:, d:] - phi
             q = quat.canonical(quat.exp_map(base, departure))
             if np.abs(departure).max() <= RELINEARISE_ABOVE:
@@ -294,7 +436,72 @@ class LQTRetriever(Retriever):
         ang[:-1] = quat.log(quat.relative(q[:-1], q[1:])) / dt
         ang[-1] = ang[-2]
         return Plan(knots, sol.positions[:, :d], sol.velocities[:, :d], target.covariances, q,
-                    ang, sol.peak_speeds, sol.bounds_met)
+                    ang, sol.peak_speeds, sol.bounds_met), sol
+
+
+@dataclass(frozen=True)
+class _Via:
+    """A via-point resolved for one plan: its time, the knot interval it falls in (knot,
+    fraction), its base-frame position and orientation."""
+
+    via: ViaPoint
+    time: float
+    knot: int
+    fraction: float
+    position: NDArray[np.float64]
+    orientation: NDArray[np.float64] | None
+
+
+@dataclass(frozen=True)
+class _Steering:
+    """The steering of one plan: via-points ahead of it, those behind it, the regions in the
+    base frame, and a via-point inside a region (the line saying so), if any."""
+
+    vias: tuple[_Via, ...] = ()
+    passed: tuple[ViaResult, ...] = ()
+    regions: tuple[KeepOut, ...] = ()
+    conflict: str | None = None
+
+    def position_targets(self, d: int) -> list[PointTarget]:
+        return [PointTarget(v.knot, v.fraction, tuple(range(d)), v.position, v.via.tolerance)
+                for v in self.vias]
+
+    def orientation_targets(self, d: int, phi: NDArray[np.float64],
+                            base: NDArray[np.float64]) -> list[PointTarget]:
+        """The via-points' orientations in the development chart ``phi`` of ``base``: the
+        chart's value between the knots plus the rotation from the base there to the
+        orientation (first order, as the tracked orientations)."""
+        out = []
+        for v in self.vias:
+            if v.orientation is None:
+                continue
+            k, s = v.knot, v.fraction
+            step = quat.log(quat.relative(base[k], base[k + 1]))
+            between = quat.exp_map(base[k], s * step)
+            value = phi[k] + s * step + quat.log(quat.relative(between, v.orientation))
+            out.append(PointTarget(k, s, (d, d + 1, d + 2), value, v.via.angular_tolerance))
+        return out
+
+
+def _interpolate(traj: Trajectory, t: NDArray[np.float64]) -> Trajectory:
+    """``traj`` at times ``t`` within its span: linear between its samples, orientations
+    along the geodesic."""
+    k = np.clip(np.searchsorted(traj.t, t, side='right') - 1, 0, traj.t.shape[0] - 2)
+    s = np.clip((t - traj.t[k]) / (traj.t[k + 1] - traj.t[k]), 0.0, 1.0)
+
+    def lerp(x: NDArray[np.float64] | None) -> NDArray[np.float64] | None:
+        if x is None:
+            return None
+        w = s.reshape(-1, *([1] * (x.ndim - 1)))
+        return (1 - w) * x[k] + w * x[k + 1]
+
+    ori = None
+    if traj.orientations is not None:
+        q = traj.orientations
+        ori = quat.canonical(quat.exp_map(q[k], s[:, None] * quat.log(quat.relative(q[k],
+                                                                                 q[k + 1]))))
+    return Trajectory(t, lerp(traj.positions), lerp(traj.covariances), lerp(traj.velocities),
+                      ori, lerp(traj.angular_velocities))
 
 
 def _precisions(covariances: NDArray[np.float64]) -> NDArray[np.float64]:
