@@ -55,7 +55,7 @@ OWN_OPTIONS = {
     TPGMM: {'e_step': 'product', 'chunk_size': 8192, 'warm_start': False, 'priors_init': None,
             'means_init': None, 'covariances_init': None, 'verbose': 0},
     PoseTPGMM: {'e_step': 'product', 'covariance_type': 'full', 'chunk_size': 4096,
-                'verbose': 0},
+                'verbose': 0, 'warm_start': False},
     GPRTrajectoryModels: {'hyperparameters': 'median', 'length_scale': None,
                           'signal_variance': None, 'noise_variance': None},
     MultiStreamGMR: {},

@@ -172,6 +172,10 @@ class PoseTPGMM(_FrameMixtureModel):
         Datapoints per E-step chunk (bounds memory).
     verbose : int
         ``> 0`` prints each iteration's log-likelihood to stderr.
+    warm_start : bool
+        If True and the model is fitted, ``fit`` continues EM from the fitted parameters (one
+        run; ``init`` is then ignored), e.g. to fold a new demonstration into a served model.
+        K and P must match.
 
     Attributes
     ----------
@@ -195,9 +199,10 @@ class PoseTPGMM(_FrameMixtureModel):
     """
 
     model_type = 'PoseTPGMM'
-    capabilities = frozenset({'products', 'likelihood', 'bic', 'poses', 'fit_progress'})
+    capabilities = frozenset({'products', 'likelihood', 'bic', 'poses', 'fit_progress',
+                              'warm_start'})
     retrievals = ('lqt', 'product-gmr')
-    _stored_options = ('e_step', 'covariance_type', 'chunk_size')
+    _stored_options = ('e_step', 'covariance_type', 'chunk_size', 'warm_start')
     _repr_options = ('e_step',)
     frame_dims: ClassVar[int] = N_EUCLIDEAN
     """Size of each frame's ``A`` (4: ``[t, x, y, z]``), where a :class:`TPGMM`'s is its D."""
@@ -266,10 +271,14 @@ class PoseTPGMM(_FrameMixtureModel):
                                                                   self.n_components)
         names = list(DIM_NAMES) if dim_names is None else self._check_dim_names(dim_names, 8)
         data = _PreparedData(X_arr, A_arr, b_arr, self.chunk_size)
-        rng = check_random_state(self.random_state)
-        best = em.best_run(self._em(data, self._m_step(data, self._initial_resp(data, rng), None,
-                                                    iteration=0), callback, restart)
-                           for restart in range(self._n_restarts()))
+        warm = self._warm_start_params(data.local.shape[1], X_arr.shape[1])
+        if warm is not None:
+            best = self._em(data, warm, callback, 0)
+        else:
+            rng = check_random_state(self.random_state)
+            best = em.best_run(self._em(data, self._m_step(data, self._initial_resp(data, rng),
+                                                        None, iteration=0), callback, restart)
+                               for restart in range(self._n_restarts()))
         self.priors_, self.means_, self.covariances_ = best.params
         self._set_em_result(best)
         self._set_fit_data(X_arr, A_arr, lengths_arr, names)
@@ -474,7 +483,8 @@ class PoseTPGMM(_FrameMixtureModel):
     # ------------------------------------------------------------------- files
     def _get_state(self):
         params = {**self._common_params(), 'e_step': self.e_step,
-                  'covariance_type': self.covariance_type, 'chunk_size': int(self.chunk_size)}
+                  'covariance_type': self.covariance_type, 'chunk_size': int(self.chunk_size),
+                  'warm_start': bool(self.warm_start)}
         return (params, *self._mixture_state())
 
     @classmethod

@@ -115,11 +115,26 @@ class _FrameMixtureModel(TaskParameterizedModel):
     e_step: Literal['product', 'per_frame'] = 'product'
     chunk_size: int = 8192
     verbose: int = 0
+    warm_start: bool = False
 
     def _check_options(self) -> None:
         super()._check_options()
         check_positive_int(self.chunk_size, 'chunk_size')
         check_choice(self.e_step, 'e_step', E_STEPS)
+        if not isinstance(self.warm_start, (bool, np.bool_)):
+            raise ValueError(f'warm_start must be True or False, got {self.warm_start!r}')
+
+    def _warm_start_params(self, n_frames: int, n_dims: int) -> Params | None:
+        """The fitted parameters EM continues from (``warm_start`` and fitted), checked against
+        K, P, D of the data; None for a fit from an initialisation."""
+        if not (self.warm_start and hasattr(self, 'means_')):
+            return None
+        k, p, d = self.dims
+        if (k, p, d) != (self.n_components, n_frames, n_dims):
+            raise ValueError(f'warm_start: the fitted model has K = {k}, P = {p}, D = {d}; '
+                             f'n_components is {self.n_components} and the data has '
+                             f'P = {n_frames}, D = {n_dims}; match them or set warm_start=False')
+        return self.priors_, self.means_, self.covariances_
 
     def _derived(self, name: str, build: Callable[[], Any]) -> Any:
         """Derived state (a product kernel, per-frame mixtures), by one rule: rebuilt whenever
@@ -254,7 +269,8 @@ class TPGMM(_FrameMixtureModel):
     """
 
     model_type = 'TPGMM'
-    capabilities = frozenset({'products', 'likelihood', 'bic', 'positions', 'fit_progress'})
+    capabilities = frozenset({'products', 'likelihood', 'bic', 'positions', 'fit_progress',
+                              'warm_start'})
     retrievals = ('lqt', 'product-gmr', 'gmr-product')
     _init_choices = ('time', 'kmeans', 'given')
     _stored_options = ('e_step', 'chunk_size', 'warm_start')
@@ -262,7 +278,6 @@ class TPGMM(_FrameMixtureModel):
 
     # Options (documented above) besides those of _FrameMixtureModel; init gains 'given'.
     init: Literal['time', 'kmeans', 'given'] = 'time'
-    warm_start: bool = False
     priors_init: ArrayLike | None = None
     means_init: ArrayLike | None = None
     covariances_init: ArrayLike | None = None
@@ -270,8 +285,6 @@ class TPGMM(_FrameMixtureModel):
     # ----------------------------------------------------------------- options
     def _check_options(self) -> None:
         super()._check_options()
-        if not isinstance(self.warm_start, (bool, np.bool_)):
-            raise ValueError(f'warm_start must be True or False, got {self.warm_start!r}')
         given = [n for n in _INIT_ARRAYS if getattr(self, n) is not None]
         if given and self.init != 'given':
             raise ValueError(f"{', '.join(given)} are used only with init='given' (init is "
@@ -297,14 +310,6 @@ class TPGMM(_FrameMixtureModel):
                              f'{priors.sum():.9g} and minimum {priors.min():.3g}')
         check_spd(covs, 'covariances_init (in the frames\' local coordinates)')
         return priors, means, symmetrized(covs)
-
-    def _check_warm_start(self, n_frames: int, n_dims: int) -> Params:
-        k, p, d = self.dims
-        if (k, p, d) != (self.n_components, n_frames, n_dims):
-            raise ValueError(f'warm_start: the fitted model has K = {k}, P = {p}, D = {d}; '
-                             f'n_components is {self.n_components} and the data has '
-                             f'P = {n_frames}, D = {n_dims}; match them or set warm_start=False')
-        return self.priors_, self.means_, self.covariances_
 
     # --------------------------------------------------------------------- fit
     def fit(self, X: ArrayLike, A: ArrayLike, b: ArrayLike, *, lengths: ArrayLike | None = None,
@@ -349,8 +354,9 @@ class TPGMM(_FrameMixtureModel):
 
     def _starting_points(self, data: _PreparedData) -> Iterator[Params]:
         """Initial parameters: the fitted ones (warm start), the given ones, or restarts."""
-        if self.warm_start and hasattr(self, 'means_'):
-            yield self._check_warm_start(data.p, data.d)
+        warm = self._warm_start_params(data.p, data.d)
+        if warm is not None:
+            yield warm
             return
         if self.init == 'given':
             yield self._check_given_init(data.p, data.d)

@@ -32,6 +32,8 @@ CAPABILITIES = {
     'likelihood': 'log-likelihood of datapoints (score, score_samples)',
     'bic': 'Bayesian information criterion (bic)',
     'fit_progress': 'fit(..., callback=) reports every EM iteration (progress, a way to stop)',
+    'warm_start': 'fit continues from the fitted parameters with warm_start=True '
+                  '(tp_gmm_core.incremental.fold_in: a new demonstration without retraining)',
     'positions': 'retrieves positions [x, y, z] given time',
     'poses': 'retrieves positions and orientations [x, y, z, qx, qy, qz, qw] given time',
 }
