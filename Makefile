@@ -20,7 +20,7 @@ NOBLE_VENV := .venv-noble
 NOBLE_PY := $(NOBLE_VENV)/bin/python
 NOBLE_STAMP := $(NOBLE_VENV)/.installed
 
-.PHONY: help venv venv-noble lint test test-noble test-faults demo example-place train reproduce bench-core bench-paper bench-place bench-sim bench-detector bench-reproducer build clean
+.PHONY: help venv venv-noble lint test test-noble test-faults demo example-place train reproduce bench-core bench-paper bench-place bench-steering bench-sim bench-detector bench-reproducer build clean
 
 # Shipped demonstrations (recorded by `make demo` itself) and the model `make train` makes from them.
 BAGS ?= bags/sample
@@ -44,6 +44,7 @@ help:
 	@echo "make bench-core       core library benchmark (EM, Eq. 5 products, GMR)"
 	@echo "make bench-paper      the paper's Fig. 5 comparison into results/"
 	@echo "make bench-place      learned orientation on the three-frame approach-and-place task into results/"
+	@echo "make bench-steering   via-points, keep-out regions and a new demonstration on the place task into results/"
 	@echo "make bench-sim        real-time factor of the simulator, with and without the camera"
 	@echo "make bench-detector   dough detection accuracy and time per frame"
 	@echo "make bench-reproducer frame-to-products latency of the reproducer at 1 kHz (BENCH_ARGS='--load 2 ...')"
@@ -104,6 +105,9 @@ bench-paper: $(STAMP)
 
 bench-place: $(STAMP)
 	$(VENV)/bin/tp-gmm-bench-place
+
+bench-steering: $(STAMP)
+	$(VENV)/bin/tp-gmm-bench-steering $(BENCH_ARGS)
 
 bench-sim: $(STAMP)
 	$(PY) -m wam_sim_bridge.bench_sim

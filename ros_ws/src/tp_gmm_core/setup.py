@@ -40,6 +40,7 @@ setup(
             'tp-gmm-bench-paper = tp_gmm_core.bench_paper:main',
             'tp-gmm-bench-situations = tp_gmm_core.bench_situations:main',
             'tp-gmm-bench-place = tp_gmm_core.bench_place:main',
+            'tp-gmm-bench-steering = tp_gmm_core.bench_steering:main',
         ],
     },
 )

@@ -122,14 +122,14 @@ def _add_scalar_band(ab: NDArray[np.float64], u: int, n: int, band: NDArray[np.f
 
 def _add_point_costs(ab: NDArray[np.float64], rhs: NDArray[np.float64], n: int,
                      costs: _PointCosts) -> None:
-    """Add ``w |G ((1 - s) x_i[dims] + s x_{i+1}[dims]) - g|^2`` for every cost (band and
+    """Add ``w |G (c0 x_i[dims] + c1 x_{i+1}[dims]) - g|^2`` for every cost (band and
     right-hand side): a block over the coordinates ``dims`` of two consecutive knots."""
     if not costs.weights.size:
         return
     u = ab.shape[0] - 1
     dims = np.asarray(costs.dims)
-    s = costs.fractions[:, None, None]
-    C = np.concatenate([(1.0 - s) * costs.rows, s * costs.rows], axis=2)      # (M, m, 2k)
+    c0, c1 = costs.coefficients[:, 0, None, None], costs.coefficients[:, 1, None, None]
+    C = np.concatenate([c0 * costs.rows, c1 * costs.rows], axis=2)            # (M, m, 2k)
     idx = np.concatenate([costs.knots[:, None] * n + dims,
                           (costs.knots[:, None] + 1) * n + dims], axis=1)      # (M, 2k)
     w = costs.weights[:, None, None]
@@ -142,12 +142,14 @@ def _add_point_costs(ab: NDArray[np.float64], rhs: NDArray[np.float64], n: int,
 
 @dataclass
 class _PointCosts:
-    """Quadratic costs on the interpolated coordinates ``dims`` of consecutive knots: knot
-    ``i`` (M,), fraction ``s`` (M,), rows ``G`` (M, m, k), values ``g`` (M, m), weights (M,)."""
+    """Quadratic costs on ``c0 x_i + c1 x_{i+1}`` over the coordinates ``dims`` of consecutive
+    knots: knot ``i`` (M,), ``(c0, c1)`` (M, 2) (``(1 - s, s)``: the point a fraction ``s``
+    along the segment; ``(-1, 1)``: the step), rows ``G`` (M, m, k), values ``g`` (M, m),
+    weights (M,)."""
 
     dims: tuple[int, ...]
     knots: NDArray[np.intp]
-    fractions: NDArray[np.float64]
+    coefficients: NDArray[np.float64]
     rows: NDArray[np.float64]
     values: NDArray[np.float64]
     weights: NDArray[np.float64]
@@ -176,6 +178,11 @@ class PointTarget:
         if not (np.isfinite(self.tolerance) and self.tolerance > 0):
             raise ValueError(f'a via-point tolerance must be > 0, got {self.tolerance!r}')
         object.__setattr__(self, 'value', value)
+
+
+def _along(fractions: NDArray[np.float64]) -> NDArray[np.float64]:
+    """``(1 - s, s)`` (M, 2): the point a fraction ``s`` along each segment."""
+    return np.stack([1.0 - fractions, fractions], axis=1)
 
 
 class _SpeedPenalties:
@@ -257,13 +264,13 @@ class _TargetPenalties:
         for dims, idx in groups.items():
             rows = np.broadcast_to(np.eye(len(dims)), (len(idx), len(dims), len(dims)))
             values = np.stack([self.targets[i].value for i in idx])
-            out.append(_PointCosts(dims, self.knots[idx], self.fractions[idx], rows, values,
-                                   self.weights[idx]))
+            out.append(_PointCosts(dims, self.knots[idx], _along(self.fractions[idx]), rows,
+                                   values, self.weights[idx]))
         return out
 
-    def update(self, x: NDArray[np.float64]) -> bool:
+    def update(self, x: NDArray[np.float64], grow: bool = True) -> bool:
         """Measure each target's error in ``x``; grow the weights of those not within half
-        their tolerance. True when all are."""
+        their tolerance (with ``grow``). True when all are."""
         ok = True
         for i, (tg, k, s) in enumerate(zip(self.targets, self.knots, self.fractions)):
             dims = list(tg.dims)
@@ -271,8 +278,9 @@ class _TargetPenalties:
             self.errors[i] = float(np.linalg.norm(y - tg.value))
             if self.free[i] and self.errors[i] > 0.5 * tg.tolerance:
                 ok = False
-                self.weights[i] = min(self.weights[i] * max(4.0, 2.0 * self.errors[i] / (
-                    0.5 * tg.tolerance)), self.caps[i])
+                if grow:
+                    self.weights[i] = min(self.weights[i] * max(
+                        4.0, 2.0 * self.errors[i] / (0.5 * tg.tolerance)), self.caps[i])
         return ok
 
     @property
@@ -343,7 +351,7 @@ class _KeepOutPenalties:
                 continue
             frac, normal, value = lin
             idx = np.flatnonzero(act)
-            out.append(_PointCosts(region.dims, idx, frac[idx], normal[idx, None, :],
+            out.append(_PointCosts(region.dims, idx, _along(frac[idx]), normal[idx, None, :],
                                    value[idx, None], w[idx]))
         return out
 
@@ -415,10 +423,14 @@ def _penalty_rounds(base: NDArray[np.float64], rhs0: NDArray[np.float64],
                     ) -> tuple[NDArray[np.float64], int]:
     """Solve, then grow the penalties until every bound, target and region is honoured (one
     banded solve per round); stops after :data:`_MAX_ROUNDS`, or when a round no longer
-    moves the solution (the capped penalties balance: the goals are out of reach)."""
+    moves the solution (the capped penalties balance: the goals are out of reach).
+
+    The speed bounds come first: a via-point's cost grows only in rounds that keep them (it
+    cannot outgrow them), and if the last round breaks them, the last one that kept them is
+    the solution (the via-point then reported missed)."""
     speed, vias, regions = penalties
     rounds = 0
-    x = previous = None
+    x = previous = kept = None
     while rounds < _MAX_ROUNDS:
         rounds += 1
         ab, rhs = base.copy(), rhs0.copy()
@@ -426,11 +438,18 @@ def _penalty_rounds(base: NDArray[np.float64], rhs0: NDArray[np.float64],
         for costs in vias.costs() + regions.costs():
             _add_point_costs(ab, rhs, n, costs)
         x = _solve_fixed(ab, rhs, fixed, n, order)
-        flags = (speed.update(x), vias.update(x), regions.update(x))
+        fast = speed.update(x)
+        flags = (fast, vias.update(x, grow=fast), regions.update(x))
+        kept = x if fast else kept
         if all(flags) or (previous is not None and np.abs(x - previous).max() < _STILL):
             break
         previous = x
     assert x is not None
+    if kept is not None and kept is not x:     # measure what is returned
+        x = kept
+        speed.update(x)
+        vias.update(x, grow=False)
+        regions.update(x)
     return x, rounds
 
 

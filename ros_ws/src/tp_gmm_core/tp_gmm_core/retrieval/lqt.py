@@ -342,8 +342,8 @@ class LQTRetriever(Retriever):
                                                  b[min(int(round(x)), b.shape[0] - 1)])
             position, orientation = resolve_via_point(via, *frames)
             vias.append(_Via(via, tv, k, min(x - k, 1.0), position, orientation))
-        regions = tuple(resolve_region(r, A, b, margin=float(self.keep_out_margin))
-                        for r in self.keep_out)
+        regions = tuple(resolve_region(r, A, b, margin=float(self.keep_out_margin),
+                                       knots=knots) for r in self.keep_out)
         conflict = vias_in_regions([(v.via, v.position) for v in vias],
                                    list(zip(self.keep_out, regions)))
         return _Steering(tuple(vias), tuple(passed), regions, conflict)

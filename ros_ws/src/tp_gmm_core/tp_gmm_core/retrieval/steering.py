@@ -129,6 +129,11 @@ class KeepOutRegion:
     frame : int or None
         Index of the model's task frame it is given in; None: the base frame.
     name : str
+    velocity : array_like, shape (d,), optional
+        How fast the region moves in the frame (m/s, a tracked obstacle): a plan predicts
+        where it will be at each knot, ``centre + velocity (t - time)``.
+    time : float
+        Movement time (s) at which it is at ``centre`` (with ``velocity``).
     """
 
     centre: NDArray[np.float64]
@@ -137,6 +142,8 @@ class KeepOutRegion:
     orientation: NDArray[np.float64] | None = None
     frame: int | None = None
     name: str = ''
+    velocity: NDArray[np.float64] | None = None
+    time: float = 0.0
 
     def __post_init__(self) -> None:
         c = as_float_array(self.centre, 'keep-out centre', ndim=1)
@@ -148,6 +155,11 @@ class KeepOutRegion:
             q = quat.check_quaternions(self.orientation, 'keep-out orientation')
             object.__setattr__(self, 'orientation', q.reshape(4))
         object.__setattr__(self, 'frame', _check_frame(self.frame))
+        if self.velocity is not None:
+            object.__setattr__(self, 'velocity', as_float_array(
+                self.velocity, 'keep-out velocity', shape=c.shape))
+        if not math.isfinite(self.time):
+            raise ValueError(f'a keep-out time must be finite, got {self.time!r}')
         # One definition of a valid shape: the base-frame region's own checks.
         KeepOut(c, float(self.radius), self.half_extents)
 
@@ -199,15 +211,20 @@ def resolve_via_point(via: ViaPoint, A: NDArray[np.float64], b: NDArray[np.float
 
 
 def resolve_region(region: KeepOutRegion, A: NDArray[np.float64], b: NDArray[np.float64], *,
-                   margin: float = DEFAULT_KEEP_OUT_MARGIN) -> KeepOut:
+                   margin: float = DEFAULT_KEEP_OUT_MARGIN,
+                   knots: NDArray[np.float64] | None = None) -> KeepOut:
     """The region in the base frame for frames ``A`` (P, n, n) or one set per knot
-    (T, P, n, n) (the region then moves along the plan)."""
+    (T, P, n, n) (the region then moves along the plan); with a ``velocity``, where it will
+    be at each of the ``knots`` (T,) (movement times, s)."""
     d = A.shape[-1] - 1
     if region.centre.shape != (d,):
         raise ValueError(f'{region.label} has {region.centre.shape[0]} coordinates; the model '
                          f'plans {d}')
     R, o = frame_pose(A, b, region.frame, d, rigid=True)
-    centre = np.einsum('...ij,j->...i', R, region.centre) + o
+    local = region.centre
+    if region.velocity is not None and knots is not None:
+        local = region.centre + np.multiply.outer(knots - region.time, region.velocity)
+    centre = np.einsum('...ij,...j->...i', R, local) + o
     axes = R
     if region.orientation is not None:
         if d != 3:
