@@ -113,8 +113,9 @@ def test_lqt_tracks_the_products_with_the_speed_bound_and_starts_at_the_robot(po
     A, b = dough_frames(0.9, 0.35, 1.2)            # far outside the demonstrated doughs
     t = np.linspace(0, 8, 401)
     start = RobotState([0.3, -0.3, 0.5])
-    gmr = model.retriever('product-gmr').path(t, A, b)
-    free = model.retriever('lqt').path(t, A, b, start=start)
+    lqt = model.retriever('lqt')
+    gmr = lqt.source.path(t, A, b)             # what it tracks (products with frame relevance)
+    free = lqt.path(t, A, b, start=start)
     bounded = model.retriever('lqt', max_speed=0.2).path(t, A, b, start=start)
     speed = np.linalg.norm(np.diff(bounded.positions, axis=0), axis=1) / np.diff(t)
     assert speed.max() <= 0.2 * (1 + 1e-6)

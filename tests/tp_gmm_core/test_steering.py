@@ -151,6 +151,24 @@ def test_with_frames_per_time_the_region_and_the_via_point_move_along(dough_mode
     assert min(dist) >= 0.0
 
 
+
+def test_a_plan_made_before_the_latest_steering_is_not_adopted(dough_model):
+    """A planning thread's plan (plan_for, then adopt) overtaken by steer(): dropped, and a
+    re-plan is asked for again; one made after it is adopted."""
+    retriever = dough_model.retriever('lqt', duration=8.0, replan_interval=10.0, **SPEED)
+    A, b = dough_frames(0.6, 0.0, 0.0)
+    products = retriever.products(A, b)
+    retriever.step(0.0, 0.01, A, b, state=START, products=products)
+    first, key = retriever.plan, retriever.frames_key(A, b, products)
+    stale = retriever.plan_for(0.5, A, b, state=START, products=products)
+    retriever.steer(via_points=[ViaPoint([0.55, 0.05, 0.25], time=3.0)])
+    retriever.adopt(stale, key, 0.5)
+    assert retriever.plan is first and retriever.needs_plan(0.5, A, b, products)
+    fresh = retriever.plan_for(0.5, A, b, state=START, products=products)
+    retriever.adopt(fresh, key, 0.5)
+    assert retriever.plan is fresh and not retriever.needs_plan(0.6, A, b, products)
+    assert fresh.steering.vias[0].met
+
 @pytest.mark.parametrize('case', ['start inside', 'unreachable', 'via in region',
                                   'unknown frame', 'orientation', 'after the end'])
 def test_try_steer_refuses_with_one_line_and_changes_nothing(dough_model, case):

@@ -7,11 +7,16 @@ stamp to the arrival of the products computed for it (``/tp_gmm/products`` carri
 stamp in ``data[0]``). Also reports how many poses were served (with a depth-1 subscription
 the reproducer skips stale poses instead of building a backlog), the latency at the start
 and at the end of the run (a growing backlog would show as a growing latency), and whether
-the last products are those of the last pose.
+the last products are those of the last pose. In this process it then times what the node's
+executor thread does with the served retrieval (default ``'lqt'``; ``--param retrieval=...``):
+one Eq. 5 product, one control tick on the same products, one control tick right after a
+frame moved (``'lqt'`` re-plans the rest of the movement from the last command), and one new
+frame set as the node takes it.
 
     python -m tp_gmm_nodes.bench_reproducer --rate 1000 --seconds 30
     python -m tp_gmm_nodes.bench_reproducer --rate 100 --seconds 20 --load 2
     python -m tp_gmm_nodes.bench_reproducer --task place --rate 1000 --seconds 30
+    python -m tp_gmm_nodes.bench_reproducer --rate 100 --seconds 20 --moving --live-view 2
 
 ``--task dough`` (default): a TP-GMM (K = 6, P = 2, D = 4) of the dough task, the dough pose
 moving. ``--task place``: a :class:`~tp_gmm_core.PoseTPGMM` (K = 12, P = 3, D = 8, orientation
@@ -21,6 +26,10 @@ and the target, each moving every time it is published.
 
 ``--load N`` runs N busy processes (a Python loop each, default scheduling) from before the
 first pose to the end of the run: a machine whose cores are all taken by other work.
+``--moving`` also prints the reproducer's tick: the intervals between its impedance commands,
+from their DDS publication times. ``--live-view N`` makes N pairs of runs, without and then
+with a ``live_view`` process and a Foxglove client connected to it and subscribed to every
+channel: the latency and the tick with and without the view.
 
 :func:`run` does the same and returns a :class:`BenchResult` (the fault suite's load test
 uses it and checks the functional properties; the figures are only printed).
@@ -42,10 +51,11 @@ from typing import Any
 
 import numpy as np
 
+from .launching import NODE_ENVIRONMENT
 from .task_layout import POSE_DIMS, FrameSpec, TaskLayout
 
-__all__ = ['TASKS', 'BenchResult', 'BenchTask', 'busy_processes', 'main', 'parse_params',
-           'pose_of', 'run']
+__all__ = ['TASKS', 'BenchResult', 'BenchTask', 'InProcessCosts', 'busy_processes',
+           'in_process_costs', 'main', 'parse_params', 'pose_of', 'run']
 
 # Longest wait (s) for the products of a given pose (the warm-up's, the last one's): events
 # with a deadline fit for a loaded host, not a fixed sleep.
@@ -178,9 +188,9 @@ class BenchResult:
     final_is_last_pose: bool  # the last products carry the last pose's stamp
     alive: bool                                         # the reproducer still runs at the end
     output: str = field(repr=False)
-    product_ms: float | None = None                     # in-process: one model.product
-    step_ms: float | None = None                        # in-process: one Retrieval.step
-    frame_set_ms: float | None = None                   # in-process: one new frame set
+    costs: InProcessCosts | None = None                 # in-process: the executor's work
+    tick_ms: np.ndarray | None = field(default=None, repr=False)  # --moving: command intervals
+    live_view: str = ''                  # with --live-view: the client's and the view's summary
 
     def window(self, first: bool, fraction: float = 0.1) -> np.ndarray:
         """Latencies (ms) of the products that arrived in the first (or last) ``fraction`` of the
@@ -215,15 +225,53 @@ class BenchResult:
             out.append(f'  last products vs. model.product(last pose): max |mean difference| = '
                        f'{self.final_error:.2e} m '
                        f'({"the last pose" if self.final_is_last_pose else "NOT the last pose"})')
+        if self.tick_ms is not None and self.tick_ms.size:
+            tick = self.tick_ms
+            out.append(f'  reproducer tick (intervals between its commands, as it published '
+                       f'them): p50 {np.percentile(tick, 50):.2f} ms   p99 '
+                       f'{np.percentile(tick, 99):.2f} ms   max {tick.max():.2f} ms '
+                       f'({tick.size} intervals)')
+        if self.live_view:
+            out.append(f'  live view: {self.live_view}')
         out.append(f'  reproducer still running: {self.alive}')
-        if self.product_ms is not None and self.step_ms is not None:
-            out.append(f'  in this process, medians of 200 calls: model.product '
-                       f'{self.product_ms:.3f} ms, Retrieval.step (one control tick) '
-                       f'{self.step_ms:.3f} ms')
-        if self.frame_set_ms is not None:
-            out.append(f'  a new frame set as the node takes it (pose check, products, message, '
-                       f'a control tick on them): {self.frame_set_ms:.3f} ms')
+        if self.costs is not None:
+            out.extend(self.costs.lines())
         return out
+
+
+@dataclass(frozen=True)
+class InProcessCosts:
+    """What the reproducer's executor thread does, timed in this process (medians, ms).
+
+    ``tick_ms``: one control tick on the same products (:meth:`MovementController.tick`);
+    ``replan_ms``: one control tick right after a frame moved, its products already computed
+    as the node computes them when the pose comes (``'lqt'``: the re-plan of the rest of the
+    movement from the last command; a GMR retrieval: GMR on the new products), with
+    ``replan_max_ms`` the largest; ``product_ms``: one Eq. 5 product; ``frame_set_ms``: one
+    new frame set as the node takes it (pose check, products, message, then a control tick).
+    """
+
+    retrieval: str
+    product_ms: float
+    tick_ms: float
+    replan_ms: float
+    replan_max_ms: float
+    frame_set_ms: float
+    n_ticks: int
+    n_replans: int
+    blas_threads: str = ''
+
+    def lines(self) -> list[str]:
+        return [f'  in this process (OPENBLAS_NUM_THREADS {self.blas_threads}; the node runs '
+                f'with {NODE_ENVIRONMENT["OPENBLAS_NUM_THREADS"]}), {self.retrieval}:',
+                f'    one control tick on the same products: {self.tick_ms:.3f} ms (median of '
+                f'{self.n_ticks})',
+                f'    one control tick right after a frame moved (re-plan): '
+                f'{self.replan_ms:.3f} ms (median of {self.n_replans}, max '
+                f'{self.replan_max_ms:.3f} ms)',
+                f'    model.product {self.product_ms:.3f} ms; a new frame set as the node takes '
+                f'it (pose check, products, message, a control tick on them) '
+                f'{self.frame_set_ms:.3f} ms']
 
 
 class _Probe:
@@ -248,6 +296,9 @@ class _Probe:
                                       lambda m: self.status.append(m.data), qos.LATCHED)
         self.pubs = {topic: self.node.create_publisher(PoseStamped, topic, 10)
                      for topic in topics}
+        self.commands: list[int] = []          # DDS source timestamps (ns) of the commands
+        self.node.create_subscription(Float64MultiArray, '/wam/impedance_command',
+                                      self._on_command, qos.COLLECT)
         self.executor = SingleThreadedExecutor(context=context)
         self.executor.add_node(self.node)
         threading.Thread(target=self.executor.spin, daemon=True).start()
@@ -258,6 +309,10 @@ class _Probe:
             self.records.append((time.monotonic(), now - msg.data[0], msg.data[1]))
             self.last = msg
             self.arrived.notify_all()
+
+    def _on_command(self, msg: Any, info: Any) -> None:
+        with self.lock:
+            self.commands.append(int(info['source_timestamp']))
 
     def wait_for_products(self, stamp: float, timeout: float) -> bool:
         """Wait until the latest products are those of the pose stamped ``stamp`` (s).
@@ -285,7 +340,8 @@ class _Probe:
 def run(rate: float = 100.0, seconds: float = 10.0, *, task: str = 'dough', load: int = 0,
         nice: int = 0, realtime: int = 0, moving: bool = False,
         params: dict[str, Any] | None = None, domain: int | None = None,
-        work: Path | None = None, model_path: Path | None = None) -> BenchResult:
+        work: Path | None = None, model_path: Path | None = None,
+        live_view: bool = False) -> BenchResult:
     """Start a reproducer, stream ``rate`` poses/s for ``seconds``, measure (see the module doc).
 
     Parameters
@@ -312,6 +368,10 @@ def run(rate: float = 100.0, seconds: float = 10.0, *, task: str = 'dough', load
         Folder for the model, logs and ROS logs (default: a new temporary folder).
     model_path : path, optional
         Model to serve, of ``task`` (default: one trained here on synthetic demonstrations).
+    live_view : bool
+        Run a ``live_view`` process beside it (its default niceness) and a Foxglove client
+        process connected to it and subscribed to every channel (reading what arrives, as a
+        remote browser's connection would; :func:`_start_live_view`).
     """
     os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')   # as the node (launching)
     import rclpy
@@ -337,81 +397,158 @@ def run(rate: float = 100.0, seconds: float = 10.0, *, task: str = 'dough', load
             proc = group.start('reproducer', _reproducer_command(params, nice))
             if moving:
                 group.start('driver', [sys.executable, '-c', _DRIVER])
+            if live_view:
+                _start_live_view(group, bench)
             rclpy.init(context=context, domain_id=domain)
             topics = {f.topic for f in _frames_of(bench)}
             measured = _measure(_Probe(context, topics), proc, bench, rate, seconds, load=load,
                                 realtime=realtime, moving=moving)
             alive, output = proc.running, proc.output()
+            view = _stop_live_view(group) if live_view else ''
     finally:
         rclpy.try_shutdown(context=context)
         if handle is not None:
             handle.close()
-    n, sent_for, last_stamp, rec, final = measured
+    n, sent_for, last_stamp, rec, final, ticks = measured
     model = load_model(model_path)
     final_error, final_is_last = _final_check(final, n, last_stamp, model, bench)
-    product_ms, step_ms, frame_set_ms = _in_process_costs(model, bench, params)
     return BenchResult(rate=rate, seconds=seconds, task=task, load=load, moving=moving,
                        n_poses=n,
                        sent_for=sent_for,
                        latency_ms=rec[:, 1] * 1e3, arrival=rec[:, 0], frames_seq=rec[:, 2],
                        final_error=final_error, final_is_last_pose=final_is_last, alive=alive,
-                       output=output, product_ms=product_ms, step_ms=step_ms,
-                       frame_set_ms=frame_set_ms)
+                       output=output, costs=in_process_costs(model, bench, params),
+                       tick_ms=ticks if moving else None, live_view=view)
 
 
-def _in_process_costs(model: Any, bench: BenchTask,
-                      params: dict[str, Any]) -> tuple[float, float, float]:
-    """Median ms of one ``model.product`` (frames moving), one ``Retrieval.step`` (a control
-    tick, frames fixed, the node's retrieval order), each over 200 calls, and of one new
-    frame set as the node's executor thread takes it (:func:`_frame_set_cost`)."""
-    from .reproduction import ReproducerConfig, Retrieval, TaskFrames
-    config = ReproducerConfig(**{k: v for k, v in params.items()
-                                 if k in ('frame_names', 'frame_topics', 'frame_modes',
-                                          'orientation_frame', 'floor_frame',
-                                          'retrieval_order')})
+def _start_live_view(group: Any, bench: BenchTask) -> None:
+    """A ``live_view`` on a free port for the task's frames, and a client process connected to
+    it and subscribed to every channel, reading without decoding (the decoding of a remote
+    browser is not the robot's work); both run until :func:`_stop_live_view`."""
+    from .launching import node_command
+    from .live_scene import parse_serving_url
+    frames = {k: v for k, v in bench.params.items() if k.startswith('frame_')}
+    view = group.start('live_view', node_command('tp_gmm_nodes.live_view',
+                                                  params={'port': 0, **frames}))
+    if not view.wait_for_output('live view: serving on ', 60):
+        raise RuntimeError('the live view did not start:\n' + view.output())
+    url = parse_serving_url(view.output())
+    client = group.start('client', [sys.executable, '-m', 'tp_gmm_nodes.foxglove_client', str(url),
+                                    '--seconds', '0', '--no-decode'])
+    deadline = time.monotonic() + 60
+    while 'a client subscribed to' not in view.output() and time.monotonic() < deadline:
+        if not client.running:
+            raise RuntimeError('the Foxglove client stopped:\n' + client.output())
+        time.sleep(0.1)
+
+
+def _stop_live_view(group: Any) -> str:
+    """Stop the client and the view; what the client received and the view dropped."""
+    client, view = group.nodes['client'], group.nodes['live_view']
+    client.stop()
+    view.stop()
+    received = next((line for line in client.output().splitlines()
+                     if 'channels subscribed' in line), 'the client said nothing')
+    dropped = next((line.split('stopped: ', 1)[1] for line in view.output().splitlines()
+                    if 'stopped: inputs dropped' in line), 'the view said nothing at its stop')
+    return f'a client connected and subscribed: {received}; the view: {dropped}'
+
+
+def in_process_costs(model: Any, bench: BenchTask, params: dict[str, Any], *,
+                     n_ticks: int = 200, n_replans: int = 50) -> InProcessCosts:
+    """Time the executor thread's work for ``model`` served as the reproducer configured by
+    ``params`` serves it (:class:`InProcessCosts`): a movement from a measured tool pose
+    40 mm from the retrieved start, ticked at ``control_rate``."""
+    from .reproduction import ReproducerConfig, TaskFrames
+    config = ReproducerConfig.from_mapping(params, ignore_unknown=True)
     frames = TaskFrames(frames=config.frames)
+    names = {f.topic: f.name for f in config.frames}
     for i in range(2):
         topic, position, quaternion = bench.pose(i)
-        frames.update(position, quaternion, next(f.name for f in config.frames
-                                                 if f.topic == topic))
-    retrieval = Retrieval(model, config.retrieval_order)
-    snapshot = frames.current
-    assert snapshot is not None
-    product, step = [], []
-    for i in range(200):
+        frames.update(position, quaternion, names[topic])
+    product = []
+    for i in range(n_ticks):
         A, b = bench.frames(i + 2)
         t0 = time.perf_counter()
         model.product(A, b, validate=False)
-        t1 = time.perf_counter()
-        retrieval.step(0.01 * i, 0.005, snapshot)
-        t2 = time.perf_counter()
-        product.append(t1 - t0)
-        step.append(t2 - t1)
-    return (1e3 * float(np.median(product)), 1e3 * float(np.median(step)),
-            _frame_set_cost(model, bench, config, frames))
+        product.append(time.perf_counter() - t0)
+    ctl = _movement(model, config, frames)
+    ticks = _timed_ticks(ctl, frames, n_ticks, lambda i: None)
+    replans = _timed_ticks(ctl, frames, n_replans,
+                           lambda i: _moved(frames, bench, names, i + 2, ctl.retrieval))
+    taking = _movement(model, config, frames)
+    frame_set = _timed_ticks(taking, frames, n_ticks, lambda i: None,
+                             before=lambda i: _moved(frames, bench, names, i + 100,
+                                                     taking.retrieval, message=True))
+    return InProcessCosts(ctl.retrieval.description, _ms(product), _ms(ticks), _ms(replans),
+                          1e3 * max(replans), _ms(frame_set), n_ticks, n_replans,
+                          os.environ.get('OPENBLAS_NUM_THREADS', 'unset: one per core'))
 
 
-def _frame_set_cost(model: Any, bench: BenchTask, config: Any, frames: Any) -> float:
-    """Median ms over 200 poses of what the reproducer's executor thread does for each: take
-    the pose (:meth:`TaskFrames.update`), the products (:func:`frame_products`) and their
-    message, then a control tick on the new frames (``Retrieval.step``)."""
+def _ms(seconds: list[float]) -> float:
+    return 1e3 * float(np.median(seconds))
+
+
+def _movement(model: Any, config: Any, frames: Any) -> Any:
+    """A movement of ``model`` as the start service makes one, from a tool pose 40 mm off."""
+    from .reproduction import (
+        MovementController,
+        ToolOrientation,
+        check_model,
+        make_retriever,
+        model_duration,
+        plan_start,
+    )
+    duration = config.duration if config.duration > 0 else model_duration(model)
+    served = check_model(model, config)
+    retriever = make_retriever(model, config, duration=duration)
+    tool = ToolOrientation.of(config, served)
+    current = frames.current
+    first = retriever.reference.path([0.0], current.A, current.b)
+    start = first.positions[0] + np.array([0.04, 0.0, 0.0])
+    orientation = None if first.orientations is None else first.orientations[0]
+    plan = plan_start(retriever, current, start, config, duration, orientation=orientation,
+                      tool=tool)
+    ctl = MovementController(config, duration, 0.0, retriever, plan, tool)
+    ctl.prepare(current)
+    return ctl
+
+
+def _moved(frames: Any, bench: BenchTask, names: dict[str, str], i: int, retriever: Any, *,
+           message: bool = False) -> None:
+    """The ``i``-th pose of ``bench`` taken as the node takes it: the frames, their products
+    (and with ``message`` the products message)."""
     from .messages import encode_products
-    from .reproduction import Retrieval, frame_products
-    names = {f.topic: f.name for f in config.frames}
-    retrieval = Retrieval(model, config.retrieval_order)
-    kind = 'pose' if retrieval.pose else 'position'
-    costs = []
-    for i in range(200):
-        topic, position, quaternion = bench.pose(i + 2)
-        t0 = time.perf_counter()
-        frames.update(position, quaternion, names[topic])
-        current = frames.current
-        mix = frame_products(model, current)
+    from .reproduction import frame_products
+    topic, position, quaternion = bench.pose(i)
+    frames.update(position, quaternion, names[topic])
+    current = frames.current
+    mix = frame_products(retriever, current)
+    if message and mix is not None:
         encode_products(mix.weights, mix.means, mix.covariances, frames_stamp=0.0,
-                        frames_seq=current.seq, n_frames=len(current.A), kind=kind)
-        retrieval.step(0.01 * i, 0.005, current)
+                        frames_seq=current.seq, n_frames=len(current.A),
+                        kind='pose' if retriever.pose else 'position')
+
+
+def _timed_ticks(ctl: Any, frames: Any, n: int, between: Any, *, before: Any = None,
+                 ) -> list[float]:
+    """Seconds of each of ``n`` control ticks one period apart (``between(i)`` untimed before
+    tick ``i``, ``before(i)`` timed with it)."""
+    period = ctl.config.period
+    names = [f.name for f in frames.pose_frames]
+    costs = []
+    for i in range(n):
+        between(i)
+        now = ctl.last_command_time + period
+        t0 = time.perf_counter()
+        if before is not None:
+            before(i)
+        tick = ctl.tick(now, frames=frames, last_tool_pose=now,
+                        last_frame_poses=dict.fromkeys(names, now))
         costs.append(time.perf_counter() - t0)
-    return 1e3 * float(np.median(costs))
+        if tick.finished is not None:
+            raise RuntimeError(f'the timed movement ended: {tick.finished}')
+    return costs
 
 
 _DRIVER = """
@@ -450,8 +587,9 @@ def _reproducer_command(params: dict[str, Any], nice: int) -> list[str]:
 
 def _measure(probe: _Probe, proc: Any, bench: BenchTask, rate: float, seconds: float, *,
              load: int, realtime: int, moving: bool,
-             ) -> tuple[int, float, Any, np.ndarray, Any]:
-    """Warm up, start a movement if asked, stream the poses beside ``load`` busy processes."""
+             ) -> tuple[int, float, Any, np.ndarray, Any, np.ndarray]:
+    """Warm up, start a movement if asked, stream the poses beside ``load`` busy processes;
+    the last value: the intervals (ms) between the reproducer's commands meanwhile."""
     from .messages import decode_products
     from .scheduling import set_realtime_priority
     try:
@@ -468,9 +606,10 @@ def _measure(probe: _Probe, proc: Any, bench: BenchTask, rate: float, seconds: f
         with probe.lock:
             rec = np.array(probe.records, dtype=float).reshape(-1, 3)
             final = decode_products(probe.last) if probe.last is not None else None
+            ticks = np.diff(np.sort(np.array(probe.commands, dtype=np.int64))) / 1e6
     finally:
         probe.close()
-    return n, sent_for, last_stamp, rec, final
+    return n, sent_for, last_stamp, rec, final, ticks
 
 
 def _start_movement(probe: _Probe, proc: Any) -> None:
@@ -536,6 +675,7 @@ def _stream(probe: _Probe, bench: BenchTask, rate: float,
     """
     with probe.lock:
         probe.records.clear()
+        probe.commands.clear()
     poses = [bench.pose(i) for i in range(600)]
     n = int(rate * seconds)
     period = 1.0 / rate
@@ -547,10 +687,12 @@ def _stream(probe: _Probe, bench: BenchTask, rate: float,
         if delay > 0:
             time.sleep(delay)
     end = time.monotonic()
+    end_ns = time.time_ns()        # the clock of the DDS source timestamps
     if last_stamp is not None:   # the final check needs the last pose's products, if they come
         probe.wait_for_products(_seconds(last_stamp), WAIT_FOR_PRODUCTS)
     with probe.lock:    # the run's figures: products that came within RECORD_GRACE of its end
         probe.records[:] = [r for r in probe.records if r[0] <= end + RECORD_GRACE]
+        probe.commands[:] = [c for c in probe.commands if c <= end_ns]
     return n, end - start, last_stamp
 
 
@@ -582,6 +724,16 @@ def parse_params(items: list[str]) -> dict[str, Any]:
     return params
 
 
+def _with_node_environment(argv: list[str]) -> None:
+    """Run this command again with the nodes' environment (:data:`NODE_ENVIRONMENT`) where it
+    is not set: the in-process costs are those of the node's work, and BLAS reads its thread
+    count when it loads."""
+    missing = {k: v for k, v in NODE_ENVIRONMENT.items() if k not in os.environ}
+    if missing:
+        os.execve(sys.executable, [sys.executable, '-m', 'tp_gmm_nodes.bench_reproducer', *argv],
+                  {**os.environ, **missing})
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
     parser.add_argument('--task', choices=sorted(TASKS), default='dough',
@@ -605,16 +757,26 @@ def main(argv: list[str] | None = None) -> int:
                         help='a reproducer parameter (repeatable)')
     parser.add_argument('--domain', type=int, default=None,
                         help='ROS_DOMAIN_ID (default: a free one, file-locked)')
+    parser.add_argument('--live-view', type=int, default=0, metavar='PAIRS',
+                        help='PAIRS runs without, then with a live_view and a Foxglove client '
+                             'connected and subscribed to every channel, alternating (default 0: '
+                             'one run without)')
     args = parser.parse_args(argv)
+    _with_node_environment(sys.argv[1:] if argv is None else argv)
+    plan = [False, True] * args.live_view or [False]
     try:
         params = parse_params(args.param)
-        result = run(args.rate, args.seconds, task=args.task, load=args.load, nice=args.nice,
-                     realtime=args.realtime, moving=args.moving, params=params,
-                     domain=args.domain)
+        for with_view in plan:
+            result = run(args.rate, args.seconds, task=args.task, load=args.load,
+                         nice=args.nice, realtime=args.realtime, moving=args.moving,
+                         params=params, domain=args.domain, live_view=with_view)
+            if args.live_view:
+                print('WITH a live view and a connected client' if with_view
+                      else 'WITHOUT a live view')
+            print('\n'.join(result.lines()), flush=True)
     except (RuntimeError, OSError, ValueError) as exc:
         print(exc, file=sys.stderr)
         return 1
-    print('\n'.join(result.lines()))
     return 0
 
 

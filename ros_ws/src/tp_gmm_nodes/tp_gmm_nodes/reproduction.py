@@ -14,14 +14,15 @@
   publication, the control tick and the visualisation.
 * :class:`ToolOrientation`: the commanded orientation, retrieved (pose models) or from a
   frame's axes (the dough's).
-* :class:`ImpedancePolicy` turns a GMR output (mean, covariance) into a stiffness:
-  the scaled precision with its eigenvalues clipped.
+* :class:`~tp_gmm_nodes.impedance.ImpedancePolicy` (re-exported here) turns a GMR output
+  into the translational and rotational stiffness of the 6-D command (``impedance_v2``).
 * :class:`Movement` advances the movement's time and pauses it while the driver is silent.
-* :class:`MovementController` is one movement: it starts where the robot is (the offset to
-  the retrieved start blended out, :class:`~tp_gmm_core.start.StartBlend`), and each
-  control tick gives movement time, GMR, the impedance command with its safety bounds
-  (speed, z floor), driver silence and stale frames, all returned as a :class:`Tick` (the
-  command to send and the events to log); the node only publishes and logs.
+* :class:`MovementController` is one movement: it starts where the robot is (``'lqt'``:
+  planned from there; a GMR retrieval: the offset to the retrieved start blended out,
+  :class:`~tp_gmm_core.start.StartBlend`), and each control tick gives movement time, the
+  retrieval's step, the impedance command with its safety bounds (speed, z floor), driver
+  silence and stale frames, all returned as a :class:`Tick` (the command to send and the
+  events to log); the node only publishes and logs.
 
 Everything raises :class:`ValueError` with a reason on bad input; the node logs the reason
 and tells the robot to hold.
@@ -51,6 +52,8 @@ from tp_gmm_core.retrieval.lqt import (
 from tp_gmm_core.start import DEFAULT_START_DURATION, StartBlend, blend_weight
 
 from .config import parameter
+from .impedance import ImpedancePolicy, angular_velocity
+from .planning import BackgroundPlanner, PlanRequest
 from .task_layout import (
     DOUGH_FRAMES,
     POSE_DIMS,
@@ -78,8 +81,8 @@ __all__ = [
     'frame_products',
     'make_retriever',
     'model_duration',
-    'retrieval_mismatch',
     'plan_start',
+    'retrieval_mismatch',
     'safe_attractor',
     'tool_orientation',
 ]
@@ -110,11 +113,11 @@ class ReproducerConfig(task_frame_config(runtime=False)):          # type: ignor
         '/wam/tool_pose', 'measured tool pose from the robot driver (where a movement starts; '
         'liveness of the driver)')
     command_topic: str = parameter(
-        '/wam/impedance_command', 'impedance command to the driver (19-value layout)')
+        '/wam/impedance_command', 'impedance command to the driver (impedance_v2, 33 values)')
     mode_topic: str = parameter('/wam/mode', "driver mode switch ('impedance' / 'hold')")
     base_frame: str = parameter('wam_base', 'frame of every published pose, path and marker')
     control_rate: float = parameter(
-        200.0, 'rate of GMR steps and impedance commands while moving (Hz)', gt=0)
+        200.0, 'rate of retrieval steps and impedance commands while moving (Hz)', gt=0)
     duration: float = parameter(
         0.0, 'movement duration (s); 0 = from the model (longest demonstration)', ge=0)
     retrieval: str = parameter(
@@ -137,8 +140,9 @@ class ReproducerConfig(task_frame_config(runtime=False)):          # type: ignor
         DEFAULT_RATE, "'lqt': knots per second of the plan (the control loop interpolates)",
         gt=0)
     max_angular_speed: float = parameter(
-        3.0, "'lqt' with a pose model: the planned tool orientation turns at most this fast "
-        '(rad/s)', gt=0)
+        2.0, "the commanded tool orientation turns at most this fast (rad/s): 'lqt' plans a "
+        "pose model's orientation within it, and it bounds the feed-forward angular velocity",
+        gt=0)
     orientation: str = parameter(
         'auto', "commanded tool orientation: 'model' (the retrieved one: pose models only), "
         "'frame_axis' (orientation_frame turned by pi about its x axis: tool z down, tool y "
@@ -153,10 +157,11 @@ class ReproducerConfig(task_frame_config(runtime=False)):          # type: ignor
     z_min: float = parameter(
         0.0, 'the attractor never goes below this height in base_frame (m): the worktop')
     start_blend_duration: float = parameter(
-        DEFAULT_START_DURATION, 'a movement starts at the measured tool pose; the offset '
-        'to the retrieved start is blended out over this many seconds (lengthened so that '
-        'the blend adds at most half of max_attractor_speed); 0 = no blend, start at the '
-        'retrieved start', ge=0)
+        DEFAULT_START_DURATION, 'a movement starts at the measured tool pose: with a GMR '
+        'retrieval the offset to the retrieved start is blended out over this many seconds '
+        '(lengthened so that the blend adds at most half of max_attractor_speed; 0 = no '
+        "blend, start at the retrieved start); 'lqt' plans from the measured position, and "
+        'blends only an orientation taken from a frame\'s axes over this time (0 = none)', ge=0)
     stiffness_scale: float = parameter(
         0.01, 'stiffness per unit of retrieved precision (N/m per 1/m^2)', gt=0)
     stiffness_min: float = parameter(
@@ -164,8 +169,21 @@ class ReproducerConfig(task_frame_config(runtime=False)):          # type: ignor
         'directions the demonstrations varied in (friction on the dough)', gt=0)
     stiffness_max: float = parameter(
         2000.0, 'upper bound of the stiffness eigenvalues (N/m)', gt=0)
+    rotational_stiffness_scale: float = parameter(
+        0.1, 'rotational stiffness per unit of retrieved rotational precision, pose models '
+        '(N m/rad per 1/rad^2; body-frame rotation vectors)', gt=0)
+    rotational_stiffness_min: float = parameter(
+        5.0, 'lower bound of the rotational stiffness eigenvalues (N m/rad)', gt=0)
+    rotational_stiffness_max: float = parameter(
+        60.0, 'upper bound of the rotational stiffness eigenvalues (N m/rad)', gt=0)
+    rotational_stiffness: float = parameter(
+        40.0, "isotropic rotational stiffness when the orientation is not retrieved "
+        "(position-only models, orientation 'frame_axis') (N m/rad)", gt=0)
+    damping_ratio: float = parameter(
+        1.0, 'damping ratio commanded to the driver (1 = critical on every mode)', gt=0)
     max_attractor_speed: float = parameter(
-        0.5, 'the commanded attractor moves at most this fast (m/s)', gt=0)
+        0.5, "the commanded attractor moves at most this fast (m/s): 'lqt' plans within it, "
+        'a GMR retrieval is clipped to it', gt=0)
     pin_radius: float = parameter(
         0.03, 'rolling-pin radius (m): with a floor_frame, the tool point rolls this high '
         'above its origin (the dough surface)', gt=0)
@@ -197,6 +215,9 @@ class ReproducerConfig(task_frame_config(runtime=False)):          # type: ignor
         super()._check()
         if self.stiffness_min > self.stiffness_max:
             self._fail('stiffness_min', f'not exceed stiffness_max ({self.stiffness_max})')
+        if self.rotational_stiffness_min > self.rotational_stiffness_max:
+            self._fail('rotational_stiffness_min',
+                       f'not exceed rotational_stiffness_max ({self.rotational_stiffness_max})')
         names = list(self.frame_names)
         for name in ('orientation_frame', 'floor_frame'):
             value = getattr(self, name)
@@ -205,14 +226,16 @@ class ReproducerConfig(task_frame_config(runtime=False)):          # type: ignor
         if self.orientation == 'frame_axis' and not self.orientation_frame:
             self._fail('orientation_frame', "name a task frame when orientation is 'frame_axis'")
 
-    def retriever_options(self, method: str) -> dict[str, Any]:
-        """Keywords of the core retriever of ``method`` from these parameters."""
-        if method == 'lqt':
-            return {'order': self.lqt_order, 'control_weight': self.lqt_control_weight,
-                    'rotation_control_weight': self.lqt_rotation_control_weight,
-                    'rate': self.lqt_rate, 'max_speed': self.max_attractor_speed,
-                    'max_angular_speed': self.max_angular_speed}
-        return {}
+    def retriever_options(self, method: str, duration: float | None = None) -> dict[str, Any]:
+        """Keywords of the core retriever of ``method`` from these parameters; ``duration``
+        (s) is the movement's, the end a plan is made to (default: the model's)."""
+        if method != 'lqt':
+            return {}
+        options = {'order': self.lqt_order, 'control_weight': self.lqt_control_weight,
+                   'rotation_control_weight': self.lqt_rotation_control_weight,
+                   'rate': self.lqt_rate, 'max_speed': self.max_attractor_speed,
+                   'max_angular_speed': self.max_angular_speed}
+        return options if duration is None else {**options, 'duration': float(duration)}
 
     @property
     def period(self) -> float:
@@ -527,11 +550,18 @@ def frame_products(retriever: Retriever, frames: FrameSet) -> Any:
     return mix
 
 
-def make_retriever(model: Any, config: ReproducerConfig, **options: Any) -> Retriever:
-    """The configured retrieval of ``model`` (:meth:`~ReproducerConfig.retriever_options`
-    and ``options``); one per movement and thread (a plan keeps state)."""
+def make_retriever(model: Any, config: ReproducerConfig, *,
+                   duration: float | None = None) -> Retriever:
+    """The configured retrieval of ``model`` (:meth:`~ReproducerConfig.retriever_options`;
+    ``duration``: the movement's, in s); one per movement and thread (a plan keeps state).
+
+    Raises
+    ------
+    ValueError
+        If the model does not serve the configured retrieval.
+    """
     return model.retriever(config.retrieval,
-                           **{**config.retriever_options(config.retrieval), **options})
+                           **config.retriever_options(config.retrieval, duration))
 
 
 def retrieval_mismatch(model: Any, method: str) -> str | None:
@@ -548,41 +578,6 @@ def retrieval_mismatch(model: Any, method: str) -> str | None:
         return None
     return (f'its K was cross-validated for retrieval {trained}, it is served with {method}: '
             f'set retrieval:={trained}, or train again with retrieval:={method}')
-
-
-@dataclass
-class ImpedancePolicy:
-    """Stiffness from the retrieved precision: ``K = clip(scale * Sigma^-1)``.
-
-    Parameters
-    ----------
-    stiffness_scale : float
-        N/m per unit of precision (1/m^2): a 3 mm standard deviation (precision 1.1e5) gives
-        1100 N/m with the default 0.01.
-    stiffness_min, stiffness_max : float
-        Bounds of the stiffness eigenvalues (N/m); the principal directions are kept.
-    """
-
-    stiffness_scale: float = 0.01
-    stiffness_min: float = 300.0
-    stiffness_max: float = 2000.0
-
-    def __post_init__(self) -> None:
-        if not (0 < self.stiffness_min <= self.stiffness_max) or not self.stiffness_scale > 0:
-            raise ValueError('need 0 < stiffness_min <= stiffness_max and stiffness_scale > 0')
-
-    def stiffness(self, covariance: ArrayLike) -> NDArray[np.float64]:
-        """Clipped stiffness (3, 3) of a covariance (3, 3); ValueError if it is not SPD or not
-        finite."""
-        cov = np.asarray(covariance, dtype=np.float64)
-        if cov.shape != (3, 3) or not np.all(np.isfinite(cov)):
-            raise ValueError('the retrieved covariance is not a finite 3x3 matrix')
-        eigvals, eigvecs = np.linalg.eigh(0.5 * (cov + cov.T))
-        if eigvals[0] <= 0:
-            raise ValueError('the retrieved covariance is not positive definite')
-        k = np.clip(self.stiffness_scale / eigvals, self.stiffness_min, self.stiffness_max)
-        K = (eigvecs * k) @ eigvecs.T
-        return 0.5 * (K + K.T)
 
 
 class Movement:
@@ -662,14 +657,20 @@ def safe_attractor(target: ArrayLike, velocity: ArrayLike, previous: ArrayLike |
 
 @dataclass(frozen=True)
 class Command:
-    """An impedance command: attractor position (3,), tool quaternion (4,), stiffness (3, 3),
-    velocity (3,); the planned body-frame angular velocity (3,) where a plan gives one."""
+    """An impedance command (``impedance_v2``): attractor position (3,), tool quaternion (4,),
+    stiffness (3, 3, N/m), velocity (3,), rotational stiffness (3, 3, N m/rad) and angular
+    velocity (3,, rad/s), all in ``wam_base``, and the damping ratio;
+    ``planned_angular_velocity`` (3,, body frame, not sent) is the plan's where a plan gives
+    one: a re-plan starts from it."""
 
     position: NDArray[np.float64]
     quaternion: NDArray[np.float64]
     stiffness: NDArray[np.float64]
     velocity: NDArray[np.float64]
-    angular_velocity: NDArray[np.float64] | None = None
+    rotational_stiffness: NDArray[np.float64] = field(default_factory=lambda: 40.0 * np.eye(3))
+    angular_velocity: NDArray[np.float64] = field(default_factory=lambda: np.zeros(3))
+    damping_ratio: float = 1.0
+    planned_angular_velocity: NDArray[np.float64] | None = None
 
 
 @dataclass(frozen=True)
@@ -768,7 +769,10 @@ class StartPlan:
             text += f' and {math.degrees(self.angle):.0f} deg'
         text += ' from the retrieved start'
         if self.planned:
-            return text + ', planned from there'
+            text += ', planned from there'
+            if self.blend is not None:
+                text += f' (the orientation blended out over {self.blend.duration:.2f} s)'
+            return text
         if self.blend is None:
             return text + ', no start blend'
         return text + f', blended out over {self.blend.duration:.2f} s'
@@ -874,6 +878,10 @@ class MovementController:
     tool : ToolOrientation, optional
         Where the commanded orientation comes from (default: from ``config`` for a
         position-only model, the ``orientation_frame``'s axes).
+    planner : BackgroundPlanner, optional
+        Re-plan a planning retrieval off the tick (:mod:`tp_gmm_nodes.planning`): the tick
+        asks for a plan when the products changed and samples the current plan meanwhile.
+        Without it the tick re-plans itself.
 
     Each :meth:`tick` gets the clock time, the frames and when the driver and each frame
     were last heard of, and returns a :class:`Tick`. The command is the retrieved mean plus
@@ -899,9 +907,11 @@ class MovementController:
     retrieval: Retriever
     plan: StartPlan | None = None
     tool: ToolOrientation | None = None
+    planner: BackgroundPlanner | None = None
     movement: Movement = field(init=False)
     policy: ImpedancePolicy = field(init=False)
     last_attractor: NDArray[np.float64] | None = field(default=None, init=False)
+    last_quaternion: tuple[int, NDArray[np.float64]] | None = field(default=None, init=False)
     last_command_time: float = field(init=False)
     first_command: NDArray[np.float64] | None = field(default=None, init=False)
     peak_speed: float = field(default=0.0, init=False)
@@ -911,12 +921,13 @@ class MovementController:
     speed_clips: int = field(default=0, init=False)
     last_command: Command | None = field(default=None, init=False)
     _last_command_t: float = field(default=0.0, init=False)
+    _planner_error: str | None = field(default=None, init=False)
 
     def __post_init__(self) -> None:
         c = self.config
         # The first tick is at movement time 0: the first command is the start itself.
         self.movement = Movement(self.duration, max_step=10 * c.period)
-        self.policy = ImpedancePolicy(c.stiffness_scale, c.stiffness_min, c.stiffness_max)
+        self.policy = ImpedancePolicy.from_config(c)
         self.last_command_time = self.start
         if self.tool is None:
             self.tool = ToolOrientation.of(c)
@@ -927,6 +938,20 @@ class MovementController:
     @property
     def blend(self) -> StartBlend | None:
         return None if self.plan is None else self.plan.blend
+
+    def prepare(self, frames: FrameSet) -> None:
+        """Plan the movement for ``frames`` from the start state before the first tick (a
+        retrieval that plans; nothing otherwise), so that the first tick only samples it.
+
+        Raises
+        ------
+        ValueError
+            If no plan can be made (the node then refuses the start with the reason).
+        """
+        if self.retrieval.plans:
+            self.retrieval.step(0.0, self.config.period, frames.A, frames.b,
+                                state=self._state(0.0),
+                                products=frame_products(self.retrieval, frames))
 
     def planned_path(self, t: NDArray[np.float64], frames: FrameSet, *,
                      retrieved: NDArray[np.float64] | None = None) -> NDArray[np.float64]:
@@ -962,7 +987,7 @@ class MovementController:
             return Tick(events=(Event('error', f'robot driver silent (no {c.tool_pose_topic} for '
                                                f'{c.driver_timeout} s): commands stopped, '
                                                'movement paused', 'paused: robot driver silent'),))
-        events = self._liveness_events(now, frames, last_frame_poses)
+        events = self._liveness_events(now, frames, last_frame_poses) + self._planner_events()
         t = self.movement.advance(now, driver_alive=True)
         snapshot = frames.current
         assert snapshot is not None, 'a movement starts only with frames'
@@ -980,6 +1005,16 @@ class MovementController:
             return Tick(command, tuple(events))
         events.append(Event('info', self._done_text()))
         return Tick(command, tuple(events), finished='done')
+
+    def _planner_events(self) -> list[Event]:
+        """A background re-plan that failed (once per reason; the current plan goes on)."""
+        error = None if self.planner is None else self.planner.error
+        if error == self._planner_error:
+            return []
+        self._planner_error = error
+        if error is None:
+            return [Event('info', 're-planning works again')]
+        return [Event('warning', f're-plan failed ({error}): following the current plan')]
 
     def _liveness_events(self, now: float, frames: TaskFrames,
                          last_frame_poses: Mapping[str, float]) -> list[Event]:
@@ -1042,8 +1077,14 @@ class MovementController:
 
     def _command(self, t: float, now: float, frames: FrameSet) -> tuple[Command, bool]:
         c, h = self.config, self.config.period
+        products = frame_products(self.retrieval, frames)
+        background = self.planner is not None and self.retrieval.plans
+        if background and self.retrieval.needs_plan(t, frames.A, frames.b, products):
+            assert self.planner is not None
+            self.planner.request(PlanRequest(self.retrieval, t, frames.A, frames.b,
+                                             self._state(t), products))
         step = self.retrieval.step(t, h, frames.A, frames.b, state=self._state(t),
-                                   products=frame_products(self.retrieval, frames))
+                                   products=products, replan=not background)
         mean, velocity = step.positions[0], step.velocities[0]
         if self.blend is not None and not self.retrieval.plans:
             correction, correction_velocity = self.blend.at(t)
@@ -1052,21 +1093,38 @@ class MovementController:
         # The speed bound uses the clock time since the last command (a late tick may move
         # further, up to 10 periods; an early one less): no step is faster than the bound.
         dt = min(max(now - self.last_command_time, 0.0), 10 * h)
+        z_floor = self._z_floor(frames)
         target, velocity, clamped = safe_attractor(mean, velocity, self.last_attractor, dt=dt,
                                                    max_speed=c.max_attractor_speed,
-                                                   z_floor=self._z_floor(frames))
-        if self.retrieval.plans and not np.allclose(target, mean):
-            self.speed_clips += 1          # the plan's own bound should make this never happen
+                                                   z_floor=z_floor)
+        if self.retrieval.plans:    # the plan's own bound should make a clip never happen
+            floored = safe_attractor(mean, velocity, None, dt=dt, max_speed=c.max_attractor_speed,
+                                     z_floor=z_floor)[0]
+            self.speed_clips += int(not np.array_equal(target, floored))
         assert self.tool is not None
-        quaternion = self.tool.quaternion(
-            frames, None if step.orientations is None else step.orientations[0])
+        retrieved = None if step.orientations is None else step.orientations[0]
+        quaternion = self.tool.quaternion(frames, retrieved)
         if self.plan is not None:
             quaternion = self.plan.orientation(t, quaternion)
-        values = np.concatenate([target, quaternion, stiffness.ravel(), velocity])
+        # The rotation covariance is tangent at the retrieved mean: it says nothing about an
+        # orientation taken from a frame's axes (then the constant rotational stiffness).
+        rotation_cov = None if retrieved is None else step.rotation_covariances[0]
+        rotational = self.policy.rotational(
+            rotation_cov if self.tool.source == 'model' else None, retrieved)
+        # Feed-forward only within one frame set: a new detection of the frames turns the
+        # commanded orientation at once (detector noise), which is no velocity to follow.
+        previous = self.last_quaternion
+        omega = angular_velocity(
+            previous[1] if previous is not None and previous[0] == frames.seq else None,
+            quaternion, dt, c.max_angular_speed)
+        self.last_quaternion = (frames.seq, quaternion)
+        values = np.concatenate([target, quaternion, stiffness.ravel(), velocity,
+                                 rotational.ravel(), omega])
         if not np.all(np.isfinite(values)):
             raise ValueError('refusing to send an impedance command with NaN or infinite values')
-        angular = None if step.angular_velocities is None else step.angular_velocities[0]
-        command = Command(target, quaternion, stiffness, velocity, angular)
+        planned = None if step.angular_velocities is None else step.angular_velocities[0]
+        command = Command(target, quaternion, stiffness, velocity, rotational, omega,
+                          c.damping_ratio, planned)
         self.last_command, self._last_command_t = command, t
         return command, clamped
 
@@ -1078,7 +1136,7 @@ class MovementController:
             return None if self.plan is None else self.plan.state()
         dt = t - self._last_command_t
         orientation = last.quaternion
-        if last.angular_velocity is not None:
-            orientation = quat.exp_map(orientation, last.angular_velocity * dt)
+        if last.planned_angular_velocity is not None:
+            orientation = quat.exp_map(orientation, last.planned_angular_velocity * dt)
         return RobotState(last.position + last.velocity * dt, last.velocity, orientation,
-                          last.angular_velocity)
+                          last.planned_angular_velocity)

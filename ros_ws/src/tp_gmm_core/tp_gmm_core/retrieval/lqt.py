@@ -91,6 +91,8 @@ class Plan:
     peak_speeds: tuple[float, ...]
     bounds_met: bool
     steering: SteeringReport = SteeringReport()
+    version: int = 0
+    """The retriever's steering version it was made with (:meth:`LQTRetriever.plan_for`)."""
 
     def sample(self, t: NDArray[np.float64]) -> Trajectory:
         """The plan at times ``t`` (clamped to its span)."""
@@ -194,7 +196,8 @@ class LQTRetriever(Retriever):
         self._cached_target: tuple[Any, Trajectory] | None = None
         self.via_points: tuple[ViaPoint, ...] = ()
         self.keep_out: tuple[KeepOutRegion, ...] = ()
-        self._steered = False
+        self._steering_version = 0      # steer() counts; a plan carries the one it was made with
+        self._planned_version = -1
         self.steer(via_points=via_points, keep_out=keep_out)
 
     @property
@@ -245,17 +248,60 @@ class LQTRetriever(Retriever):
         return self._plan(knots, target, start, self._resolve(knots, A[pick], b[pick])).sample(t)
 
     def step(self, t: float, h: float, A: ArrayLike, b: ArrayLike, *,
-             state: RobotState | None = None, products: Any = None) -> Trajectory:
-        key = products if products is not None else (id(A), id(b))
-        changed = key is not self._planned_for and key != self._planned_for
-        due = t - self._planned_at >= self.replan_interval
-        if self.plan is None or self._steered or (changed and due):
-            self.plan = self.solve(t, self._end(t), A, b, start=state, products=products)
-            self._planned_for, self._planned_at, self._steered = key, t, False
+             state: RobotState | None = None, products: Any = None,
+             replan: bool = True) -> Trajectory:
+        """The plan at ``t`` and ``t + h``, re-planned first from ``state`` when the frames'
+        products changed and :attr:`replan_interval` has passed, or the steering changed
+        (see :meth:`needs_plan`).
+
+        ``replan=False`` only samples the current plan (a caller that re-plans elsewhere,
+        e.g. a planning thread, with :meth:`plan_for` and :meth:`adopt`); the first call
+        plans anyway.
+        """
+        if self.plan is None or (replan and self.needs_plan(t, A, b, products)):
+            self.adopt(self.plan_for(t, A, b, state=state, products=products),
+                       self.frames_key(A, b, products), t)
+        assert self.plan is not None
         return self.plan.sample(np.array([t, t + h]))
 
-    def _end(self, t: float) -> float:
-        return max(self.duration, t + (self.order + 3) / self.rate)
+    @staticmethod
+    def frames_key(A: ArrayLike, b: ArrayLike, products: Any) -> Any:
+        """What identifies the frames a plan was made for: their products (one object per
+        frame set), or the frames' values for a model without products."""
+        if products is not None:
+            return products
+        return (np.asarray(A, dtype=np.float64).tobytes(),
+                np.asarray(b, dtype=np.float64).tobytes())
+
+    def needs_plan(self, t: float, A: ArrayLike, b: ArrayLike, products: Any = None) -> bool:
+        """Whether the steering changed since the current plan (whatever the interval), or
+        the frames changed and it is due for a re-plan."""
+        if self.plan is None or self._planned_version != self._steering_version:
+            return True
+        key = self.frames_key(A, b, products)
+        changed = key is not self._planned_for and key != self._planned_for
+        return bool(changed and t - self._planned_at >= self.replan_interval)
+
+    def plan_for(self, t: float, A: ArrayLike, b: ArrayLike, *,
+                 state: RobotState | None = None, products: Any = None) -> Plan:
+        """A plan from movement time ``t`` to the end of the movement (not adopted), made
+        with the current steering (its :attr:`Plan.version`)."""
+        version = self._steering_version
+        end = max(self.duration, t + (self.order + 3) / self.rate)
+        plan = self.solve(t, end, A, b, start=state, products=products)
+        return replace(plan, version=version)
+
+    def adopt(self, plan: Plan, key: Any, t: float) -> None:
+        """Make ``plan`` the current one, planned at movement time ``t`` for the frames of
+        ``key`` (:meth:`frames_key`); one assignment, so a reader of :attr:`plan` in
+        another thread always sees a whole plan. A plan made before the latest steering
+        (a planning thread's, overtaken by :meth:`steer`) is dropped; the next
+        :meth:`needs_plan` asks again."""
+        if self.plan is not None and plan.version != self._steering_version:
+            return
+        self._planned_for, self._planned_at = key, t
+        self._planned_version = plan.version
+        self.plan = plan
 
     def steer(self, *, via_points: Sequence[ViaPoint] | None = None,
               keep_out: Sequence[KeepOutRegion] | None = None) -> None:
@@ -267,7 +313,7 @@ class LQTRetriever(Retriever):
         self.via_points, self.keep_out = check_steering(
             vias, regions, n_frames=int(self.model.n_frames_),
             d=int(self.model.frame_dims) - 1, poses=self.pose, duration=self.duration)
-        self._steered = True
+        self._steering_version += 1
 
     def try_steer(self, t: float, A: ArrayLike, b: ArrayLike, *,
                   via_points: Sequence[ViaPoint] | None = None,
@@ -277,18 +323,23 @@ class LQTRetriever(Retriever):
         cannot honour the steering (:meth:`SteeringReport.refusal`: a region containing the
         start, an unreachable via-point, a region no path avoids), ValueError with that line
         and the retriever is left as it was (its steering and its plan)."""
-        before = (self.via_points, self.keep_out, self._steered)
+        before = (self.via_points, self.keep_out)
+        up_to_date = self._planned_version == self._steering_version
         try:
             self.steer(via_points=via_points, keep_out=keep_out)
-            plan = self.solve(t, self._end(t), A, b, start=state, products=products)
+            plan = self.plan_for(t, A, b, state=state, products=products)
             refusal = plan.steering.refusal()
             if refusal:
                 raise ValueError(refusal)
         except ValueError:
-            self.via_points, self.keep_out, self._steered = before
+            # The old steering back under a new version (a plan a planning thread made with
+            # the refused one is then stale); the current plan keeps it if it had it.
+            self.via_points, self.keep_out = before
+            self._steering_version += 1
+            if up_to_date:
+                self._planned_version = self._steering_version
             raise
-        key = products if products is not None else (id(A), id(b))
-        self.plan, self._planned_for, self._planned_at, self._steered = plan, key, t, False
+        self.adopt(plan, self.frames_key(A, b, products), t)
         return plan
 
     def solve(self, t0: float, t1: float, A: ArrayLike, b: ArrayLike, *,
