@@ -60,3 +60,14 @@ def test_a_model_without_warm_start_is_refused(dough_data):
     model = ParametricGMM(4).fit(*old[:3], lengths=old[3])
     with pytest.raises(ValueError, match='cannot fold in a demonstration .* warm_start'):
         fold_in(model, old, new)
+
+
+def test_the_refit_stops_after_max_iter_and_keeps_the_model_s_own_setting(dough_data):
+    old, new = _split(dough_data, 3)
+    served = TPGMM(5, tol=1e-12).fit(*old[:3], lengths=old[3])
+    short = fold_in(served, old, new, max_iter=2)
+    full = fold_in(served, old, new, max_iter=None)
+    assert short.n_iter == 2 < full.n_iter
+    assert short.model.max_iter == served.max_iter == full.model.max_iter
+    with pytest.raises(ValueError, match='max_iter must be a positive integer'):
+        fold_in(served, old, new, max_iter=0)

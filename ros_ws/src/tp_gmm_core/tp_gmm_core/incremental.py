@@ -22,7 +22,12 @@ from numpy.typing import ArrayLike
 
 from . import quaternion as quat
 
-__all__ = ['FoldIn', 'fold_in']
+__all__ = ['FOLD_IN_MAX_ITER', 'FoldIn', 'fold_in']
+
+FOLD_IN_MAX_ITER = 6
+"""EM iterations of a fold-in at most: the served model is near the optimum of the old and
+new data together, and a few iterations take it there (``make bench-steering``: the held-out
+score of a full retraining, at a fraction of its time)."""
 
 Dataset = tuple[ArrayLike, ArrayLike, ArrayLike, ArrayLike]
 """``(X, A, b, lengths)`` of :meth:`fit`."""
@@ -78,6 +83,7 @@ class FoldIn:
 
 
 def fold_in(model: Any, old: Dataset, new: Dataset, *,
+            max_iter: int | None = FOLD_IN_MAX_ITER,
             callback: Callable[[int, float], None] | None = None) -> FoldIn:
     """Continue ``model``'s EM on the ``old`` datapoints and the ``new`` ones.
 
@@ -86,6 +92,9 @@ def fold_in(model: Any, old: Dataset, new: Dataset, *,
     model : fitted model with ``'warm_start'`` and ``'likelihood'`` in its capabilities
     old, new : tuple
         ``(X, A, b, lengths)`` of the demonstrations it was fitted on and of the new ones.
+    max_iter : int or None
+        EM iterations at most (default :data:`FOLD_IN_MAX_ITER`); None: the model's own
+        ``max_iter`` (EM to its tolerance).
     callback : callable, optional
         ``callback(iteration, objective)`` of the refit (progress, a way to stop).
 
@@ -98,6 +107,9 @@ def fold_in(model: Any, old: Dataset, new: Dataset, *,
     if missing:
         raise ValueError(f'{type(model).__name__} cannot fold in a demonstration (it lacks '
                          f"{', '.join(sorted(missing))}): train it again instead")
+    if max_iter is not None and (isinstance(max_iter, bool) or not isinstance(max_iter, int)
+                                 or max_iter < 1):
+        raise ValueError(f'max_iter must be a positive integer or None, got {max_iter!r}')
     X_new, A_new, b_new, _ = (np.asarray(v) for v in new)
     X, A, b, lengths = (np.concatenate([np.asarray(o), np.asarray(n)])
                         for o, n in zip(old, new))
@@ -105,11 +117,14 @@ def fold_in(model: Any, old: Dataset, new: Dataset, *,
     before_new = float(model.score(X_new, A_new, b_new))
     refit = copy.deepcopy(model)
     refit.warm_start = True
+    if max_iter is not None:
+        refit.max_iter = max_iter
     started = time.perf_counter()
     kwargs = {} if callback is None else {'callback': callback}
     refit.fit(X, A, b, lengths=lengths, dim_names=list(model.dim_names_), **kwargs)
     seconds = time.perf_counter() - started
     refit.training_metadata_ = dict(getattr(model, 'training_metadata_', {}))
+    refit.max_iter = model.max_iter          # the model's own setting for a later fit
     shift, component, frame, rotation = _mean_shift(model, refit)
     return FoldIn(refit, before_all, float(refit.score(X, A, b)), before_new,
                   float(refit.score(X_new, A_new, b_new)), shift, component, frame, rotation,

@@ -10,7 +10,8 @@ Only message classes are imported here (no rclpy), so this module is tested with
 """
 from __future__ import annotations
 
-from typing import NamedTuple
+import json
+from typing import Any, NamedTuple
 
 import numpy as np
 from builtin_interfaces.msg import Time
@@ -27,18 +28,23 @@ __all__ = [
     'IMPEDANCE_V2_LABEL',
     'IMPEDANCE_V2_SIZE',
     'PRODUCT_KINDS',
+    'STEERING_FIELDS',
     'ImpedanceCommand',
     'Products',
+    'SteeringRequest',
     'arrays_to_pose',
     'decode_impedance',
     'decode_products',
+    'decode_steering',
     'encode_impedance',
     'encode_impedance_v2',
     'encode_products',
+    'encode_steering',
     'mixture_markers',
     'path_message',
     'pose_to_arrays',
     'stamp_to_seconds',
+    'steering_markers',
 ]
 
 IMPEDANCE_LABEL = 'impedance_v1'
@@ -292,3 +298,116 @@ def path_message(positions, quaternions, *, frame_id: str, stamp: Time | None = 
     q = np.broadcast_to(np.asarray(quaternions, float), (points.shape[0], 4))
     path.poses = [arrays_to_pose(p, r, frame_id, stamp) for p, r in zip(points, q)]
     return path
+
+
+# ------------------------------------------------------------------------------ steering
+STEERING_FIELDS = {
+    'via_points': ('name', 'frame', 'position', 'orientation', 'time', 'phase', 'tolerance',
+                   'angular_tolerance_deg'),
+    'keep_out': ('name', 'frame', 'centre', 'radius', 'half_extents', 'orientation',
+                 'velocity'),
+}
+"""``/reproducer/steer`` (std_msgs/String): one JSON object with any of ``via_points`` and
+``keep_out`` (lists of objects with these fields), ``remove`` (names) and ``clear`` (true:
+drop all first). See docs/interfaces.md ("Steering")."""
+_STEERING_KEYS = ('via_points', 'keep_out', 'remove', 'clear')
+
+
+class SteeringRequest(NamedTuple):
+    """A decoded ``/reproducer/steer`` message: items (dicts of :data:`STEERING_FIELDS`)
+    added or replaced by name, names removed, and whether everything is cleared first."""
+
+    via_points: tuple[dict[str, Any], ...]
+    keep_out: tuple[dict[str, Any], ...]
+    remove: tuple[str, ...]
+    clear: bool
+
+
+def _items(doc: dict[str, Any], key: str) -> tuple[dict[str, Any], ...]:
+    items = doc.get(key, [])
+    if not isinstance(items, list) or not all(isinstance(i, dict) for i in items):
+        raise ValueError(f'{key} must be a list of objects')
+    for item in items:
+        unknown = sorted(set(item) - set(STEERING_FIELDS[key]))
+        if unknown:
+            raise ValueError(f'{key}: unknown field(s) {", ".join(unknown)} (known: '
+                             f'{", ".join(STEERING_FIELDS[key])})')
+        if not isinstance(item.get('name'), str) or not item['name']:
+            raise ValueError(f'every entry of {key} needs a non-empty "name"')
+    return tuple(items)
+
+
+def decode_steering(text: str) -> SteeringRequest:
+    """Parse a ``/reproducer/steer`` message; ValueError with one line if it is not one."""
+    try:
+        doc = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise ValueError(f'not JSON ({exc.msg} at character {exc.pos})') from None
+    if not isinstance(doc, dict):
+        raise ValueError('a steering message is one JSON object')
+    unknown = sorted(set(doc) - set(_STEERING_KEYS))
+    if unknown:
+        raise ValueError(f'unknown key(s) {", ".join(unknown)} (known: '
+                         f'{", ".join(_STEERING_KEYS)})')
+    remove = doc.get('remove', [])
+    if not isinstance(remove, list) or not all(isinstance(n, str) for n in remove):
+        raise ValueError('remove must be a list of names')
+    if not isinstance(doc.get('clear', False), bool):
+        raise ValueError('clear must be true or false')
+    return SteeringRequest(_items(doc, 'via_points'), _items(doc, 'keep_out'), tuple(remove),
+                           bool(doc.get('clear', False)))
+
+
+def encode_steering(*, via_points: list[dict[str, Any]] | None = None,
+                    keep_out: list[dict[str, Any]] | None = None,
+                    remove: list[str] | None = None, clear: bool = False) -> str:
+    """The ``/reproducer/steer`` message text (a client's side; arrays as lists)."""
+    doc: dict[str, Any] = {}
+    for key, value in (('via_points', via_points), ('keep_out', keep_out),
+                       ('remove', remove)):
+        if value:
+            doc[key] = [_jsonable(v) for v in value]
+    if clear:
+        doc['clear'] = True
+    return json.dumps(doc)
+
+
+def _jsonable(value: Any) -> Any:
+    if isinstance(value, dict):
+        return {k: _jsonable(v) for k, v in value.items()}
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    return value
+
+
+def steering_markers(via_points, regions, *, frame_id: str, stamp: Time | None = None,
+                     ns: str = 'tp_gmm_steering') -> MarkerArray:
+    """Via-points (green spheres of their tolerance, at least 1 cm) and keep-out regions (red,
+    translucent: spheres, or boxes of their half extents plus rounding), all in the base
+    frame: ``via_points`` a list of (position (3,), tolerance) and ``regions`` of (centre (3,),
+    radius, half_extents (3,) or None, axes (3, 3)). A DELETEALL marker of ``ns`` first (a
+    removed one disappears)."""
+    out = MarkerArray()
+    clear = Marker()
+    clear.header.frame_id, clear.ns, clear.action = frame_id, ns, Marker.DELETEALL
+    out.markers.append(clear)
+    shapes = [(p, None, 2.0 * max(tol, 0.005) * np.ones(3), (0.1, 0.8, 0.2, 0.9), Marker.SPHERE)
+              for p, tol in via_points]
+    for centre, radius, half, axes in regions:
+        size = 2.0 * (radius + (np.zeros(3) if half is None else np.asarray(half)))
+        kind = Marker.SPHERE if half is None else Marker.CUBE
+        shapes.append((centre, axes, size, (0.9, 0.1, 0.1, 0.35), kind))
+    for i, (centre, axes, size, colour, kind) in enumerate(shapes):
+        m = Marker()
+        m.header.frame_id = frame_id
+        if stamp is not None:
+            m.header.stamp = stamp
+        m.ns, m.id, m.type, m.action = ns, i, kind, Marker.ADD
+        m.pose.position.x, m.pose.position.y, m.pose.position.z = (float(v) for v in centre)
+        q = (0.0, 0.0, 0.0, 1.0) if axes is None else rotation_to_quaternion(np.asarray(axes))
+        o = m.pose.orientation
+        o.x, o.y, o.z, o.w = (float(v) for v in q)
+        m.scale.x, m.scale.y, m.scale.z = (float(v) for v in size)
+        m.color.r, m.color.g, m.color.b, m.color.a = colour
+        out.markers.append(m)
+    return out

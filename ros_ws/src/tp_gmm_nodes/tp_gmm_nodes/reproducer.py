@@ -43,12 +43,14 @@ from tp_gmm_core import load_model
 
 from . import qos
 from .messages import (
+    decode_steering,
     encode_impedance_v2,
     encode_products,
     mixture_markers,
     path_message,
     pose_to_arrays,
     stamp_to_seconds,
+    steering_markers,
 )
 from .node_runtime import ConfiguredNode, run_node
 from .planning import BackgroundPlanner
@@ -67,6 +69,7 @@ from .reproduction import (
     retrieval_mismatch,
 )
 from .scheduling import set_realtime_priority
+from .steering import RunTimeSteering, Steering
 
 __all__ = ['TEST_VISUALISATION_DELAY', 'Reproducer', 'main']
 
@@ -97,6 +100,7 @@ class Reproducer(ConfiguredNode, name='reproducer', config=ReproducerConfig):
         self.status_text = ''
         self._rejected_logged: dict[str, float] = {}
         self._products_lock = threading.Lock()    # one products computation at a time, in order
+        self.steering = RunTimeSteering(self.frames.names, c.base_frame)
         self._test_delay = float(os.environ.get(TEST_VISUALISATION_DELAY, '0') or 0)
         self._create_outputs(c)
         self._create_inputs(c)
@@ -117,6 +121,7 @@ class Reproducer(ConfiguredNode, name='reproducer', config=ReproducerConfig):
         self.pub_command = self.create_publisher(Float64MultiArray, c.command_topic, qos.RELIABLE)
         self.pub_mode = self.create_publisher(String, c.mode_topic, qos.RELIABLE)
         self.pub_status = self.create_publisher(String, '~/status', qos.LATCHED)
+        self.pub_steering = self.create_publisher(String, '~/steering', qos.LATCHED)
 
     def _create_inputs(self, c: ReproducerConfig) -> None:
         self.create_subscription(UInt8MultiArray, c.model_topic, self._on_model, qos.LATCHED)
@@ -127,6 +132,7 @@ class Reproducer(ConfiguredNode, name='reproducer', config=ReproducerConfig):
             self.create_subscription(String, c.frame_status_topic, self._on_frame_status,
                                      qos.LATCHED)
         self.create_subscription(PoseStamped, c.tool_pose_topic, self._on_tool_pose, qos.LATEST)
+        self.create_subscription(String, '~/steer', self._on_steer, qos.RELIABLE)
         self.create_service(Trigger, '~/start', self._on_start)
         self.create_service(Trigger, '~/stop', self._on_stop)
         self.create_timer(c.period, self._on_tick)
@@ -327,9 +333,11 @@ class Reproducer(ConfiguredNode, name='reproducer', config=ReproducerConfig):
         stamp = self.get_clock().now().to_msg()
         base = self.config.base_frame
         if products is not None:
-            self.pub_markers.publish(mixture_markers(products.weights, products.means,
-                                                     products.covariances, frame_id=base,
-                                                     stamp=stamp))
+            markers = mixture_markers(products.weights, products.means, products.covariances,
+                                      frame_id=base, stamp=stamp)
+            markers.markers.extend(steering_markers(*self.steering.markers(frames.A, frames.b),
+                                                    frame_id=base, stamp=stamp).markers)
+            self.pub_markers.publish(markers)
         t = np.linspace(0.0, self._duration(), self.config.path_steps)
         controller = self.controller
         # GMR over the path once: the orientations shown and the attractor path share it.
@@ -376,6 +384,7 @@ class Reproducer(ConfiguredNode, name='reproducer', config=ReproducerConfig):
             retrieval = make_retriever(self.model, c, duration=duration)   # this movement's
             tool = ToolOrientation.of(c, self.served)
             try:
+                self._steer_new(retrieval, (self.steering.vias, self.steering.regions))
                 plan = plan_start(retrieval, frames, self.tool_position, c, duration,
                                   orientation=self.tool_orientation, tool=tool)
                 controller = MovementController(c, duration, now, retrieval, plan, tool,
@@ -409,6 +418,40 @@ class Reproducer(ConfiguredNode, name='reproducer', config=ReproducerConfig):
         self.get_logger().info(response.message)
         self._status('moving')
         return response
+
+    # -------------------------------------------------------------- steering
+    def _on_steer(self, msg: String) -> None:
+        """Via-points and keep-out regions at run time: taken (the movement re-planned now)
+        or refused with one line, the movement unchanged; the answer on ``~/steering``."""
+        try:
+            proposal = self.steering.proposal(decode_steering(msg.data))
+            if self.controller is not None:
+                frames = self.frames.current
+                assert frames is not None, 'a movement runs only with frames'
+                self.controller.steer(frames, tuple(proposal[0].values()),
+                                      tuple(proposal[1].values()))
+            elif self.model is not None:       # checked now, planned at the next start
+                self._steer_new(make_retriever(self.model, self.config,
+                                               duration=self._duration()), proposal)
+        except ValueError as exc:
+            answer = f'steering refused: {exc}; unchanged: {self.steering.describe()}'
+            self.get_logger().warning(answer)
+        else:
+            self.steering.commit(proposal)
+            answer = f'steering: {self.steering.describe()}'
+            self.get_logger().info(answer)
+            self._visual_due.set()
+        self.pub_steering.publish(String(data=answer))
+
+    def _steer_new(self, retrieval: Any, steering: Steering) -> None:
+        """Give a new retrieval the steering (ValueError: one it cannot take)."""
+        if not (steering[0] or steering[1]):
+            return
+        if not hasattr(retrieval, 'steer'):
+            raise ValueError(f'retrieval {self.config.retrieval} cannot be steered (set '
+                             'retrieval:=lqt)')
+        retrieval.steer(via_points=tuple(steering[0].values()),
+                        keep_out=tuple(steering[1].values()))
 
     def _on_stop(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
         was_moving = self.controller is not None

@@ -952,6 +952,30 @@ class MovementController:
             self.retrieval.step(0.0, self.config.period, frames.A, frames.b,
                                 state=self._state(0.0),
                                 products=frame_products(self.retrieval, frames))
+            report = getattr(self.retrieval.plan, 'steering', None)
+            refusal = None if report is None else report.refusal()
+            if refusal:                 # e.g. a keep-out region around the tool's start
+                raise ValueError(refusal)
+
+    def steer(self, frames: FrameSet, via_points: Sequence[Any], keep_out: Sequence[Any]
+              ) -> Any:
+        """Re-plan now, at the movement's time, from the last command's state, with these
+        via-points and keep-out regions (:meth:`~tp_gmm_core.retrieval.LQTRetriever.try_steer`);
+        returns the plan.
+
+        Raises
+        ------
+        ValueError
+            One line, the movement unchanged: a retrieval that does not plan, a region
+            containing the tool, an unreachable via-point, a bad item.
+        """
+        if not hasattr(self.retrieval, 'try_steer'):
+            raise ValueError(f'retrieval {self.config.retrieval} cannot be steered (set '
+                             'retrieval:=lqt)')
+        t = self.movement.elapsed
+        return self.retrieval.try_steer(t, frames.A, frames.b, via_points=via_points,
+                                        keep_out=keep_out, state=self._state(t),
+                                        products=frame_products(self.retrieval, frames))
 
     def planned_path(self, t: NDArray[np.float64], frames: FrameSet, *,
                      retrieved: NDArray[np.float64] | None = None) -> NDArray[np.float64]:
