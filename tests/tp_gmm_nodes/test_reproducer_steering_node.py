@@ -6,7 +6,6 @@ import numpy as np
 import pytest
 from geometry_msgs.msg import PoseStamped
 from std_msgs.msg import Float64MultiArray, String
-from std_srvs.srv import Trigger
 from visualization_msgs.msg import Marker, MarkerArray
 
 from tp_gmm_core.frames import rotation_to_quaternion, yaw_rotation
