@@ -218,3 +218,32 @@ def test_a_data_root_under_home_is_where_the_start_up_re_publish_looks(processes
     finally:
         client.close()
     assert processes.stop('trainer') == 0
+
+
+def test_fold_in_adds_a_bag_to_the_published_model(processes, ros_context, tmp_path):
+    demos = make_demos(5, seed=9, duration=3.0, rate=100.0)
+    for i, d in enumerate(demos[:4]):
+        write_demo_bag(tmp_path / 'bags' / f'demo_{i + 1:03d}', d)
+    write_demo_bag(tmp_path / 'new' / 'demo_005', demos[4])
+    proc = processes.start('trainer', node_command('tp_gmm_nodes.trainer', params={
+        'data_root': str(tmp_path), 'n_components': 4, 'resample_rate': 25.0}))
+    client = RosClient(ros_context)
+    models = client.collect('/tp_gmm/model', UInt8MultiArray, LATCHED)
+    try:
+        res = client.call(Trigger, '/trainer/fold_in', timeout=120.0)
+        assert not res.success and res.message.startswith('no model at'), res.message
+        assert _train(client).success
+        assert wait_for(lambda: len(models) >= 1, 60)
+        assert _set(client, {'fold_in_bag': 'new/demo_005'})[0].successful
+        res = client.call(Trigger, '/trainer/fold_in', timeout=120.0)
+        assert res.success, res.message
+        assert res.message.startswith('folded new/demo_005 into TPGMM K=4: log-likelihood ')
+        assert wait_for(lambda: len(models) >= 2, 60)
+        model = model_from_bytes(bytes(models.last.data))
+        assert model.n_demonstrations_ == 5
+        res = client.call(Trigger, '/trainer/fold_in', timeout=120.0)
+        assert not res.success and 'already one of the model' in res.message
+        assert proc.running
+    finally:
+        client.close()
+    assert processes.stop('trainer') == 0, proc.output()

@@ -39,3 +39,4 @@ trainer:
     init: time                             # time | kmeans
     random_seed: 0
     log_every: 10                          # log EM progress every N iterations
+    fold_in_bag: ''                        # the bag ~/fold_in adds to the model

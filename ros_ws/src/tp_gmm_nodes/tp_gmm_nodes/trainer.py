@@ -11,7 +11,10 @@ log-likelihood, the numbers of demonstrations and datapoints and the path, or
 ``success: false`` with what is wrong (and which bag). A training runs in its own executor
 thread: parameter services keep answering, a second request is answered "busy". At
 start-up the existing ``output_path`` is published if it loads, and partial temporary files
-that a killed trainer left next to it are removed. The logic lives in
+that a killed trainer left next to it are removed. Service ``~/fold_in`` (Trigger) adds the
+bag of ``fold_in_bag`` to the model of ``output_path`` without training it again (EM
+continued from it on its bags and the new one), writes and publishes it the same way and
+answers how the model changed (the reproducer takes it between movements). The logic lives in
 :mod:`tp_gmm_nodes.training`; this node only wires ROS to it.
 """
 from __future__ import annotations
@@ -30,7 +33,14 @@ from tp_gmm_core import model_io
 
 from . import qos
 from .node_runtime import ConfiguredNode, run_node
-from .training import TrainingCancelled, TrainingConfig, TrainingError, model_file, train
+from .training import (
+    TrainingCancelled,
+    TrainingConfig,
+    TrainingError,
+    fold_in_bag,
+    model_file,
+    train,
+)
 
 __all__ = ['MODEL_TOPIC', 'Trainer', 'main', 'model_message']
 
@@ -57,6 +67,8 @@ class Trainer(ConfiguredNode, name='trainer', config=TrainingConfig):
         self._stop = threading.Event()
         self._started_at = 0.0
         self.create_service(Trigger, '~/train', self._on_train,
+                            callback_group=ReentrantCallbackGroup())
+        self.create_service(Trigger, '~/fold_in', self._on_fold_in,
                             callback_group=ReentrantCallbackGroup())
         self._publish_existing()
         self.get_logger().info('ready: call ~/train to train from the bags of bag_dir')
@@ -90,6 +102,14 @@ class Trainer(ConfiguredNode, name='trainer', config=TrainingConfig):
 
     # -------------------------------------------------------------- service
     def _on_train(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
+        return self._exclusive(response, self._train)
+
+    def _on_fold_in(self, request: Trigger.Request, response: Trigger.Response
+                    ) -> Trigger.Response:
+        return self._exclusive(response, self._fold_in)
+
+    def _exclusive(self, response: Trigger.Response, work) -> Trigger.Response:
+        """Run ``work`` (a training or a fold-in) unless one runs: then answer busy."""
         if not self._busy.acquire(blocking=False):
             response.success = False
             response.message = (f'busy: a training is running (started '
@@ -99,7 +119,7 @@ class Trainer(ConfiguredNode, name='trainer', config=TrainingConfig):
             return response
         try:
             self._started_at = time.monotonic()
-            response.success, response.message = self._train()
+            response.success, response.message = work()
         except Exception as exc:
             response.success, response.message = (
                 False,
@@ -142,6 +162,16 @@ class Trainer(ConfiguredNode, name='trainer', config=TrainingConfig):
         if n_iter is not None:
             logger.info(f'EM finished after {n_iter} iterations (converged: '
                         f'{getattr(model, "converged_", "?")}) in {result.seconds:.2f} s')
+        self.model_pub.publish(model_message(result.model_bytes))
+        return True, result.message
+
+    def _fold_in(self) -> tuple[bool, str]:
+        cfg = self.config
+        self.get_logger().info(f'folding {cfg.fold_in_bag} into {cfg.output_path}')
+        try:
+            result = fold_in_bag(cfg, log=self.get_logger().info)
+        except TrainingError as exc:
+            return False, str(exc)
         self.model_pub.publish(model_message(result.model_bytes))
         return True, result.message
 
