@@ -307,7 +307,7 @@ def _fold(seed: int, n_demos: int, n_components: int) -> dict[str, Any]:
     full_cpu, full_wall = time.process_time() - cpu, time.perf_counter() - wall
     cpu = time.process_time()
     wall = time.perf_counter()
-    folded = fold_in(served, old, new)            # FOLD_IN_MAX_ITER iterations at most
+    folded = fold_in(served, old, new)            # FOLD_IN_MAX_ITER (5) iterations at most
     fold_cpu, fold_wall = time.process_time() - cpu, time.perf_counter() - wall
     held_full, held_fold = full.score(*held[:3]), folded.model.score(*held[:3])
     new_ss = list(situations[n_demos + 1:])

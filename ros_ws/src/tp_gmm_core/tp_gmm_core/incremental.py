@@ -24,7 +24,7 @@ from . import quaternion as quat
 
 __all__ = ['FOLD_IN_MAX_ITER', 'FoldIn', 'fold_in']
 
-FOLD_IN_MAX_ITER = 6
+FOLD_IN_MAX_ITER = 5
 """EM iterations of a fold-in at most: the served model is near the optimum of the old and
 new data together, and a few iterations take it there (``make bench-steering``: the held-out
 score of a full retraining, at a fraction of its time)."""
@@ -79,7 +79,7 @@ class FoldIn:
                 f'{self.log_likelihood_after:.4f} per datapoint (the new demonstration: '
                 f'{self.new_before:.3f} -> {self.new_after:.3f}); largest change of a component '
                 f'mean {1e3 * self.mean_shift:.1f} mm (component {self.component}, {frame})'
-                f'{rotation}; {self.n_iter} EM iterations in {self.seconds:.2f} s')
+                f'{rotation}; {self.n_iter} EM iterations in {self.seconds:.3f} s')
 
 
 def fold_in(model: Any, old: Dataset, new: Dataset, *,
@@ -113,7 +113,6 @@ def fold_in(model: Any, old: Dataset, new: Dataset, *,
     X_new, A_new, b_new, _ = (np.asarray(v) for v in new)
     X, A, b, lengths = (np.concatenate([np.asarray(o), np.asarray(n)])
                         for o, n in zip(old, new))
-    before_all = float(model.score(X, A, b))
     before_new = float(model.score(X_new, A_new, b_new))
     refit = copy.deepcopy(model)
     refit.warm_start = True
@@ -123,6 +122,11 @@ def fold_in(model: Any, old: Dataset, new: Dataset, *,
     kwargs = {} if callback is None else {'callback': callback}
     refit.fit(X, A, b, lengths=lengths, dim_names=list(model.dim_names_), **kwargs)
     seconds = time.perf_counter() - started
+    # EM's first objective is the served model's log-likelihood on all the data (an E-step
+    # saved); a model without the trace is scored.
+    trace = getattr(refit, 'log_likelihood_trace_', None)
+    before_all = float(trace[0]) if trace is not None and len(trace) else \
+        float(model.score(X, A, b))
     refit.training_metadata_ = dict(getattr(model, 'training_metadata_', {}))
     refit.max_iter = model.max_iter          # the model's own setting for a later fit
     shift, component, frame, rotation = _mean_shift(model, refit)
