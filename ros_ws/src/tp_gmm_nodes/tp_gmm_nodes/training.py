@@ -818,5 +818,6 @@ def _model_demonstrations(meta: dict[str, Any], config: TrainingConfig, root: Pa
 def _fold_answer(result: FoldIn, name: str, out: TrainingResult, layout: TaskLayout
                  ) -> str:
     return (f'folded {name} into {out.model_type} K={out.n_components}: '
-            f'{result.summary([f.name for f in layout.frames])}; {out.n_demonstrations} demonstrations, '
+            f'{result.summary([f.name for f in layout.frames])}; '
+            f'{out.n_demonstrations} demonstrations, '
             f'{out.n_datapoints} datapoints; model written to {out.display_path}')
