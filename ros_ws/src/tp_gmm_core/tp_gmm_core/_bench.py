@@ -25,8 +25,8 @@ from .tasks import Dough, task_frames
 from .tpgmm import TPGMM
 
 __all__ = ['FIG5_MODELS', 'add_output_arguments', 'add_seed_arguments', 'dough_frames',
-           'new_parser', 'pyplot', 'require_positive', 'run_seeds', 'save_figure', 'to_stderr',
-           'write_json']
+           'new_parser', 'place_main', 'pyplot', 'require_positive', 'run_seeds', 'save_figure',
+           'to_stderr', 'write_json']
 
 FIG5_MODELS: dict[str, Callable[[int], Any]] = {
     'TP-GMM': lambda k: TPGMM(k),
@@ -67,6 +67,36 @@ def require_positive(parser: argparse.ArgumentParser, args: argparse.Namespace,
     for name in names:
         if getattr(args, name) < 1:
             parser.error(f'--{name.replace("_", "-")} must be >= 1')
+
+
+def place_main(prog: str, doc: str | None, argv: Sequence[str] | None, *, results: str,
+               n_new: int, n_new_help: str, run_benchmark: Callable[..., tuple[Any, Any]],
+               format_table: Callable[[Any], str], seeds: int | None = None
+               ) -> tuple[argparse.Namespace, dict[str, Any], Any, float]:
+    """The command line of a benchmark of the place task (seeds, ``--n-demos``,
+    ``--n-components``, ``--n-new``, output): parse ``argv``, run ``run_benchmark`` and print
+    its table; returns (args, metrics, per-seed runs, the start's perf_counter)."""
+    parser = new_parser(prog, doc)
+    add_seed_arguments(parser)
+    if seeds is not None:
+        parser.set_defaults(seeds=seeds)
+    parser.add_argument('--n-demos', type=int, default=10,
+                        help='demonstrations per seed (default 10)')
+    parser.add_argument('--n-components', type=int, default=12, help='components K (default 12)')
+    parser.add_argument('--n-new', type=int, default=n_new,
+                        help=f'{n_new_help} (default {n_new})')
+    add_output_arguments(parser, results)
+    args = parser.parse_args(argv)
+    require_positive(parser, args, ('seeds', 'n_demos', 'n_components', 'n_new'))
+    start = time.perf_counter()
+    first = args.first_seed
+    metrics, runs = run_benchmark(seeds=list(range(first, first + args.seeds)),
+                                  n_demos=args.n_demos, n_components=args.n_components,
+                                  n_new=args.n_new, progress=to_stderr)
+    print(format_table(metrics))
+    args.out.mkdir(parents=True, exist_ok=True)
+    metrics['wall_time_s'] = time.perf_counter() - start
+    return args, metrics, runs, start
 
 
 def to_stderr(line: str) -> None:

@@ -456,24 +456,10 @@ def format_table(metrics: dict[str, Any]) -> str:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Console entry point ``tp-gmm-bench-place``."""
-    parser = _bench.new_parser('tp-gmm-bench-place', __doc__)
-    _bench.add_seed_arguments(parser)
-    parser.add_argument('--n-demos', type=int, default=10,
-                        help='demonstrations per seed (default 10)')
-    parser.add_argument('--n-components', type=int, default=12, help='components K (default 12)')
-    parser.add_argument('--n-new', type=int, default=5,
-                        help='new situations per set and seed (default 5)')
-    _bench.add_output_arguments(parser, 'place_metrics.json')
-    args = parser.parse_args(argv)
-    _bench.require_positive(parser, args, ('seeds', 'n_demos', 'n_components', 'n_new'))
-    start = time.perf_counter()
-    seeds = list(range(args.first_seed, args.first_seed + args.seeds))
-    metrics, runs = run_benchmark(seeds=seeds, n_demos=args.n_demos,
-                                  n_components=args.n_components, n_new=args.n_new,
-                                  progress=_bench.to_stderr)
-    print(format_table(metrics))
-    args.out.mkdir(parents=True, exist_ok=True)
-    metrics['wall_time_s'] = time.perf_counter() - start
+    args, metrics, runs, start = _bench.place_main(
+        'tp-gmm-bench-place', __doc__, argv, results='place_metrics.json', n_new=5,
+        n_new_help='new situations per set and seed', run_benchmark=run_benchmark,
+        format_table=format_table)
     written = [] if args.no_figures else [_figure(runs, metrics, args.out),
                                           _errors_figure(runs, metrics, args.out)]
     written.append(_bench.write_json(args.out / 'place_metrics.json', metrics))
