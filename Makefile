@@ -20,7 +20,7 @@ NOBLE_VENV := .venv-noble
 NOBLE_PY := $(NOBLE_VENV)/bin/python
 NOBLE_STAMP := $(NOBLE_VENV)/.installed
 
-.PHONY: help venv venv-noble lint test test-noble test-faults demo example-place train reproduce bench-core bench-paper bench-place bench-selection bench-sim bench-impedance bench-detector bench-reproducer build clean
+.PHONY: help venv venv-noble lint test test-noble test-faults demo example-place train reproduce bench-core bench-paper bench-place bench-selection bench-steering bench-sim bench-impedance bench-detector bench-reproducer build clean
 
 # Shipped demonstrations (recorded by `make demo` itself) and the model `make train` makes from them.
 BAGS ?= bags/sample
@@ -45,6 +45,7 @@ help:
 	@echo "make bench-paper      the paper's Fig. 5 comparison into results/"
 	@echo "make bench-place      learned orientation on the three-frame approach-and-place task into results/"
 	@echo "make bench-selection  choosing K: n_jobs speed-up, a Dask cluster, k folds, pose CV vs resampling (results/)"
+	@echo "make bench-steering   via-points, keep-out regions and a new demonstration on the place task into results/"
 	@echo "make bench-sim        real-time factor of the simulator, with and without the camera"
 	@echo "make bench-impedance  measured stiffness, damping ratio, null space, tilts of the simulated WAM into results/"
 	@echo "make bench-detector   dough detection accuracy and time per frame"
@@ -106,6 +107,9 @@ bench-paper: $(STAMP)
 
 bench-place: $(STAMP)
 	$(VENV)/bin/tp-gmm-bench-place
+
+bench-steering: $(STAMP)
+	$(VENV)/bin/tp-gmm-bench-steering $(BENCH_ARGS)
 
 bench-selection: $(STAMP)
 	PYTHONPATH=tests/support $(PY) -m bench_selection $(BENCH_ARGS)
