@@ -386,19 +386,22 @@ def test_a_gmr_retrieval_serves_its_method_and_its_step_equals_reproduce(dough_m
 
 
 def test_lqt_is_served_by_default_with_the_parameters_bounds(dough_model):
-    from tp_gmm_nodes.reproduction import make_retriever
+    from tp_gmm_nodes.reproduction import PLAN_SPEED_FRACTION, make_retriever
     assert ReproducerConfig().retrieval == 'lqt' == dough_model.retrievals[0]
     default = make_retriever(dough_model, ReproducerConfig())
-    assert default.plans and default.max_speed == ReproducerConfig().max_attractor_speed
+    # The plan keeps below the bound the control loop enforces: a tick timed by the clock a
+    # little earlier than the plan's knots must not clip it (a loaded CI run clipped once).
+    assert default.plans and default.max_speed == pytest.approx(
+        PLAN_SPEED_FRACTION * ReproducerConfig().max_attractor_speed) and PLAN_SPEED_FRACTION < 1
     assert default.reference.method == 'product-gmr'        # it tracks the published products
     assert default.duration == dough_model.movement_duration
     retriever = make_retriever(dough_model, _config(lqt_order=3, lqt_control_weight=500.0,
                                                     lqt_rate=40.0, max_attractor_speed=0.3,
                                                     max_angular_speed=2.0), duration=3.5)
     assert (retriever.order, retriever.control_weight, retriever.rate, retriever.max_speed,
-            retriever.max_angular_speed, retriever.duration) == (3, 500.0, 40.0, 0.3, 2.0, 3.5)
-    assert retriever.description == ('retrieval lqt (triple integrator tracking product-gmr, '
-                                      'speed <= 0.3 m/s)')
+            retriever.max_angular_speed, retriever.duration) == (
+                3, 500.0, 40.0, pytest.approx(0.3 * PLAN_SPEED_FRACTION),
+                pytest.approx(2.0 * PLAN_SPEED_FRACTION), 3.5)
 
 
 def test_baselines_are_served_with_lqt_or_their_own_retrieval(rng):

@@ -23,7 +23,7 @@ reproducer:
     lqt_control_weight: 3.0                 # 'lqt': weight of the control cost of the position against the tracking of the retrieved precision (s^4 per 1/m^2 for order 2): larger is smoother and follows imprecise phases less; 3 keeps fast precise strokes (the dough), 3000 smooths slow hand-overs (the place task; docs/retrieval.md)
     lqt_rotation_control_weight: 300.0      # 'lqt': the same for the orientation of pose models (s^4 per 1/rad^2)
     lqt_rate: 50.0                          # 'lqt': knots per second of the plan (the control loop interpolates)
-    max_angular_speed: 2.0                  # the commanded tool orientation turns at most this fast (rad/s): 'lqt' plans a pose model's orientation within it, and it bounds the feed-forward angular velocity
+    max_angular_speed: 2.0                  # the commanded tool orientation turns at most this fast (rad/s): 'lqt' plans a pose model's orientation within 95 % of it, and it bounds the feed-forward angular velocity
     orientation: "auto"                     # commanded tool orientation: 'model' (the retrieved one: pose models only), 'frame_axis' (orientation_frame turned by pi about its x axis: tool z down, tool y along the frame's y, the rolling pin along the dough's major axis) or 'auto' ('model' for pose models, 'frame_axis' for position-only ones)
     orientation_frame: "dough"              # task frame the 'frame_axis' orientation follows ('' = none: then only pose models are served)
     floor_frame: "dough"                    # task frame whose origin height sets a floor: the attractor stays pin_radius - max_penetration above it (the dough's top); '' = no floor but z_min
@@ -37,7 +37,7 @@ reproducer:
     rotational_stiffness_max: 60.0      # upper bound of the rotational stiffness eigenvalues (N m/rad)
     rotational_stiffness: 40.0          # isotropic rotational stiffness when the orientation is not retrieved (position-only models, orientation 'frame_axis') (N m/rad)
     damping_ratio: 1.0                  # damping ratio commanded to the driver (1 = critical on every mode)
-    max_attractor_speed: 0.5                # the commanded attractor moves at most this fast (m/s): 'lqt' plans within it, a GMR retrieval is clipped to it
+    max_attractor_speed: 0.5                # the commanded attractor moves at most this fast (m/s): 'lqt' plans within 95 % of it, a GMR retrieval is clipped to it
     pin_radius: 0.03                        # rolling-pin radius (m): with a floor_frame, the tool point rolls this high above its origin (the dough surface)
     max_penetration: 0.005                  # the attractor never goes more than this (m) below the floor_frame height
     driver_timeout: 0.3                     # no tool pose for this long (s): stop commanding, pause the movement

@@ -71,6 +71,7 @@ __all__ = [
     'Movement',
     'MovementController',
     'ORIENTATIONS',
+    'PLAN_SPEED_FRACTION',
     'ReproducerConfig',
     'ServedModel',
     'StartPlan',
@@ -90,6 +91,13 @@ __all__ = [
 
 ORIENTATIONS = ('auto', 'model', 'frame_axis')
 """Where the commanded tool orientation comes from (the ``orientation`` parameter)."""
+
+
+PLAN_SPEED_FRACTION = 0.95
+"""An ``lqt`` plan keeps within this fraction of ``max_attractor_speed`` and
+``max_angular_speed``: the control loop bounds each step by the clock time since the last
+command, and a tick a little early against the plan's knots (a loaded host) would otherwise
+clip a plan that runs at the bound."""
 
 
 @dataclass(frozen=True)
@@ -142,7 +150,8 @@ class ReproducerConfig(task_frame_config(runtime=False)):          # type: ignor
         gt=0)
     max_angular_speed: float = parameter(
         2.0, "the commanded tool orientation turns at most this fast (rad/s): 'lqt' plans a "
-        "pose model's orientation within it, and it bounds the feed-forward angular velocity",
+        "pose model's orientation within 95 % of it, and it bounds the feed-forward angular "
+        'velocity',
         gt=0)
     orientation: str = parameter(
         'auto', "commanded tool orientation: 'model' (the retrieved one: pose models only), "
@@ -183,8 +192,8 @@ class ReproducerConfig(task_frame_config(runtime=False)):          # type: ignor
     damping_ratio: float = parameter(
         1.0, 'damping ratio commanded to the driver (1 = critical on every mode)', gt=0)
     max_attractor_speed: float = parameter(
-        0.5, "the commanded attractor moves at most this fast (m/s): 'lqt' plans within it, "
-        'a GMR retrieval is clipped to it', gt=0)
+        0.5, "the commanded attractor moves at most this fast (m/s): 'lqt' plans within 95 % "
+        'of it, a GMR retrieval is clipped to it', gt=0)
     pin_radius: float = parameter(
         0.03, 'rolling-pin radius (m): with a floor_frame, the tool point rolls this high '
         'above its origin (the dough surface)', gt=0)
@@ -234,8 +243,9 @@ class ReproducerConfig(task_frame_config(runtime=False)):          # type: ignor
             return {}
         options = {'order': self.lqt_order, 'control_weight': self.lqt_control_weight,
                    'rotation_control_weight': self.lqt_rotation_control_weight,
-                   'rate': self.lqt_rate, 'max_speed': self.max_attractor_speed,
-                   'max_angular_speed': self.max_angular_speed}
+                   'rate': self.lqt_rate,
+                   'max_speed': PLAN_SPEED_FRACTION * self.max_attractor_speed,
+                   'max_angular_speed': PLAN_SPEED_FRACTION * self.max_angular_speed}
         return options if duration is None else {**options, 'duration': float(duration)}
 
     @property
