@@ -57,8 +57,8 @@ from . import quaternion as quat
 from .bench_core import _per_call
 from .bench_place import (
     CONTROL_RATE,
-    MAX_ANGULAR_SPEED,
     MAX_SPEED,
+    RETRIEVALS,
     TRACKER_RATE,
     _moved_target,
     _situations,
@@ -77,8 +77,9 @@ from .tasks.approach_place import (
 
 __all__ = ['GOALS', 'format_table', 'main', 'run_benchmark']
 
-LQT = {'max_speed': MAX_SPEED, 'max_angular_speed': MAX_ANGULAR_SPEED}
-"""The reproducer's retrieval: 'lqt' with its default speed bounds."""
+LQT = dict(RETRIEVALS['lqt'][1])
+"""The place task's retrieval as its configuration serves it: 'lqt' with the reproducer's
+speed bounds and the hand-over control weight (``bench_place.RETRIEVALS``)."""
 VIA_PHASE, VIA_OFFSET, VIA_TURN = 0.65, np.array([0.0, 0.03, 0.05]), math.radians(15.0)
 """The via-point: at this fraction of the movement, this far from the learned path (m, base
 frame), turned this much about the tool's x axis (rad)."""
