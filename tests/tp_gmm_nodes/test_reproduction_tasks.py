@@ -385,3 +385,18 @@ def test_a_new_frame_set_gives_no_angular_velocity_spike(place_model):
                         last_frame_poses={'object': 0.01 * i, 'target': 0.01 * i})
         omegas.append(np.linalg.norm(tick.command.angular_velocity))
     assert max(omegas) < 0.5, max(omegas)        # 2 deg in 10 ms would be 3.5 rad/s
+
+
+def test_the_place_configuration_sets_the_hand_over_control_weight():
+    # One value: the place task's file serves what bench-place, bench-steering and
+    # bench-reproducer measure as the place task (HANDOVER_CONTROL_WEIGHT).
+    from pathlib import Path
+
+    import yaml
+
+    from tp_gmm_core.retrieval.lqt import DEFAULT_CONTROL_WEIGHT, HANDOVER_CONTROL_WEIGHT
+    path = (Path(__file__).resolve().parents[2]
+            / 'ros_ws/src/tp_gmm_nodes/config/place/place_task.yaml')
+    section = yaml.safe_load(path.read_text())['reproducer']['ros__parameters']
+    assert section['lqt_control_weight'] == HANDOVER_CONTROL_WEIGHT != DEFAULT_CONTROL_WEIGHT
+    assert ReproducerConfig().lqt_control_weight == DEFAULT_CONTROL_WEIGHT

@@ -57,13 +57,15 @@ __all__ = ['DEFAULT_CONTROL_WEIGHT', 'DEFAULT_FRAME_RELEVANCE', 'DEFAULT_RATE',
 DEFAULT_CONTROL_WEIGHT = 3.0
 """``r`` of the position coordinates (s^4 per 1/m^2, order 2): the plan keeps the amplitude
 of fast precise strokes (the dough family of ``make bench-paper``: x0.99 of the nominal
-elongation within 0.5 m/s, where 3000 gives x0.67) and smooths only what the speed bound
+elongation within 0.5 m/s, where 3000 gives x0.65) and smooths only what the speed bound
 and the products' imprecision allow. The smoothing that is right depends on the task
 (docs/retrieval.md): see :data:`HANDOVER_CONTROL_WEIGHT`."""
-HANDOVER_CONTROL_WEIGHT = 3000.0
-"""``r`` for slow movements whose frames hand over through imprecise phases (the three-frame
-place task of ``make bench-place``: 19 mm from the nominal motion in new situations, 29 mm
-with :data:`DEFAULT_CONTROL_WEIGHT`); ``config/place/place_task.yaml`` sets it."""
+HANDOVER_CONTROL_WEIGHT = 1000.0
+"""``r`` for slow movements whose frames hand over through imprecise phases, set by
+``config/place/place_task.yaml`` (the three-frame place task of ``make bench-place``: about
+21 mm from the nominal motion in new situations, 29 mm with :data:`DEFAULT_CONTROL_WEIGHT`;
+3000 gets 19.8 mm but smooths the set-down dip so much that the simulated arm of ``make
+example-place`` never lowers the object far enough to release it)."""
 DEFAULT_ROTATION_CONTROL_WEIGHT = 300.0
 """``r`` of the rotation coordinates (s^4 per 1/rad^2, order 2): chosen by ``make bench-place``."""
 DEFAULT_FRAME_RELEVANCE = 0.5

@@ -33,7 +33,7 @@ reproducer:
     orientation_frame: ""                    # no orientation computed from a frame (the dough's)
     floor_frame: ""                          # no dough to stay above; z_min (the worktop) holds
     frame_status_topic: ""                   # no detector reporting lost frames
-    lqt_control_weight: 3000.0               # slow hand-overs through imprecise phases (docs/retrieval.md)
+    lqt_control_weight: 1000.0               # slow hand-overs through imprecise phases (docs/retrieval.md)
 live_view:
   ros__parameters:
     command_topic: /arm/impedance_command
