@@ -70,3 +70,16 @@ def test_the_benchmark_runs_beside_a_live_view_with_a_subscribed_client(ros_doma
     assert 'channels subscribed' in result.live_view
     received = int(result.live_view.split(' messages')[0].rsplit(' ', 1)[1])
     assert received > 0, result.live_view
+
+
+def test_the_benchmark_steers_a_running_movement_and_times_the_answers(ros_domain, tmp_path):
+    """``--steer``: steering messages during a movement are answered by the re-planned
+    reproducer, and their latency is measured (the figures themselves are only printed)."""
+    from tp_gmm_nodes.bench_reproducer import run
+    result = run(rate=20.0, seconds=2.0, task='place', steer=True, domain=ros_domain,
+                 work=tmp_path)
+    print('\n'.join(result.lines()))
+    assert result.alive and result.n_steer == 40
+    assert result.steer_ms is not None and 0 < result.steer_ms.size <= result.n_steer
+    assert np.all(result.steer_ms > 0)
+    assert any('via-point to re-planned movement' in line for line in result.lines())

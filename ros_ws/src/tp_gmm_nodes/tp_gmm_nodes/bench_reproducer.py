@@ -193,6 +193,8 @@ class BenchResult:
     costs: InProcessCosts | None = None                 # in-process: the executor's work
     tick_ms: np.ndarray | None = field(default=None, repr=False)  # --moving: command intervals
     live_view: str = ''                  # with --live-view: the client's and the view's summary
+    steer_ms: np.ndarray | None = field(default=None, repr=False)  # --steer: steer to answer
+    n_steer: int = 0                                    # --steer: steering messages sent
 
     def window(self, first: bool, fraction: float = 0.1) -> np.ndarray:
         """Latencies (ms) of the products that arrived in the first (or last) ``fraction`` of the
@@ -233,6 +235,15 @@ class BenchResult:
                        f'them): p50 {np.percentile(tick, 50):.2f} ms   p99 '
                        f'{np.percentile(tick, 99):.2f} ms   max {tick.max():.2f} ms '
                        f'({tick.size} intervals)')
+        if self.n_steer:
+            got = self.steer_ms if self.steer_ms is not None else np.zeros(0)
+            line = (f'  via-point to re-planned movement (a steering message to its answer on '
+                    f'/reproducer/steering; the next control tick commands the new plan): '
+                    f'{got.size} of {self.n_steer} answered')
+            if got.size:
+                line += (f', p50 {np.percentile(got, 50):.2f} ms   p99 '
+                         f'{np.percentile(got, 99):.2f} ms   max {got.max():.2f} ms')
+            out.append(line)
         if self.live_view:
             out.append(f'  live view: {self.live_view}')
         out.append(f'  reproducer still running: {self.alive}')
@@ -301,6 +312,10 @@ class _Probe:
         self.commands: list[int] = []          # DDS source timestamps (ns) of the commands
         self.node.create_subscription(Float64MultiArray, '/wam/impedance_command',
                                       self._on_command, qos.COLLECT)
+        self.steer_pub = self.node.create_publisher(String, '/reproducer/steer', qos.RELIABLE)
+        self.answers: list[tuple[float, str]] = []          # (arrival, steering answer)
+        self.node.create_subscription(String, '/reproducer/steering', self._on_answer,
+                                      qos.COLLECT_LATCHED)
         self.executor = SingleThreadedExecutor(context=context)
         self.executor.add_node(self.node)
         threading.Thread(target=self.executor.spin, daemon=True).start()
@@ -311,6 +326,10 @@ class _Probe:
             self.records.append((time.monotonic(), now - msg.data[0], msg.data[1]))
             self.last = msg
             self.arrived.notify_all()
+
+    def _on_answer(self, msg: Any) -> None:
+        with self.lock:
+            self.answers.append((time.monotonic(), msg.data))
 
     def _on_command(self, msg: Any, info: Any) -> None:
         with self.lock:
@@ -343,7 +362,7 @@ def run(rate: float = 100.0, seconds: float = 10.0, *, task: str = 'dough', load
         nice: int = 0, realtime: int = 0, moving: bool = False,
         params: dict[str, Any] | None = None, domain: int | None = None,
         work: Path | None = None, model_path: Path | None = None,
-        live_view: bool = False) -> BenchResult:
+        live_view: bool = False, steer: bool = False) -> BenchResult:
     """Start a reproducer, stream ``rate`` poses/s for ``seconds``, measure (see the module doc).
 
     Parameters
@@ -382,6 +401,7 @@ def run(rate: float = 100.0, seconds: float = 10.0, *, task: str = 'dough', load
 
     from .launching import ProcessGroup, acquire_domain, ros_environment
 
+    moving = moving or steer             # steering needs a movement to re-plan
     handle = None
     if domain is None:
         domain, handle = acquire_domain()
@@ -404,14 +424,14 @@ def run(rate: float = 100.0, seconds: float = 10.0, *, task: str = 'dough', load
             rclpy.init(context=context, domain_id=domain)
             topics = {f.topic for f in _frames_of(bench)}
             measured = _measure(_Probe(context, topics), proc, bench, rate, seconds, load=load,
-                                realtime=realtime, moving=moving)
+                                realtime=realtime, moving=moving, steer=steer)
             alive, output = proc.running, proc.output()
             view = _stop_live_view(group) if live_view else ''
     finally:
         rclpy.try_shutdown(context=context)
         if handle is not None:
             handle.close()
-    n, sent_for, last_stamp, rec, final, ticks = measured
+    n, sent_for, last_stamp, rec, final, ticks, steered = measured
     model = load_model(model_path)
     final_error, final_is_last = _final_check(final, n, last_stamp, model, bench, params)
     return BenchResult(rate=rate, seconds=seconds, task=task, load=load, moving=moving,
@@ -420,7 +440,8 @@ def run(rate: float = 100.0, seconds: float = 10.0, *, task: str = 'dough', load
                        latency_ms=rec[:, 1] * 1e3, arrival=rec[:, 0], frames_seq=rec[:, 2],
                        final_error=final_error, final_is_last_pose=final_is_last, alive=alive,
                        output=output, costs=in_process_costs(model, bench, params),
-                       tick_ms=ticks if moving else None, live_view=view)
+                       tick_ms=ticks if moving else None, live_view=view,
+                       steer_ms=steered[0], n_steer=steered[1])
 
 
 def _start_live_view(group: Any, bench: BenchTask) -> None:
@@ -588,10 +609,11 @@ def _reproducer_command(params: dict[str, Any], nice: int) -> list[str]:
 
 
 def _measure(probe: _Probe, proc: Any, bench: BenchTask, rate: float, seconds: float, *,
-             load: int, realtime: int, moving: bool,
-             ) -> tuple[int, float, Any, np.ndarray, Any, np.ndarray]:
+             load: int, realtime: int, moving: bool, steer: bool = False,
+             ) -> tuple[int, float, Any, np.ndarray, Any, np.ndarray, tuple[Any, int]]:
     """Warm up, start a movement if asked, stream the poses beside ``load`` busy processes;
-    the last value: the intervals (ms) between the reproducer's commands meanwhile."""
+    then the intervals (ms) between the reproducer's commands meanwhile, and with ``steer``
+    the steering latencies (ms) of as many steering messages sent after them at ``rate``."""
     from .messages import decode_products
     from .scheduling import set_realtime_priority
     try:
@@ -602,6 +624,7 @@ def _measure(probe: _Probe, proc: Any, bench: BenchTask, rate: float, seconds: f
             _start_movement(probe, proc)
         with busy_processes(load):
             n, sent_for, last_stamp = _stream(probe, bench, rate, seconds)
+            steered = _steer_stream(probe, bench, rate, seconds) if steer else (None, 0)
         if moving and not any(s == 'moving' for s in probe.status[-1:]):
             raise RuntimeError(f'the movement did not run through the measurement '
                                f'(status {probe.status[-1:]})')
@@ -611,7 +634,43 @@ def _measure(probe: _Probe, proc: Any, bench: BenchTask, rate: float, seconds: f
             ticks = np.diff(np.sort(np.array(probe.commands, dtype=np.int64))) / 1e6
     finally:
         probe.close()
-    return n, sent_for, last_stamp, rec, final, ticks
+    return n, sent_for, last_stamp, rec, final, ticks, steered
+
+
+def _steer_stream(probe: _Probe, bench: BenchTask, rate: float,
+                  seconds: float) -> tuple[np.ndarray, int]:
+    """Send ``rate * seconds`` steering messages on time during the movement, each a new
+    via-point (late in the movement, in the task's last frame) replacing every one before
+    (``clear``); returns the latencies (ms) from each message to its answer, and how many
+    were sent (the reproducer's reader keeps the newest: the others are not answered)."""
+    import json
+
+    from std_msgs.msg import String
+    frame = _frames_of(bench)[-1].name
+    n, period = int(rate * seconds), 1.0 / rate
+    sent: dict[str, float] = {}
+    with probe.lock:
+        probe.answers.clear()
+    start = time.monotonic()
+    for i in range(n):
+        name = f'v{i}'
+        doc = {'clear': True, 'via_points': [{'name': name, 'frame': frame, 'phase': 0.95,
+                                              'position': [0.0, 0.002 * (i % 5), 0.10]}]}
+        sent[name] = time.monotonic()
+        probe.steer_pub.publish(String(data=json.dumps(doc)))
+        delay = start + (i + 1) * period - time.monotonic()
+        if delay > 0:
+            time.sleep(delay)
+    deadline = time.monotonic() + 5.0     # a message superseded in the reader's queue is lost
+    while time.monotonic() < deadline and not any(f"'v{n - 1}'" in a for _, a in probe.answers):
+        time.sleep(0.01)
+    latencies = []
+    with probe.lock:
+        for arrival, answer in probe.answers:
+            names = [k for k in sent if f"via-point '{k}'" in answer]
+            if len(names) == 1 and answer.startswith('steering: '):
+                latencies.append(1e3 * (arrival - sent.pop(names[0])))
+    return np.array(latencies), n
 
 
 def _start_movement(probe: _Probe, proc: Any) -> None:
@@ -755,6 +814,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument('--realtime', type=int, default=0, metavar='PRIORITY',
                         help='SCHED_FIFO priority of both (the reproducer\'s realtime_priority; '
                              'default 0: ordinary scheduling)')
+    parser.add_argument('--steer', action='store_true',
+                        help='after the poses, as many steering messages (a new via-point '
+                             'each) during a movement: via-point to re-planned movement latency')
     parser.add_argument('--moving', action='store_true',
                         help='run a movement meanwhile (a driver process, the control loop)')
     parser.add_argument('--param', action='append', default=[], metavar='NAME=VALUE',
@@ -773,6 +835,7 @@ def main(argv: list[str] | None = None) -> int:
         for with_view in plan:
             result = run(args.rate, args.seconds, task=args.task, load=args.load,
                          nice=args.nice, realtime=args.realtime, moving=args.moving,
+                         steer=args.steer,
                          params=params, domain=args.domain, live_view=with_view)
             if args.live_view:
                 print('WITH a live view and a connected client' if with_view
