@@ -96,8 +96,10 @@ def test_products_commands_driver_loss_and_bad_frames(processes, ros_context, mo
         reference = model.retriever().reference            # what 'lqt' tracks: product-gmr
         retrieved = reference.path([0.0], A[0], b[0]).positions
         away = np.linalg.norm(retrieved[0] - [0.4, 0.0, 0.4])
-        assert ('retrieval lqt (double integrator tracking product-gmr, speed <= 0.5 m/s)'
-                in res.message), res.message
+        from tp_gmm_nodes.reproduction import PLAN_SPEED_FRACTION
+        planned = PLAN_SPEED_FRACTION * 0.5          # within max_attractor_speed (0.5 m/s)
+        assert (f'retrieval lqt (double integrator tracking product-gmr, speed <= {planned:g} '
+                'm/s)' in res.message), res.message
         assert f'robot {away:.3f} m and ' in res.message
         assert ('deg from the retrieved start, planned from there (the orientation blended out '
                 'over 1.50 s)') in res.message
