@@ -18,8 +18,9 @@ def _make_targets() -> set[str]:
 
 def test_every_make_command_in_the_readmes_is_a_makefile_target():
     targets = _make_targets()
-    docs = [REPO / 'README.md',
-            REPO / 'docker' / 'README.md'] + list((REPO / 'ros_ws' / 'src').glob('*/README.md'))
+    docs = ([REPO / 'README.md', REPO / 'docker' / 'README.md']
+            + list((REPO / 'ros_ws' / 'src').glob('*/README.md'))
+            + list((REPO / 'docs').glob('*.md')))
     used = set()
     for doc in docs:
         used |= set(
