@@ -45,7 +45,6 @@ from .frames import validate_frames
 from .gmm import logsumexp
 from .model_io import register_model_type
 from .products import PoseProducts
-from .products import frame_relevance as frame_relevance_weights
 from .retrieval import frame_runs as _frame_runs
 from .riemannian import (
     ManifoldGaussianMixture,
@@ -206,6 +205,8 @@ class PoseTPGMM(_FrameMixtureModel):
     _repr_options = ('e_step',)
     frame_dims: ClassVar[int] = N_EUCLIDEAN
     """Size of each frame's ``A`` (4: ``[t, x, y, z]``), where a :class:`TPGMM`'s is its D."""
+    _PRODUCTS: ClassVar[type] = PoseProducts
+    _RELEVANCE_DIMS: ClassVar[slice] = slice(1, 4)      # the positions, not the rotation
 
     # Options (documented above) besides those of _FrameMixtureModel, whose chunk_size
     # default this class lowers.
@@ -355,19 +356,6 @@ class PoseTPGMM(_FrameMixtureModel):
         return out
 
     # ------------------------------------------------------------ reproduction
-    def _products_kernel(self, frame_relevance: float = 0.0) -> PoseProducts:
-        """The products kernel of the fitted parameters (:meth:`_derived`), with frames
-        weighed by their relevance (:func:`~tp_gmm_core.products.frame_relevance`) if
-        ``frame_relevance`` > 0."""
-        if not frame_relevance:
-            return self._derived('products', lambda: PoseProducts(self.means_,
-                                                                self.covariances_))
-
-        def weighted() -> PoseProducts:
-            weights = frame_relevance_weights(self.covariances_, frame_relevance, slice(1, 4))
-            return PoseProducts(self.means_, self.covariances_, frame_weights=weights)
-        return self._derived(f'products-relevance-{frame_relevance!r}', weighted)
-
     def product(self, A: ArrayLike, b: ArrayLike, *, validate: bool = True,
                 init: ManifoldGaussianMixture | ArrayLike | None = None,
                 frame_relevance: float = 0.0) -> ManifoldGaussianMixture:

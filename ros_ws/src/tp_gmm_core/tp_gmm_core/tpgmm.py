@@ -40,7 +40,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Iterator, Mapping, Sequence
-from typing import Any, Literal
+from typing import Any, ClassVar, Literal
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -111,6 +111,11 @@ class _FrameMixtureModel(TaskParameterizedModel):
     ``covariances_`` (K, P, ...)), fitted by EM with one of :data:`E_STEPS` over data
     prepared in chunks of ``chunk_size`` datapoints, and stored as those three arrays."""
 
+    # The Eq. 5 kernel of the model's manifold and the dimensions frame relevance weighs
+    # (positions only); not options.
+    _PRODUCTS: ClassVar[type] = EuclideanProducts
+    _RELEVANCE_DIMS: ClassVar[slice] = slice(1, None)
+
     # The options both have (documented by each), after the common ones.
     e_step: Literal['product', 'per_frame'] = 'product'
     chunk_size: int = 8192
@@ -123,6 +128,20 @@ class _FrameMixtureModel(TaskParameterizedModel):
         check_choice(self.e_step, 'e_step', E_STEPS)
         if not isinstance(self.warm_start, (bool, np.bool_)):
             raise ValueError(f'warm_start must be True or False, got {self.warm_start!r}')
+
+    def _products_kernel(self, frame_relevance: float = 0.0) -> Any:
+        """The products kernel (``_PRODUCTS``) of the fitted parameters (:meth:`_derived`),
+        with frames weighed by their relevance (:func:`~tp_gmm_core.products.frame_relevance`,
+        over the dimensions ``_RELEVANCE_DIMS``) if ``frame_relevance`` > 0."""
+        if not frame_relevance:
+            return self._derived('products', lambda: self._PRODUCTS(self.means_,
+                                                                    self.covariances_))
+
+        def weighted() -> Any:
+            weights = frame_relevance_weights(self.covariances_, frame_relevance,
+                                              self._RELEVANCE_DIMS)
+            return self._PRODUCTS(self.means_, self.covariances_, frame_weights=weights)
+        return self._derived(f'products-relevance-{frame_relevance!r}', weighted)
 
     def _warm_start_params(self, n_frames: int, n_dims: int) -> Params | None:
         """The fitted parameters EM continues from (``warm_start`` and fitted), checked against
@@ -449,19 +468,6 @@ class TPGMM(_FrameMixtureModel):
         return self._e_step(data, (self.priors_, self.means_, self.covariances_), e_step)[0]
 
     # ------------------------------------------------------------ reproduction
-    def _products_kernel(self, frame_relevance: float = 0.0) -> EuclideanProducts:
-        """The products kernel of the fitted parameters (:meth:`_derived`), with frames
-        weighed by their relevance (:func:`~tp_gmm_core.products.frame_relevance`) if
-        ``frame_relevance`` > 0."""
-        if not frame_relevance:
-            return self._derived('products', lambda: EuclideanProducts(self.means_,
-                                                                self.covariances_))
-
-        def weighted() -> EuclideanProducts:
-            weights = frame_relevance_weights(self.covariances_, frame_relevance, slice(1, None))
-            return EuclideanProducts(self.means_, self.covariances_, frame_weights=weights)
-        return self._derived(f'products-relevance-{frame_relevance!r}', weighted)
-
     def product(self, A: ArrayLike, b: ArrayLike, *, validate: bool = True,
                 frame_relevance: float = 0.0) -> GaussianMixture:
         """The Eq. 5 products for one set of frames, or one per step.
