@@ -42,3 +42,23 @@ def assert_usage_errors(main: Callable[[Sequence[str]], int], argvs: Sequence[Se
             main(list(argv))
         assert exc.value.code == 2
     assert message in capsys.readouterr().err
+
+
+def dense_tracking_problem(mu: np.ndarray, Q: np.ndarray, dt: float, r: np.ndarray,
+                           order: int) -> tuple[np.ndarray, np.ndarray]:
+    """The LQT cost of ``tp_gmm_core.lqt.track`` written out densely: the Hessian H
+    (T n, T n) and the linear term g (T n,) of ``x^T H x / 2 - g^T x`` (tracking of ``mu``
+    (T, n) with precisions ``Q`` (T, n, n), control weights ``r`` (n,))."""
+    from tp_gmm_core.lqt import DIFFERENCES
+    T, n = mu.shape
+    H = np.zeros((T * n, T * n))
+    g = np.zeros(T * n)
+    for t in range(T):
+        H[t * n:(t + 1) * n, t * n:(t + 1) * n] += Q[t]
+        g[t * n:(t + 1) * n] += Q[t] @ mu[t]
+    c = np.array(DIFFERENCES[order])
+    for row in range(T - order):              # r_i |D x_i|^2 / dt^(2 order - 1) per window
+        D = np.zeros(T)
+        D[row:row + order + 1] = c
+        H += np.kron(np.outer(D, D), np.diag(r)) / dt ** (2 * order - 1)
+    return H, g

@@ -4,22 +4,15 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from tp_gmm_core.lqt import DIFFERENCES, SpeedBound, track
+from tp_gmm_core.lqt import SpeedBound, track
+
+from core_helpers import dense_tracking_problem
 
 
 def _dense_tracking(mu, Q, dt, r, order, start=None, start_velocity=None):
     """The same quadratic problem written out densely and solved with np.linalg.solve."""
     T, n = mu.shape
-    H = np.zeros((T * n, T * n))
-    g = np.zeros(T * n)
-    for t in range(T):
-        H[t * n:(t + 1) * n, t * n:(t + 1) * n] += Q[t]
-        g[t * n:(t + 1) * n] += Q[t] @ mu[t]
-    c = np.array(DIFFERENCES[order])
-    for row in range(T - order):              # r_i |D x_i|^2 / dt^(2 order - 1) per window
-        D = np.zeros(T)
-        D[row:row + order + 1] = c
-        H += np.kron(np.outer(D, D), np.diag(r)) / dt ** (2 * order - 1)
+    H, g = dense_tracking_problem(mu, Q, dt, r, order)
     fixed = []
     if start is not None:
         fixed = list(start) + ([] if start_velocity is None

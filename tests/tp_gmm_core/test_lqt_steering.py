@@ -5,7 +5,9 @@ import numpy as np
 import pytest
 
 from tp_gmm_core.keepout import KeepOut, path_clearance, push_normals, segment_minima
-from tp_gmm_core.lqt import DIFFERENCES, PointTarget, SpeedBound, track
+from tp_gmm_core.lqt import PointTarget, SpeedBound, track
+
+from core_helpers import dense_tracking_problem
 
 
 def _line_problem(T=120, dt=0.02, precision=1e4):
@@ -19,16 +21,7 @@ def _line_problem(T=120, dt=0.02, precision=1e4):
 def _equality_constrained(mu, Q, dt, r, order, start, velocity, knot, s, value):
     """The same problem written densely, with the via-point as a hard equality (KKT)."""
     T, n = mu.shape
-    H = np.zeros((T * n, T * n))
-    g = np.zeros(T * n)
-    for t in range(T):
-        H[t * n:(t + 1) * n, t * n:(t + 1) * n] += Q[t]
-        g[t * n:(t + 1) * n] += Q[t] @ mu[t]
-    c = np.array(DIFFERENCES[order])
-    for row in range(T - order):
-        D = np.zeros(T)
-        D[row:row + order + 1] = c
-        H += np.kron(np.outer(D, D), np.diag(r)) / dt ** (2 * order - 1)
+    H, g = dense_tracking_problem(mu, Q, dt, r, order)
     fixed = np.r_[start, start + velocity * dt]
     C = np.zeros((n, T * n))
     C[:, knot * n:(knot + 1) * n] = (1 - s) * np.eye(n)
