@@ -24,9 +24,9 @@ from .baselines import GPRTrajectoryModels, MultiStreamGMR, ParametricGMM
 from .tasks import Dough, task_frames
 from .tpgmm import TPGMM
 
-__all__ = ['FIG5_MODELS', 'add_output_arguments', 'add_seed_arguments', 'dough_frames',
-           'new_parser', 'place_main', 'pyplot', 'require_positive', 'run_seeds', 'save_figure',
-           'to_stderr', 'write_json']
+__all__ = ['FIG5_MODELS', 'MAX_ANGULAR_SPEED', 'MAX_SPEED', 'add_output_arguments',
+           'add_seed_arguments', 'dough_frames', 'new_parser', 'place_main', 'pyplot',
+           'require_positive', 'run_seeds', 'save_figure', 'to_stderr', 'write_json']
 
 FIG5_MODELS: dict[str, Callable[[int], Any]] = {
     'TP-GMM': lambda k: TPGMM(k),
@@ -35,6 +35,9 @@ FIG5_MODELS: dict[str, Callable[[int], Any]] = {
     'GPR trajectory models': lambda k: GPRTrajectoryModels(k),
 }
 """The four models of the paper's comparison, default options, by the names of its Fig. 5."""
+MAX_SPEED, MAX_ANGULAR_SPEED = 0.5, 2.0
+"""The reproducer's default speed bounds (m/s, rad/s: ``max_attractor_speed``,
+``max_angular_speed``), inside the LQT retrievals every benchmark measures."""
 
 
 def dough_frames(dough: Dough) -> tuple[NDArray[np.float64], NDArray[np.float64]]:

@@ -75,8 +75,7 @@ MODELS: dict[str, tuple[Callable[[int], Any], tuple[int, ...]]] = {
     'TP-GMM position only': (lambda k: TPGMM(k), (0, 1, 2)),
 }
 """Name -> (model factory given K, frames it is given)."""
-MAX_SPEED, MAX_ANGULAR_SPEED = 0.5, 2.0
-"""The reproducer's default speed bounds (m/s, rad/s), inside the LQT retrievals."""
+MAX_SPEED, MAX_ANGULAR_SPEED = _bench.MAX_SPEED, _bench.MAX_ANGULAR_SPEED
 _BOUNDS = {'max_speed': MAX_SPEED, 'max_angular_speed': MAX_ANGULAR_SPEED}
 RETRIEVALS: dict[str, tuple[str, dict[str, Any]]] = {
     'product-gmr': ('product-gmr', {}),

@@ -110,11 +110,7 @@ class Variant:
         if self.retrieval != 'lqt':
             return {}
         weight = {} if self.control_weight is None else {'control_weight': self.control_weight}
-        return {'max_speed': MAX_SPEED, **weight}
-
-
-MAX_SPEED = 0.5
-"""The reproducer's default ``max_attractor_speed`` (m/s), inside the LQT retrievals."""
+        return {'max_speed': _bench.MAX_SPEED, **weight}
 
 
 def _variant(model: str, selection: str, retrieval: str, start: str,
