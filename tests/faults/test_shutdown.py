@@ -24,7 +24,7 @@ import time
 import numpy as np
 import pytest
 from geometry_msgs.msg import PoseStamped
-from std_msgs.msg import String
+from std_msgs.msg import Float64MultiArray, String
 from std_srvs.srv import Trigger
 
 from tp_gmm_nodes.bag_io import inspect_bag, read_bag
@@ -86,6 +86,7 @@ def test_a_burst_of_signals_during_work(processes, ros_context, tmp_path):
     status = client.collect('/dough/status', String, LATCHED)
     moving = client.collect('/reproducer/status', String, LATCHED)
     tool = client.collect('/wam/tool_pose', PoseStamped)
+    products = client.collect('/tp_gmm/products', Float64MultiArray, LATCHED)
     try:
         assert wait_for(lambda: status.last.data == 'tracking', 180), procs[1].output()
         assert wait_for(lambda: procs[2].output().count('subscribed to') == 3,
@@ -95,6 +96,9 @@ def test_a_burst_of_signals_during_work(processes, ros_context, tmp_path):
         bag = tmp_path / res.message.split()[1].rstrip(':')
         assert wait_for(lambda: len(tool) > 0, 60)
         recording_from = sim_time(tool.last)
+        # a start needs the dough: wait until the reproducer has its products (a loaded host
+        # delivers the detector's first pose to it later than to this client)
+        assert wait_for(lambda: len(products) > 0, 120), procs[3].output()
         res = start_reproducer(client, timeout=120)
         assert res.success, res.message
         threading.Thread(target=_train_in_background, args=(client,), daemon=True).start()
