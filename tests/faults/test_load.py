@@ -15,7 +15,7 @@ publisher of 640x480 rgb8 images (900 kB) needs the large one of the wam_sim pro
 (``config/fastdds_wam_sim.xml``, 8 MiB), which a profile file does apply. Measured without it
 (10 s runs): best-effort images arrived at 7-9 of 15 Hz, and 1 to 18 of 5000 *reliable*
 joint states were lost (repairs came after the publisher's 100-deep history had moved on:
-with depth 3000 none were lost; the simulator's history is now 1000 deep). With it: every image
+with depth 3000 none were lost; the simulator's history is now 5000 deep). With it: every image
 and every joint state arrived, both
 with best-effort and reliable images (60 s runs). The test publishes like the simulated
 driver (one process, the large segment, joint states reliable) with reliable images

@@ -48,8 +48,10 @@ __all__ = ['WamSimNode', 'main', 'use_large_data_profile']
 
 # The driver side's QoS (a real driver chooses its own; tests/integration/test_interfaces.py
 # checks that these match what the suite's nodes use).
-# 2 s at 500 Hz: a reliable writer keeps this many samples for retransmission; with 100
-# (0.2 s) a recorder briefly starved of CPU lost up to 18 of 5000 joint states (fault suite).
+# State: 10 s at 500 Hz, a whole demonstration. A reliable writer keeps only this many samples
+# for a reader that has not acknowledged them: with 100 (0.2 s) a recorder briefly starved of
+# CPU lost up to 18 of 5000 joint states, with 1000 (2 s) a recorder beside two busy processes
+# lost 93 of 5189 tool poses (tests/faults/test_recorder_starved.py stops it for 4 s).
 RELIABLE, BEST_EFFORT = ReliabilityPolicy.RELIABLE, ReliabilityPolicy.BEST_EFFORT
 VOLATILE, LATCHED = DurabilityPolicy.VOLATILE, DurabilityPolicy.TRANSIENT_LOCAL
 
@@ -60,7 +62,7 @@ def _qos(depth: int, reliability: ReliabilityPolicy,
                       history=HistoryPolicy.KEEP_LAST)
 
 
-QOS_STATE = _qos(1000, RELIABLE)
+QOS_STATE = _qos(5000, RELIABLE)
 QOS_COMMAND = _qos(10, RELIABLE)
 QOS_LATCHED = _qos(1, RELIABLE, LATCHED)
 QOS_SENSOR = _qos(5, BEST_EFFORT)

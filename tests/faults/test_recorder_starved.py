@@ -1,0 +1,79 @@
+"""Fault: the recorder gets no CPU for seconds while the simulated WAM demonstrates.
+
+On a loaded host the worked example's bag of a demonstration held 5096 of the 5189 tool poses
+the simulator published (``make test`` beside two busy processes): a reliable writer keeps only
+its history depth of samples for a reader that has not acknowledged them, and the simulator's
+was 1000 (2 s at 500 Hz). Here the ``demo_recorder`` process is stopped (SIGSTOP) while the
+simulated teacher's demonstration streams, for as many tool poses as the test's own subscriber
+counts (``FROZEN_POSES``, more than that old depth and well within the new one), then resumed.
+Checked on the bag: every tool pose of the demonstration, without a gap in the simulated
+stamps, up to the last one published before the teach service answered. Without the deeper
+history this failed (1500 of 5000 missing after the freeze); with it the recorder catches up
+from the simulator's retransmissions.
+"""
+from __future__ import annotations
+
+import signal
+import threading
+
+import numpy as np
+import pytest
+from geometry_msgs.msg import PoseStamped
+from std_srvs.srv import Trigger
+
+from tp_gmm_nodes.bag_io import read_bag
+from tp_gmm_nodes.launching import node_command
+
+from ros_helpers import RosClient, sim_time, wait_for
+
+pytestmark = [pytest.mark.faults, pytest.mark.ros, pytest.mark.sim, pytest.mark.slow]
+
+TEACH_S = 8.0
+RATE = 500.0
+FROZEN_POSES = 2000
+"""Tool poses the simulator publishes while the recorder is stopped (4 s at 500 Hz)."""
+
+
+def test_a_recorder_starved_mid_demonstration_keeps_every_tool_pose(processes, ros_context,
+                                                                     tmp_path):
+    sim = processes.start('wam_sim', node_command('wam_sim_bridge.wam_sim', params={
+        'camera_enabled': False, 'teach_duration': TEACH_S, 'control_rate': RATE}))
+    recorder = processes.start('demo_recorder', node_command('tp_gmm_nodes.demo_recorder', params={
+        'data_root': str(tmp_path), 'topics': ['/wam/tool_pose']}))
+    client = RosClient(ros_context, 'starved_recorder_test')
+    try:
+        assert sim.wait_for_output('wam_sim ready', 180), sim.output()
+        assert wait_for(lambda: 'subscribed to /wam/tool_pose' in recorder.output(),
+                        120), recorder.output()
+        seen = client.collect('/wam/tool_pose', PoseStamped)
+        assert wait_for(lambda: len(seen) > 0, 60)
+        started = client.call(Trigger, '/demo_recorder/start')
+        assert started.success, started.message
+        answers: list = []
+        teach = threading.Thread(target=lambda: answers.append(
+            client.call(Trigger, '/wam_sim/teach', timeout=TEACH_S * 30 + 60)))
+        teach.start()
+        assert wait_for(lambda: 'teacher demonstration started' in sim.output(), 60)
+        recorder.signal(signal.SIGSTOP)
+        try:
+            frozen_from = len(seen)
+            assert wait_for(lambda: len(seen) - frozen_from >= FROZEN_POSES, 300), len(seen)
+        finally:
+            recorder.signal(signal.SIGCONT)
+        teach.join(timeout=TEACH_S * 30 + 90)
+        assert answers and answers[0].success, answers
+        last_published = sim_time(seen.last)
+        stopped = client.call(Trigger, '/demo_recorder/stop', timeout=120)
+        assert stopped.success, stopped.message
+    finally:
+        client.close()
+    bags = sorted((tmp_path / 'bags').iterdir())
+    assert len(bags) == 1, (bags, stopped.message)
+    stamps = np.array([m.msg.header.stamp.sec + 1e-9 * m.msg.header.stamp.nanosec
+                       for m in read_bag(bags[0], ['/wam/tool_pose']).topic('/wam/tool_pose')])
+    steps = np.diff(stamps)
+    print(f'{len(stamps)} tool poses in the bag over {stamps[-1] - stamps[0]:.2f} s simulated; '
+          f'largest gap {steps.max() * 1e3:.1f} ms; {stopped.message}')
+    assert steps.max() < 1.5 / RATE, f'a gap of {steps.max():.3f} s in the recorded tool poses'
+    assert stamps[-1] >= last_published - 1.5 / RATE, (stamps[-1], last_published)
+    assert len(stamps) > TEACH_S * RATE
