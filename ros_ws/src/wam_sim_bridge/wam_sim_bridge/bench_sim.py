@@ -100,7 +100,7 @@ def bench_node(seconds: float, *, camera: bool, real_time: bool = False, width: 
     -------
     dict
         ``steps_per_s``, ``rtf``, ``frame_ms`` (render + message + publish, NaN without camera),
-        ``overruns`` (real-time mode: times the loop fell > 0.25 s behind).
+        ``overruns`` (real-time mode: times the loop fell more than ``MAX_CATCH_UP_S`` behind).
     """
     import rclpy
     from rclpy.parameter import Parameter

@@ -69,6 +69,14 @@ QOS_SENSOR = _qos(5, BEST_EFFORT)
 QOS_CLOCK = _qos(10, BEST_EFFORT)
 
 
+MAX_CATCH_UP_S = 1.0
+"""Real-time mode: a backlog up to this long (s) is caught up, the steps running back to back
+(5-6x real time, 1.5x for the place scene on a loaded host); a longer one is dropped and counted
+as an overrun. With 0.25 s every stall of a busy host cost the movement that time for good (the
+worked example's real-time factor 0.979); a longer backlog would replay seconds on commands
+that are as old (the command timeout then holds the arm)."""
+
+
 _DOUGH_PARAMETERS = frozenset({'dough_x', 'dough_y', 'dough_yaw', 'dough_minor', 'dough_major',
                                'dough_thickness'})
 
@@ -208,7 +216,7 @@ class WamSimNode(ConfiguredNode, name='wam_sim', config=WamSimConfig):
                     lag = time.monotonic() - (wall0 + k * dt)
                     if lag < 0:
                         time.sleep(-lag)
-                    elif lag > 0.25:  # far behind (machine busy): drop the backlog, keep going
+                    elif lag > MAX_CATCH_UP_S:  # far behind: drop the backlog, keep going
                         self.stats['overruns'] += 1
                         wall0, k0 = time.monotonic(), self.sim.steps
         except Exception as exc:
