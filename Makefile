@@ -4,7 +4,7 @@ PYTHON ?= python3
 VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
-PKGS := ros_ws/src/tp_gmm_core ros_ws/src/tp_gmm_nodes ros_ws/src/wam_sim_bridge
+PKGS := ros_ws/src/tp_gmm_core ros_ws/src/tp_gmm_runtime ros_ws/src/tp_gmm_nodes ros_ws/src/wam_sim_bridge
 PKG_FILES := $(foreach p,$(PKGS),$(p)/setup.py $(p)/setup.cfg $(p)/package.xml)
 # ament_index lookups (share/<pkg>) need a prefix; the venv is the prefix of the pip-installed ROS.
 export AMENT_PREFIX_PATH := $(CURDIR)/$(VENV)
@@ -118,7 +118,7 @@ bench-sim: $(STAMP)
 	$(PY) -m wam_sim_bridge.bench_sim
 
 bench-impedance: $(STAMP)
-	$(PY) -m wam_sim_bridge.bench_impedance --output results/impedance_benchmark.json
+	$(PY) benchmarks/bench_impedance.py --output results/impedance_benchmark.json
 
 bench-detector: $(STAMP)
 	PYTHONPATH=tests/support $(PY) -m bench_detector

@@ -62,7 +62,7 @@ def _config(module: str, name: str):
 def test_help_and_the_readme_table_come_from_the_same_declarations(module, pkg, config_module,
                                                                    config_name):
     """``--help`` lists every declared parameter; the package README holds the generated table."""
-    from tp_gmm_nodes.config import markdown_table
+    from tp_gmm_runtime.config import markdown_table
     cls = _config(config_module, config_name)
     out = subprocess.run([sys.executable, '-m', module, '--help'], capture_output=True, text=True,
                          timeout=60)
@@ -73,7 +73,7 @@ def test_help_and_the_readme_table_come_from_the_same_declarations(module, pkg, 
     readme = (REPO / 'ros_ws' / 'src' / pkg / 'README.md').read_text()
     assert markdown_table(cls) in readme, (
         f'{pkg}/README.md: regenerate the table of {config_name} with '
-        'tp_gmm_nodes.config.markdown_table')
+        'tp_gmm_runtime.config.markdown_table')
 
 
 @pytest.mark.parametrize('module, pkg, config_module, config_name', NODES)

@@ -1,5 +1,6 @@
-"""The three packages are real ament_python packages: colcon builds them, their executables
-start, and their package.xml declares what they import."""
+"""The four packages are real ament_python packages: colcon builds them, their executables
+start, their package.xml declares what they import, and they import in layers: the nodes and the
+simulated driver side by side over the core's maths and the shared node runtime."""
 from __future__ import annotations
 
 import ast
@@ -16,7 +17,14 @@ from colcon_build import install_environment
 
 REPO = Path(__file__).resolve().parents[1]
 SRC = REPO / 'ros_ws' / 'src'
-PACKAGES = ['tp_gmm_core', 'tp_gmm_nodes', 'wam_sim_bridge']
+PACKAGES = ['tp_gmm_core', 'tp_gmm_runtime', 'tp_gmm_nodes', 'wam_sim_bridge']
+LIBRARIES = {'tp_gmm_runtime'}
+"""Packages without executables of their own."""
+LAYERS = {'tp_gmm_core': set(), 'tp_gmm_runtime': {'tp_gmm_core'},
+          'tp_gmm_nodes': {'tp_gmm_core', 'tp_gmm_runtime'},
+          'wam_sim_bridge': {'tp_gmm_core', 'tp_gmm_runtime'}}
+"""What each package may import of the suite: no arrow up, the nodes and the simulator unaware
+of each other (a real driver replaces the simulator, a robot PC runs the nodes without it)."""
 
 
 def _console_scripts(pkg: str) -> list[str]:
@@ -41,7 +49,14 @@ def test_package_manifest_and_layout(pkg):
     assert (SRC / pkg / pkg / 'py.typed').is_file()
     cfg = (SRC / pkg / 'setup.cfg').read_text()
     assert f'install_scripts=$base/lib/{pkg}' in cfg and f'script_dir=$base/lib/{pkg}' in cfg
-    assert _console_scripts(pkg)
+    assert bool(_console_scripts(pkg)) == (pkg not in LIBRARIES)
+
+
+@pytest.mark.parametrize('pkg', PACKAGES)
+def test_packages_import_only_the_layers_below(pkg):
+    suite = set(PACKAGES) - {pkg}
+    used = {m: where for m, where in _imported_modules(pkg).items() if m in suite}
+    assert set(used) <= LAYERS[pkg], f'{pkg} imports {sorted(set(used) - LAYERS[pkg])}: {used}'
 
 
 def test_core_imports_no_ros_module():

@@ -48,8 +48,8 @@ def test_bad_frames_never_reach_the_robot(processes, ros_context, tmp_path):
     from std_msgs.msg import Float64MultiArray, String
 
     from tp_gmm_core.frames import yaw_rotation
-    from tp_gmm_nodes.messages import arrays_to_pose, decode_impedance, decode_products
     from tp_gmm_nodes.reproduction import tool_orientation
+    from tp_gmm_runtime.messages import arrays_to_pose, decode_impedance, decode_products
 
     from fault_helpers import FakeToolPoses, dough_pose, start_small_model_reproducer
     from ros_helpers import LATCHED, RosClient, start_reproducer, wait_for

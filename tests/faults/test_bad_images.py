@@ -25,8 +25,8 @@ from std_msgs.msg import String
 from tp_gmm_core.frames import rotation_to_quaternion
 from tp_gmm_core.tasks import Dough
 from tp_gmm_nodes.launching import node_command
-from tp_gmm_nodes.messages import arrays_to_pose
-from tp_gmm_nodes.qos import SENSOR as SENSOR_QOS
+from tp_gmm_runtime.messages import arrays_to_pose
+from tp_gmm_runtime.qos import SENSOR as SENSOR_QOS
 
 from dough_scenes import Box, look_at_camera, render_synthetic
 from ros_helpers import LATCHED, RosClient, wait_for

@@ -137,7 +137,7 @@ def test_the_reproducer_rejects_every_bad_model_and_keeps_serving(processes, ros
 
     from tp_gmm_core.tasks import Dough, task_frames
     from tp_gmm_nodes.launching import node_command
-    from tp_gmm_nodes.messages import decode_products
+    from tp_gmm_runtime.messages import decode_products
 
     from fault_helpers import dough_pose
     from ros_helpers import LATCHED, RosClient, wait_for

@@ -22,7 +22,7 @@ from geometry_msgs.msg import PoseStamped
 from std_msgs.msg import Float64MultiArray, String
 
 from tp_gmm_nodes.launching import node_command
-from tp_gmm_nodes.messages import decode_impedance
+from tp_gmm_runtime.messages import decode_impedance
 
 from fault_helpers import dough_pose, start_small_model_reproducer
 from ros_helpers import (

@@ -23,8 +23,8 @@ from std_msgs.msg import Float64MultiArray, String
 
 from tp_gmm_core.frames import quaternion_to_rotation
 from tp_gmm_nodes.launching import node_command
-from tp_gmm_nodes.messages import decode_impedance, decode_products
 from tp_gmm_nodes.reproduction import tool_orientation
+from tp_gmm_runtime.messages import decode_impedance, decode_products
 
 from fault_helpers import dough_pose, start_small_model_reproducer
 from ros_helpers import LATCHED, RosClient, start_reproducer, wait_for, wait_sim_time

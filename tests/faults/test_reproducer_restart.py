@@ -21,7 +21,7 @@ from std_srvs.srv import Trigger
 from tp_gmm_core import model_from_bytes
 from tp_gmm_core.tasks import Dough, task_frames
 from tp_gmm_nodes.launching import node_command
-from tp_gmm_nodes.messages import decode_impedance, decode_products
+from tp_gmm_runtime.messages import decode_impedance, decode_products
 
 from fault_helpers import FakeToolPoses, dough_pose, served_products
 from ros_helpers import LATCHED, Repeater, RosClient, wait_for

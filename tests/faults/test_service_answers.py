@@ -5,7 +5,7 @@ caller's reply reader, waiting for that at most the writer's ``max_blocking_time
 default, less than discovery takes on a starved host, and the answer was lost (``failed to
 send response (timeout)``; ``tests/faults/test_recorder_killed.py`` failed so in two of four
 loaded ``make test`` runs). Every node now loads the suite's Fast DDS profile
-(``tp_gmm_nodes.dds_profile``), which raises it to ``SERVICE_MAX_BLOCKING_S``.
+(``tp_gmm_runtime.dds_profile``), which raises it to ``SERVICE_MAX_BLOCKING_S``.
 
 The test makes that late match certain instead of waiting for a starved host to produce it:
 its caller's reply reader asks for a deadline no node's response writer offers, so it never
@@ -27,8 +27,8 @@ from rcl_interfaces.srv import GetParameters
 from rclpy.duration import Duration
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 
-from tp_gmm_nodes.dds_profile import SERVICE_MAX_BLOCKING_S
 from tp_gmm_nodes.launching import node_command
+from tp_gmm_runtime.dds_profile import SERVICE_MAX_BLOCKING_S
 
 from ros_helpers import RosClient, wait_for
 

@@ -30,7 +30,7 @@ import sys
 import pytest
 
 from tp_gmm_nodes.launching import node_command
-from tp_gmm_nodes.node_runtime import STOP_DEADLINE_EXIT_CODE
+from tp_gmm_runtime.node_runtime import STOP_DEADLINE_EXIT_CODE
 
 pytestmark = [pytest.mark.ros, pytest.mark.faults]
 
@@ -125,7 +125,7 @@ def test_a_late_context_shutdown_still_stops_the_node(processes, tmp_path, delay
 
 HANGING_CLOSE = '''
 import ctypes, sys, threading
-import tp_gmm_nodes.node_runtime as runtime
+import tp_gmm_runtime.node_runtime as runtime
 from wam_sim_bridge import wam_sim
 runtime.run_node.__kwdefaults__['stop_deadline'] = {deadline}
 if sys.argv[1] == 'join':     # e.g. a thread joined without a timeout

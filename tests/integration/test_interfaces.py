@@ -2,10 +2,10 @@
 
 ``docs/interfaces.md`` is the one definition of the message layouts: its tables marked
 ``<!-- layout: ... -->`` and ``<!-- strings: ... -->`` are read here, and every encoder and
-decoder is checked against them: the nodes' ``tp_gmm_nodes.messages`` (products, impedance
+decoder is checked against them: the nodes' ``tp_gmm_runtime.messages`` (products, impedance
 command), the trainer's model message, and the simulated driver's ``wam_sim_bridge.command``
 (written on its side, as a real driver would be). Encoding with one side and parsing with the
-other binds the two. The QoS the nodes use for the driver's topics (``tp_gmm_nodes.qos``) is
+other binds the two. The QoS the nodes use for the driver's topics (``tp_gmm_runtime.qos``) is
 compatible with what the simulator offers.
 """
 from __future__ import annotations

@@ -56,7 +56,7 @@ def dough_pose(x: float, y: float, yaw: float, z: float = 0.02, stamp=None,
                frame_id: str = 'wam_base'):
     """A ``/dough/pose`` message of a dough at (x, y) with its minor axis at ``yaw``."""
     from tp_gmm_core.frames import rotation_to_quaternion, yaw_rotation
-    from tp_gmm_nodes.messages import arrays_to_pose
+    from tp_gmm_runtime.messages import arrays_to_pose
     return arrays_to_pose([x, y, z], rotation_to_quaternion(yaw_rotation(yaw)), frame_id, stamp)
 
 
@@ -81,7 +81,7 @@ class FakeToolPoses(Repeater):
     def __init__(self, client, rate: float = 100.0) -> None:
         from geometry_msgs.msg import PoseStamped
 
-        from tp_gmm_nodes.messages import arrays_to_pose
+        from tp_gmm_runtime.messages import arrays_to_pose
         super().__init__(client.publisher('/wam/tool_pose', PoseStamped),
                          lambda: arrays_to_pose([0.4, 0.0, 0.4], [1.0, 0.0, 0.0, 0.0], 'wam_base'),
                          1.0 / rate)

@@ -26,7 +26,7 @@ def test_a_param_without_a_value_is_refused_with_the_form_to_use():
 
 
 def _products_message(stamp: float):
-    from tp_gmm_nodes.messages import encode_products
+    from tp_gmm_runtime.messages import encode_products
     return encode_products(np.ones(1), np.zeros((1, 3)), np.eye(3)[None], frames_stamp=stamp,
                            frames_seq=1, n_frames=2)
 

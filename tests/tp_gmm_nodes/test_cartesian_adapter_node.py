@@ -11,7 +11,7 @@ from std_msgs.msg import Float64MultiArray
 from tp_gmm_core.frames import rotation_to_quaternion, yaw_rotation
 from tp_gmm_nodes.cartesian_bridge import FLAVOURS
 from tp_gmm_nodes.launching import node_command
-from tp_gmm_nodes.messages import encode_impedance_v2
+from tp_gmm_runtime.messages import encode_impedance_v2
 
 from ros_helpers import Repeater, RosClient, wait_for
 

@@ -12,7 +12,7 @@ from tp_gmm_nodes.cartesian_bridge import (
     parameters_changed,
     setpoint,
 )
-from tp_gmm_nodes.messages import decode_impedance, encode_impedance, encode_impedance_v2
+from tp_gmm_runtime.messages import decode_impedance, encode_impedance, encode_impedance_v2
 
 Q = rotation_to_quaternion(yaw_rotation(0.6) @ np.diag([1.0, -1.0, -1.0]))
 R = quat.to_rotation_matrix(Q)

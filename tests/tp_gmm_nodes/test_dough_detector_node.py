@@ -45,10 +45,10 @@ class CameraDriver:
         from std_msgs.msg import String
 
         from tp_gmm_core.frames import rotation_to_quaternion
-        from tp_gmm_nodes.qos import LATCHED as LATCHED_QOS
-        from tp_gmm_nodes.qos import LATCHED as STATUS_QOS
-        from tp_gmm_nodes.qos import RELIABLE as POSE_QOS
-        from tp_gmm_nodes.qos import SENSOR as SENSOR_QOS
+        from tp_gmm_runtime.qos import LATCHED as LATCHED_QOS
+        from tp_gmm_runtime.qos import LATCHED as STATUS_QOS
+        from tp_gmm_runtime.qos import RELIABLE as POSE_QOS
+        from tp_gmm_runtime.qos import SENSOR as SENSOR_QOS
 
         self.node = rclpy.create_node('camera_driver_test', context=context)
         self.executor = SingleThreadedExecutor(context=context)

@@ -15,8 +15,8 @@ from tp_gmm_core.tasks import Dough, task_frames
 from tp_gmm_nodes import foxglove_client
 from tp_gmm_nodes.launching import node_command
 from tp_gmm_nodes.live_scene import LiveViewConfig, parse_serving_url
-from tp_gmm_nodes.messages import arrays_to_pose, decode_impedance
 from tp_gmm_nodes.scene import CHANNELS
+from tp_gmm_runtime.messages import arrays_to_pose, decode_impedance
 
 from fault_helpers import served_products, small_model
 from ros_helpers import LATCHED, Repeater, RosClient, start_reproducer, wait_for

@@ -13,7 +13,7 @@ from std_srvs.srv import Trigger
 from tp_gmm_core.frames import rotation_to_quaternion, yaw_rotation
 from tp_gmm_core.tasks import Dough, task_frames
 from tp_gmm_nodes.launching import node_command
-from tp_gmm_nodes.messages import arrays_to_pose, decode_impedance, decode_products
+from tp_gmm_runtime.messages import arrays_to_pose, decode_impedance, decode_products
 
 from fault_helpers import served_products, small_model
 from ros_helpers import LATCHED, RosClient, collect_sent, quiet, start_reproducer, wait_for

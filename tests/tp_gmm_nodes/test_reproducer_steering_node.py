@@ -11,7 +11,7 @@ from visualization_msgs.msg import Marker, MarkerArray
 from tp_gmm_core.frames import rotation_to_quaternion, yaw_rotation
 from tp_gmm_core.tasks import Dough, task_frames
 from tp_gmm_nodes.launching import node_command
-from tp_gmm_nodes.messages import arrays_to_pose, decode_impedance, encode_steering
+from tp_gmm_runtime.messages import arrays_to_pose, decode_impedance, encode_steering
 
 from fault_helpers import small_model
 from ros_helpers import LATCHED, Repeater, RosClient, collect_sent, start_reproducer, wait_for

@@ -25,8 +25,8 @@ from tp_gmm_core.tasks import (
     place_dataset_from_demos,
 )
 from tp_gmm_nodes.launching import node_command
-from tp_gmm_nodes.messages import arrays_to_pose, decode_impedance, decode_products
 from tp_gmm_nodes.task_layout import POSE_DIMS, FrameSpec, TaskLayout
+from tp_gmm_runtime.messages import arrays_to_pose, decode_impedance, decode_products
 
 from fault_helpers import served_products, small_model
 from ros_helpers import LATCHED, RosClient, collect_sent, quiet, start_reproducer, wait_for

@@ -11,14 +11,6 @@ from tp_gmm_core import TPGMM
 from tp_gmm_core.frames import quaternion_to_rotation, rotation_to_quaternion, yaw_rotation
 from tp_gmm_core.retrieval import GMR_METHODS, Retriever, Trajectory
 from tp_gmm_core.tasks import Dough, dataset_from_demos, dough_rolling_demo
-from tp_gmm_nodes.messages import (
-    decode_impedance,
-    decode_products,
-    encode_impedance,
-    encode_products,
-    mixture_markers,
-    path_message,
-)
 from tp_gmm_nodes.reproduction import (
     ImpedancePolicy,
     Movement,
@@ -27,6 +19,14 @@ from tp_gmm_nodes.reproduction import (
     check_model,
     model_duration,
     tool_orientation,
+)
+from tp_gmm_runtime.messages import (
+    decode_impedance,
+    decode_products,
+    encode_impedance,
+    encode_products,
+    mixture_markers,
+    path_message,
 )
 
 
@@ -680,7 +680,7 @@ def test_a_model_cross_validated_for_another_retrieval_is_named(dough_model):
 def test_the_former_retrieval_order_parameter_is_refused_with_its_new_name():
     # rcl ignores an override of an undeclared name: without this, a launch file that set
     # retrieval_order would silently be served with the default retrieval.
-    from tp_gmm_nodes.config import ParameterError
+    from tp_gmm_runtime.config import ParameterError
     with pytest.raises(ParameterError, match='^retrieval_order was renamed: retrieval_order -> '
                                              'retrieval '):
         ReproducerConfig.from_mapping({'retrieval_order': 'gmr-product'})

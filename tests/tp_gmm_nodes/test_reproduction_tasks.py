@@ -26,7 +26,6 @@ from tp_gmm_core.tasks import (
     dough_rolling_demo,
     place_dataset_from_demos,
 )
-from tp_gmm_nodes.messages import decode_products, encode_products
 from tp_gmm_nodes.reproduction import (
     MovementController,
     ReproducerConfig,
@@ -38,6 +37,7 @@ from tp_gmm_nodes.reproduction import (
     plan_start,
 )
 from tp_gmm_nodes.task_layout import POSE_DIMS, POSITION_DIMS, FrameSpec, TaskLayout
+from tp_gmm_runtime.messages import decode_products, encode_products
 
 PLACE = dict(frame_names=['robot', 'object', 'target'],
              frame_topics=['', '/object/pose', '/target/pose'],
@@ -294,7 +294,7 @@ def test_pose_products_round_trip_with_their_dims_in_the_header(place_model):
 def test_former_dough_parameter_names_are_refused_with_the_new_one(old, new):
     # rcl ignores an override of an undeclared name: without this, the dough topic a user
     # set by its former name would silently stay /dough/pose.
-    from tp_gmm_nodes.config import ParameterError
+    from tp_gmm_runtime.config import ParameterError
     with pytest.raises(ParameterError, match=f'^{old} was renamed: {old} -> {new} '):
         ReproducerConfig.from_mapping({old: '/x' if 'topic' in old else 1.0})
 

@@ -21,8 +21,8 @@ from tp_gmm_nodes.live_scene import (
     parse_serving_url,
     serving_line,
 )
-from tp_gmm_nodes.messages import encode_impedance, encode_products
 from tp_gmm_nodes.urdf_model import RobotModel, find_wam_urdf
+from tp_gmm_runtime.messages import encode_impedance, encode_products
 
 from fault_helpers import small_model
 

@@ -1,4 +1,4 @@
-"""Run-time steering messages and their state, without ROS (tp_gmm_nodes.messages, .steering)."""
+"""Run-time steering messages and their state, without ROS (tp_gmm_runtime.messages, .steering)."""
 from __future__ import annotations
 
 import math
@@ -8,13 +8,13 @@ import pytest
 from visualization_msgs.msg import Marker
 
 from tp_gmm_core.retrieval.steering import KeepOutRegion, ViaPoint
-from tp_gmm_nodes.messages import (
+from tp_gmm_nodes.steering import RunTimeSteering
+from tp_gmm_runtime.messages import (
     STEERING_FIELDS,
     decode_steering,
     encode_steering,
     steering_markers,
 )
-from tp_gmm_nodes.steering import RunTimeSteering
 
 FRAMES = ('robot', 'object', 'target')
 

@@ -15,10 +15,10 @@ from tp_gmm_core.tasks import (
     place_dataset_from_demos,
 )
 from tp_gmm_nodes.bag_io import BagError
-from tp_gmm_nodes.config import ParameterError
 from tp_gmm_nodes.demonstrations import DemoOptions, build_dataset, load_demonstration
 from tp_gmm_nodes.task_layout import POSE_DIMS, POSITION_DIMS, TaskLayout
 from tp_gmm_nodes.training import TrainingConfig, TrainingError, train
+from tp_gmm_runtime.config import ParameterError
 
 from place_bags import PLACE_TOPICS, record_place_bag
 

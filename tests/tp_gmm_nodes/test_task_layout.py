@@ -59,8 +59,8 @@ def test_mismatch_names_both_frame_lists():
 def test_frame_parameters_are_declared_once_and_validated():
     from dataclasses import dataclass
 
-    from tp_gmm_nodes.config import ParameterError, help_text
     from tp_gmm_nodes.task_layout import task_frame_config
+    from tp_gmm_runtime.config import ParameterError, help_text
 
     @dataclass(frozen=True)
     class Config(task_frame_config(runtime=False)):

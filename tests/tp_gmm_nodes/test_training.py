@@ -354,7 +354,7 @@ def test_bad_input_gets_a_reason(root, demos, tmp_path_factory):
 
 
 def test_parameters_say_what_to_change():
-    from tp_gmm_nodes.config import ParameterError
+    from tp_gmm_runtime.config import ParameterError
     for bad, match in (
         ({'model_type': 'GMM'}, 'must be one of'),
         ({'k_candidates': []}, 'non-empty'),

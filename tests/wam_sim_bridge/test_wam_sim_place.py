@@ -15,7 +15,7 @@ from std_srvs.srv import Trigger
 
 from tp_gmm_core import quaternion as quat
 from tp_gmm_nodes.launching import node_command
-from tp_gmm_nodes.messages import arrays_to_pose, pose_to_arrays
+from tp_gmm_runtime.messages import arrays_to_pose, pose_to_arrays
 
 from ros_helpers import LATCHED, RELIABLE, RosClient, sim_time, wait_for
 

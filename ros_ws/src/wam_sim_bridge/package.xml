@@ -14,8 +14,9 @@
   <exec_depend>sensor_msgs</exec_depend>
   <exec_depend>rosgraph_msgs</exec_depend>
   <exec_depend>tp_gmm_core</exec_depend>
-  <!-- tp_gmm_nodes.config / node_runtime: the suite's one parameter and main shape -->
-  <exec_depend>tp_gmm_nodes</exec_depend>
+  <!-- tp_gmm_runtime: the suite's one parameter idiom, run_node, the message layouts; nothing
+       of tp_gmm_nodes, so that the stand-in for a foreign driver pulls in no suite node -->
+  <exec_depend>tp_gmm_runtime</exec_depend>
   <exec_depend>rcl_interfaces</exec_depend>
   <exec_depend>builtin_interfaces</exec_depend>
   <exec_depend>ament_index_python</exec_depend>

@@ -296,7 +296,7 @@ class _Probe:
         from rclpy.executors import SingleThreadedExecutor
         from std_msgs.msg import Float64MultiArray, String
 
-        from . import qos
+        from tp_gmm_runtime import qos
         self.node = rclpy.create_node('bench_reproducer', context=context)
         self.records: list[tuple[float, float, float]] = []   # (arrival, latency s, frames_seq)
         self.last: Any = None
@@ -348,7 +348,7 @@ class _Probe:
 
     def publish(self, topic: str, position: Any, quaternion: Any) -> Any:
         """A pose on ``topic`` stamped now; returns the stamp."""
-        from .messages import arrays_to_pose
+        from tp_gmm_runtime.messages import arrays_to_pose
         stamp = self.node.get_clock().now().to_msg()
         self.pubs[topic].publish(arrays_to_pose(position, quaternion, 'wam_base', stamp))
         return stamp
@@ -541,7 +541,8 @@ def _moved(frames: Any, bench: BenchTask, names: dict[str, str], i: int, retriev
            message: bool = False) -> None:
     """The ``i``-th pose of ``bench`` taken as the node takes it: the frames, their products
     (and with ``message`` the products message)."""
-    from .messages import encode_products
+    from tp_gmm_runtime.messages import encode_products
+
     from .reproduction import frame_products
     topic, position, quaternion = bench.pose(i)
     frames.update(position, quaternion, names[topic])
@@ -579,7 +580,7 @@ import rclpy
 from geometry_msgs.msg import PoseStamped
 from rclpy.executors import ExternalShutdownException
 from tp_gmm_nodes import qos
-from tp_gmm_nodes.messages import arrays_to_pose
+from tp_gmm_runtime.messages import arrays_to_pose
 rclpy.init()
 node = rclpy.create_node('bench_driver')
 pub = node.create_publisher(PoseStamped, '/wam/tool_pose', qos.RELIABLE)
@@ -614,7 +615,8 @@ def _measure(probe: _Probe, proc: Any, bench: BenchTask, rate: float, seconds: f
     """Warm up, start a movement if asked, stream the poses beside ``load`` busy processes;
     then the intervals (ms) between the reproducer's commands meanwhile, and with ``steer``
     the steering latencies (ms) of as many steering messages sent after them at ``rate``."""
-    from .messages import decode_products
+    from tp_gmm_runtime.messages import decode_products
+
     from .scheduling import set_realtime_priority
     try:
         if realtime:      # the measuring side too: its delays would count as the reproducer's

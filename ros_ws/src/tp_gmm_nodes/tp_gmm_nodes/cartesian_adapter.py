@@ -19,10 +19,11 @@ from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
 from rcl_interfaces.srv import SetParameters
 from std_msgs.msg import Float64MultiArray
 
-from . import qos
+from tp_gmm_runtime import qos
+from tp_gmm_runtime.messages import arrays_to_pose, decode_impedance
+from tp_gmm_runtime.node_runtime import ConfiguredNode, run_node
+
 from .cartesian_bridge import CartesianAdapterConfig, parameters_changed, setpoint
-from .messages import arrays_to_pose, decode_impedance
-from .node_runtime import ConfiguredNode, run_node
 
 __all__ = ['CartesianAdapter', 'main']
 

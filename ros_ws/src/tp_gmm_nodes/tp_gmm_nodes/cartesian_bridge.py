@@ -31,9 +31,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from tp_gmm_core import quaternion as quat
-
-from .config import NodeConfig, parameter
-from .messages import ImpedanceCommand
+from tp_gmm_runtime.config import NodeConfig, parameter
+from tp_gmm_runtime.messages import ImpedanceCommand
 
 __all__ = ['FLAVOURS', 'CartesianAdapterConfig', 'ControllerSetpoint', 'Flavour',
            'parameters_changed', 'setpoint']
@@ -88,7 +87,7 @@ def _coupling(M: NDArray[np.float64]) -> float:
 
 def setpoint(cmd: ImpedanceCommand, flavour: str, *, compliance_frame: str = 'attractor',
              default_rotational_stiffness: float = 40.0) -> ControllerSetpoint:
-    """Map a decoded command (:func:`tp_gmm_nodes.messages.decode_impedance`) for ``flavour``.
+    """Map a decoded command (:func:`tp_gmm_runtime.messages.decode_impedance`) for ``flavour``.
 
     Raises
     ------

@@ -98,8 +98,7 @@ def _log(text: str) -> None:
 
 def _dough_from_pose(msg: Any) -> Dough:
     from tp_gmm_core.frames import quaternion_to_rotation
-
-    from .messages import pose_to_arrays
+    from tp_gmm_runtime.messages import pose_to_arrays
     p, q = pose_to_arrays(msg)
     R = quaternion_to_rotation(q)
     return Dough(p[0], p[1], math.atan2(R[1, 0], R[0, 0]))
@@ -213,7 +212,7 @@ class Pipeline(NodeOperator):
     def _on_command(self, msg: Any, info: Any) -> None:
         """A commanded attractor with the time it was published (commands carry no stamp)."""
         if self.recording_tool:
-            from .messages import decode_impedance
+            from tp_gmm_runtime.messages import decode_impedance
             position = decode_impedance(msg).position
             with self.tool_lock:
                 self.commands.append((1e-9 * info['source_timestamp'], *position))
@@ -256,7 +255,7 @@ class Pipeline(NodeOperator):
 
     def place_dough(self, dough: Dough, *, wait_detection: bool = True) -> Dough | None:
         """Put the dough at a pose and wait until the detector reports it there."""
-        from .messages import arrays_to_pose
+        from tp_gmm_runtime.messages import arrays_to_pose
         q = rotation_to_quaternion(yaw_rotation(dough.yaw))
         since = time.monotonic()
         self.dough_pub.publish(arrays_to_pose([dough.x, dough.y, 0.0], q, 'wam_base'))
@@ -425,9 +424,10 @@ class Pipeline(NodeOperator):
         from geometry_msgs.msg import PoseStamped
         from sensor_msgs.msg import CameraInfo, Image
 
+        from tp_gmm_runtime.messages import pose_to_arrays
+
         from .demo_report import camera_view_figure
         from .dough_vision import PinholeCamera, detect_dough, image_from_buffer
-        from .messages import pose_to_arrays
         from .ros_client import BEST_EFFORT, LATCHED
         images = self.client.collect('/camera/image_raw', Image, BEST_EFFORT)
         infos = self.client.collect('/camera/camera_info', CameraInfo, BEST_EFFORT)

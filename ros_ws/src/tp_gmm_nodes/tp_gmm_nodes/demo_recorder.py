@@ -20,8 +20,9 @@ from typing import Any
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from std_srvs.srv import Trigger
 
+from tp_gmm_runtime.node_runtime import ConfiguredNode, run_node
+
 from .bag_io import make_qos
-from .node_runtime import ConfiguredNode, run_node
 from .recording import Recorder, RecorderConfig, find_interrupted_bags
 
 __all__ = ['DemoRecorder', 'main']

@@ -61,9 +61,9 @@ from numpy.typing import NDArray
 
 from tp_gmm_core import quaternion as quat
 from tp_gmm_core.frames import quaternion_to_rotation, task_frames_from_poses
+from tp_gmm_runtime.config import parameter
 
 from .bag_io import BagError, BagMessage, BagSummary, read_bag
-from .config import parameter
 from .task_layout import FrameSpec, task_frame_config
 
 __all__ = [

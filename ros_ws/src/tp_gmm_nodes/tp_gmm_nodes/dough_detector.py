@@ -23,7 +23,10 @@ from rclpy.clock import Clock, ClockType
 from sensor_msgs.msg import CameraInfo, Image
 from std_msgs.msg import String
 
-from . import qos
+from tp_gmm_runtime import qos
+from tp_gmm_runtime.messages import stamp_to_seconds
+from tp_gmm_runtime.node_runtime import ConfiguredNode, run_node
+
 from .dough_vision import (
     DoughDetection,
     DoughDetectorConfig,
@@ -32,8 +35,6 @@ from .dough_vision import (
     TrackerOutput,
     image_from_buffer,
 )
-from .messages import stamp_to_seconds
-from .node_runtime import ConfiguredNode, run_node
 
 __all__ = ['DoughDetector', 'main']
 

@@ -134,7 +134,7 @@ class FollowerDriver:
         self.thread.start()
 
     def _on_command(self, msg: Any, info: Any) -> None:
-        from .messages import decode_impedance
+        from tp_gmm_runtime.messages import decode_impedance
         try:
             cmd = decode_impedance(msg)
         except ValueError as exc:
@@ -160,7 +160,7 @@ class FollowerDriver:
             return list(self.commands)
 
     def _run(self) -> None:
-        from .messages import arrays_to_pose
+        from tp_gmm_runtime.messages import arrays_to_pose
         period, last = 1.0 / DRIVER_RATE, time.monotonic()
         while self._running:
             time.sleep(period)
@@ -199,7 +199,7 @@ class Trackers:
         self.thread.start()
 
     def message(self, pose: TablePose, stamp: float) -> Any:
-        from .messages import arrays_to_pose
+        from tp_gmm_runtime.messages import arrays_to_pose
         return arrays_to_pose(pose.position, pose.quaternion, self.base_frame, _stamp(stamp))
 
     def set(self, frame: str, pose: TablePose | None) -> None:
@@ -305,7 +305,8 @@ class PlaceExample(NodeOperator):
     def connect(self) -> None:
         from std_msgs.msg import Float64MultiArray, String, UInt8MultiArray
 
-        from .qos import COLLECT_LATCHED
+        from tp_gmm_runtime.qos import COLLECT_LATCHED
+
         from .ros_client import LATCHED
         self.open_client('example_place_operator')
         if self.simulated:
@@ -340,7 +341,7 @@ class PlaceExample(NodeOperator):
         ``speed`` 1 paces it in real time, 0 publishes as fast as the recorder acknowledges."""
         from rclpy.duration import Duration
 
-        from .messages import arrays_to_pose
+        from tp_gmm_runtime.messages import arrays_to_pose
         assert self.driver is not None and self.trackers is not None
         base, wall0 = time.time(), time.monotonic()
         frames = {'object': demo.situation.obj, 'target': demo.situation.target}

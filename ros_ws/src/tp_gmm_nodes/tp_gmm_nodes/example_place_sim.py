@@ -63,7 +63,7 @@ def wam_sim_command(config: PlaceTaskConfig, *, seed: int, gui: bool = False) ->
 
 
 def _pose_msg(pose: TablePose, frame_id: str) -> Any:
-    from .messages import arrays_to_pose
+    from tp_gmm_runtime.messages import arrays_to_pose
     return arrays_to_pose([pose.x, pose.y, 0.0], pose.quaternion, frame_id)
 
 
@@ -79,7 +79,8 @@ class SimDriver:
         from geometry_msgs.msg import PoseStamped
         from std_msgs.msg import Float64MultiArray
 
-        from .qos import COLLECT
+        from tp_gmm_runtime.qos import COLLECT
+
         from .ros_client import RELIABLE
         self.lock = threading.Lock()
         self.commands: list[list[float]] = []
@@ -90,7 +91,7 @@ class SimDriver:
         client.node.create_subscription(PoseStamped, config.tool_topic, self._on_tool, COLLECT)
 
     def _on_command(self, msg: Any, info: Any) -> None:
-        from .messages import decode_impedance
+        from tp_gmm_runtime.messages import decode_impedance
         if not self.recording:
             return
         try:
@@ -104,7 +105,7 @@ class SimDriver:
     def _on_tool(self, msg: Any, info: Any) -> None:
         if not self.recording:
             return
-        from .messages import pose_to_arrays, stamp_to_seconds
+        from tp_gmm_runtime.messages import pose_to_arrays, stamp_to_seconds
         p, q = pose_to_arrays(msg)
         with self.lock:
             self.tool.append([info['source_timestamp'] * 1e-9, stamp_to_seconds(msg.header.stamp),
@@ -206,7 +207,7 @@ class SimulatedCell:
                       lambda frame=frame, pose=pose: self._published(frame, pose), 60)
 
     def _published(self, frame: str, pose: TablePose) -> bool:
-        from .messages import pose_to_arrays
+        from tp_gmm_runtime.messages import pose_to_arrays
         last = self.frames[frame].last
         if last is None:
             return False
@@ -238,7 +239,7 @@ class SimulatedCell:
 
     def object_pose(self, settle: float = 0.5) -> tuple[np.ndarray, np.ndarray]:
         """The object's true pose, ``settle`` simulated seconds from now (it may be falling)."""
-        from .messages import pose_to_arrays, stamp_to_seconds
+        from tp_gmm_runtime.messages import pose_to_arrays, stamp_to_seconds
         self.wait(f'the object\'s pose on {_OBJECT_TRUTH}', lambda: self.truth.last is not None,
                   60)
         since = stamp_to_seconds(self.truth.last.header.stamp)

@@ -33,9 +33,10 @@ from urllib.parse import quote
 import numpy as np
 from numpy.typing import NDArray
 
+from tp_gmm_runtime.config import parameter
+from tp_gmm_runtime.messages import decode_impedance, decode_products, pose_to_arrays
+
 from . import scene
-from .config import parameter
-from .messages import decode_impedance, decode_products, pose_to_arrays
 from .reproduction import TaskFrames, model_duration
 from .task_layout import task_frame_config
 from .urdf_model import RobotModel

@@ -31,9 +31,11 @@ from nav_msgs.msg import Path as PathMsg
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, String, UInt8MultiArray
 
-from . import qos, scene
+from tp_gmm_runtime import qos
+from tp_gmm_runtime.node_runtime import ConfiguredNode, run_node
+
+from . import scene
 from .live_scene import Inbox, LiveViewConfig, SceneSinks, SceneState, serving_line
-from .node_runtime import ConfiguredNode, run_node
 from .paths import display_path, resolve_under_root
 from .urdf_model import RobotModel, find_wam_urdf
 

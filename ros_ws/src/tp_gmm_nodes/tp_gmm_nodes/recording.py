@@ -20,6 +20,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from tp_gmm_runtime.config import NodeConfig, parameter
+
 from .bag_io import (
     BagError,
     BagSummary,
@@ -31,7 +33,6 @@ from .bag_io import (
     next_bag_path,
 )
 from .bag_io.names import check_prefix
-from .config import NodeConfig, parameter
 from .paths import data_root_path, display_path, resolve_under_root
 
 __all__ = ['DEFAULT_TOPICS', 'Recorder', 'RecorderConfig', 'TopicRegistration',

@@ -9,7 +9,7 @@ tracks the published products with the attractor's dynamics and speed bound, re-
 when a frame moves) and commands the robot's impedance controller (attractor and
 feed-forward velocity from the plan, stiffness = scaled, clipped precision, orientation
 retrieved or from a frame's axes). The logic lives
-in :mod:`tp_gmm_nodes.reproduction` and :mod:`tp_gmm_nodes.messages`; this file wires it to
+in :mod:`tp_gmm_nodes.reproduction` and :mod:`tp_gmm_runtime.messages`; this file wires it to
 ROS.
 
 The visualisation (markers, planned path: milliseconds of Python) runs in a thread of its
@@ -40,9 +40,8 @@ from std_srvs.srv import Trigger
 from visualization_msgs.msg import MarkerArray
 
 from tp_gmm_core import load_model
-
-from . import qos
-from .messages import (
+from tp_gmm_runtime import qos
+from tp_gmm_runtime.messages import (
     decode_steering,
     encode_impedance_v2,
     encode_products,
@@ -52,7 +51,8 @@ from .messages import (
     stamp_to_seconds,
     steering_markers,
 )
-from .node_runtime import ConfiguredNode, run_node
+from tp_gmm_runtime.node_runtime import ConfiguredNode, run_node
+
 from .planning import BackgroundPlanner
 from .reproduction import (
     Event,

@@ -1,6 +1,7 @@
 """Real-time reproduction logic of the ``reproducer`` node, without ROS.
 
-* :class:`ReproducerConfig`: the node's parameters (declared once, see :mod:`tp_gmm_nodes.config`).
+* :class:`ReproducerConfig`: the node's parameters (declared once, see
+  :mod:`tp_gmm_runtime.config`).
 * :func:`check_model` says whether a model can be served with the configured task frames
   (:class:`~tp_gmm_nodes.task_layout.TaskLayout` of its header) and how
   (:class:`ServedModel`: position-only or pose model, where the orientation comes from).
@@ -50,8 +51,8 @@ from tp_gmm_core.retrieval.lqt import (
     DEFAULT_ROTATION_CONTROL_WEIGHT,
 )
 from tp_gmm_core.start import DEFAULT_START_DURATION, StartBlend, blend_weight
+from tp_gmm_runtime.config import parameter
 
-from .config import parameter
 from .impedance import ImpedancePolicy, angular_velocity
 from .planning import BackgroundPlanner, PlanRequest
 from .task_layout import (

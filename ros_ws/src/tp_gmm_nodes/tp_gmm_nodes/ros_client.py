@@ -14,7 +14,7 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import QoSProfile
 
-from . import qos
+from tp_gmm_runtime import qos
 
 __all__ = ['BEST_EFFORT', 'LATCHED', 'RELIABLE', 'Collected', 'RosClient', 'wait_for']
 

@@ -1,7 +1,7 @@
 """Via-points and keep-out regions given to the reproducer at run time (``/reproducer/steer``).
 
 :class:`RunTimeSteering` keeps them by name. A message
-(:func:`~tp_gmm_nodes.messages.decode_steering`) adds or replaces items, removes names or clears
+(:func:`~tp_gmm_runtime.messages.decode_steering`) adds or replaces items, removes names or clears
 them; :meth:`RunTimeSteering.proposal` turns it
 into the core's :class:`~tp_gmm_core.retrieval.steering.ViaPoint` and
 :class:`~tp_gmm_core.retrieval.steering.KeepOutRegion` (the frame named by a configured task
@@ -24,8 +24,7 @@ from tp_gmm_core.retrieval.steering import (
     resolve_region,
     resolve_via_point,
 )
-
-from .messages import SteeringRequest
+from tp_gmm_runtime.messages import SteeringRequest
 
 __all__ = ['BASE_NAMES', 'RunTimeSteering', 'Steering']
 
@@ -100,7 +99,7 @@ class RunTimeSteering:
     def markers(self, A: NDArray[np.float64], b: NDArray[np.float64]
                 ) -> tuple[list[tuple[Any, float]], list[tuple[Any, float, Any, Any]]]:
         """Where the via-points and regions are now in the base frame, for
-        :func:`~tp_gmm_nodes.messages.steering_markers` (frames ``A`` (P, n, n), ``b``)."""
+        :func:`~tp_gmm_runtime.messages.steering_markers` (frames ``A`` (P, n, n), ``b``)."""
         vias = [(resolve_via_point(v, A, b)[0], v.tolerance) for v in self.vias.values()]
         regions = []
         for r in self.regions.values():

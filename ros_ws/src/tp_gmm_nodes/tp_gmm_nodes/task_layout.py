@@ -26,7 +26,7 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
-from .config import NodeConfig, parameter
+from tp_gmm_runtime.config import NodeConfig, parameter
 
 __all__ = [
     'DOUGH_FRAMES',

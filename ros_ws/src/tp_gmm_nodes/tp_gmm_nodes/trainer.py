@@ -30,9 +30,9 @@ from std_msgs.msg import MultiArrayDimension, UInt8MultiArray
 from std_srvs.srv import Trigger
 
 from tp_gmm_core import model_io
+from tp_gmm_runtime import qos
+from tp_gmm_runtime.node_runtime import ConfiguredNode, run_node
 
-from . import qos
-from .node_runtime import ConfiguredNode, run_node
 from .training import (
     TrainingCancelled,
     TrainingConfig,

@@ -65,9 +65,9 @@ from tp_gmm_core.selection import (
     LEAVE_ONE_OUT_MAX,
     Selection,
 )
+from tp_gmm_runtime.config import ParameterError, parameter
 
 from .bag_io import find_bags
-from .config import ParameterError, parameter
 from .demonstrations import DemoOptions, RecordedDemo, build_dataset, load_demonstrations
 from .paths import data_root_path, display_path, resolve_under_root
 from .task_layout import POSE_DIMS, POSITION_DIMS, TaskLayout

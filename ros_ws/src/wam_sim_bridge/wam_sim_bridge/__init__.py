@@ -4,8 +4,10 @@ The node (``python -m wam_sim_bridge.wam_sim``) is thin; the logic lives in plai
 usable without ROS: :mod:`.wam_model` (kinematics/inertias, URDF), :mod:`.kinematics`,
 :mod:`.controller`, :mod:`.command` (the impedance commands, ``impedance_v1`` and
 ``impedance_v2``), :mod:`.scene` (PyBullet world, camera model), :mod:`.teacher`, :mod:`.sim`
-(the driver core), :mod:`.bench_sim` and :mod:`.bench_impedance`. Importing this package
-does not import PyBullet or rclpy.
+(the driver core) and :mod:`.bench_sim`. It depends on the core's maths and the shared node
+runtime (``tp_gmm_runtime``) only, not on the suite's nodes; the impedance benchmark, which
+drives it with the reproducer's commands, is ``benchmarks/bench_impedance.py``. Importing this
+package does not import PyBullet or rclpy.
 """
 from __future__ import annotations
 

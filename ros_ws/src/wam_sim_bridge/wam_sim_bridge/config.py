@@ -1,7 +1,7 @@
 """The ``wam_sim`` node's parameters, declared once, and what they make (no ROS import).
 
 :class:`WamSimConfig` declares every parameter (type, default, description, constraints,
-whether it can be set at run time, see :mod:`tp_gmm_nodes.config`) and builds the plain
+whether it can be set at run time, see :mod:`tp_gmm_runtime.config`) and builds the plain
 objects of the simulator from them: :meth:`~WamSimConfig.sim_config` (the driver core's
 :class:`~wam_sim_bridge.sim.SimConfig`), :meth:`~WamSimConfig.limits`,
 :meth:`~WamSimConfig.camera`, :meth:`~WamSimConfig.dough`, :meth:`~WamSimConfig.place_config`.
@@ -13,7 +13,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from tp_gmm_core.tasks import Dough
-from tp_gmm_nodes.config import NodeConfig, parameter
+from tp_gmm_runtime.config import NodeConfig, parameter
 
 from .command import CommandLimits
 from .controller import ControllerGains

@@ -25,7 +25,7 @@ from std_msgs.msg import String
 
 from tp_gmm_core.frames import normalize_quaternion, quaternion_to_rotation
 from tp_gmm_core.tasks.approach_place import TablePose
-from tp_gmm_nodes.messages import arrays_to_pose
+from tp_gmm_runtime.messages import arrays_to_pose
 
 from .kinematics import tool_yaw
 from .place_sim import PlaceSimulation

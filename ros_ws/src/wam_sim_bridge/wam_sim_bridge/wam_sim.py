@@ -32,8 +32,8 @@ from std_srvs.srv import Trigger
 
 from tp_gmm_core.frames import normalize_quaternion, quaternion_to_rotation
 from tp_gmm_core.tasks import Dough
-from tp_gmm_nodes.dds_profile import use_node_profile
-from tp_gmm_nodes.node_runtime import ConfiguredNode, run_node
+from tp_gmm_runtime.dds_profile import use_node_profile
+from tp_gmm_runtime.node_runtime import ConfiguredNode, run_node
 
 from .command import CommandError, parse_impedance_command
 from .config import WamSimConfig
@@ -461,7 +461,7 @@ FASTDDS_PROFILE = 'config/fastdds_wam_sim.xml'
 
 def large_data_profile(environ: Mapping[str, str] | None = None) -> Path | None:
     """The node's own Fast DDS profile (an 8 MiB shared-memory segment: full-rate 640x480
-    images), merged by :func:`tp_gmm_nodes.node_runtime.run_node` with the suite's; None with
+    images), merged by :func:`tp_gmm_runtime.node_runtime.run_node` with the suite's; None with
     ``WAM_SIM_FASTDDS_PROFILE=0`` or if the file is not found."""
     env = os.environ if environ is None else environ
     if env.get('WAM_SIM_FASTDDS_PROFILE', '1') == '0':

@@ -10,8 +10,8 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from tp_gmm_core.frames import rotation_to_quaternion, yaw_rotation
+from tp_gmm_runtime.config import NodeConfig, parameter
 
-from ..config import NodeConfig, parameter
 from .camera import PinholeCamera
 from .ellipse import EllipseFit, fit_dough_outline
 from .images import validate_image

@@ -13,8 +13,8 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from tp_gmm_core.tasks import normalize_yaw
+from tp_gmm_runtime.config import NodeConfig, parameter
 
-from ..config import NodeConfig, parameter
 from ._checks import as_int
 from .camera import PinholeCamera
 from .detection import DetectorConfig, DoughDetection, detect_dough

@@ -1,6 +1,6 @@
 """What every node of the suite shares: its declared parameters on ROS, and one ``main`` shape.
 
-* :class:`ParameterBinding` declares the parameters of a :class:`~tp_gmm_nodes.config.NodeConfig`
+* :class:`ParameterBinding` declares the parameters of a :class:`~tp_gmm_runtime.config.NodeConfig`
   class on a node (with their descriptions and constraints), reads them back into a
   validated instance, and applies run-time changes: a start-up-only parameter is refused
   with the reason, a runtime one is accepted only if the whole new configuration is valid
@@ -297,7 +297,7 @@ def run_node(node_class: type[ConfiguredNode], *, args: Sequence[str] | None = N
         Seconds from the first stop signal to the end of the process, cleanup included.
     dds_profile : path, optional
         A Fast DDS profile file of the node's own (e.g. a participant's transports), merged
-        with the suite's (:mod:`tp_gmm_nodes.dds_profile`: service answers wait for a caller
+        with the suite's (:mod:`tp_gmm_runtime.dds_profile`: service answers wait for a caller
         matched late), which every node loads before ``rclpy.init``.
     """
     argv = list(sys.argv if args is None else args)

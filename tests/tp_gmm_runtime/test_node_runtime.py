@@ -4,8 +4,8 @@ from dataclasses import dataclass
 import pytest
 from rclpy.parameter import Parameter
 
-from tp_gmm_nodes.config import NodeConfig, ParameterError, parameter
-from tp_gmm_nodes.node_runtime import ConfiguredNode
+from tp_gmm_runtime.config import NodeConfig, ParameterError, parameter
+from tp_gmm_runtime.node_runtime import ConfiguredNode
 
 
 @dataclass(frozen=True)

@@ -16,7 +16,7 @@ From that one declaration come the type checks and casts (an integer is accepted
 float), the range, choice and custom checks (:class:`ParameterError` names the parameter
 and says what to change), cross-parameter rules (``_check``), the ``--help`` text
 (:func:`help_text`), the README tables (:func:`markdown_table`), and on a node the ROS
-declaration, read-back and run-time changes (:mod:`tp_gmm_nodes.node_runtime`). A
+declaration, read-back and run-time changes (:mod:`tp_gmm_runtime.node_runtime`). A
 configuration is validated when it is made, so an instance is always valid. A node's
 configuration may combine the configurations of the plain modules it wires by
 inheritance (``class TrainingConfig(DemoOptions)``): each parameter is still declared once.
@@ -36,7 +36,7 @@ import numpy as np
 __all__ = ['NodeConfig', 'ParameterError', 'ParameterSpec', 'format_value', 'help_text',
            'markdown_table', 'parameter']
 
-_DECLARATION = 'tp_gmm_nodes.parameter'
+_DECLARATION = 'tp_gmm_runtime.parameter'
 
 
 class ParameterError(ValueError):

@@ -1,5 +1,5 @@
 <?xml version="1.0" encoding="UTF-8" ?>
-<!-- Fast DDS profile every node of the suite loads for its own process (tp_gmm_nodes.dds_profile).
+<!-- Fast DDS profile every node of the suite loads for its own process (tp_gmm_runtime.dds_profile).
      A service sends its response only once its response writer has matched the caller's
      response reader, and waits for that at most the writer's max_blocking_time (100 ms by
      default): on a starved host discovery can be later than that, and the answer was dropped

@@ -1,10 +1,10 @@
-"""The Fast DDS profile every node loads (tp_gmm_nodes.dds_profile), without ROS."""
+"""The Fast DDS profile every node loads (tp_gmm_runtime.dds_profile), without ROS."""
 from __future__ import annotations
 
 import xml.etree.ElementTree as ET
 from pathlib import Path
 
-from tp_gmm_nodes.dds_profile import (
+from tp_gmm_runtime.dds_profile import (
     SERVICE_MAX_BLOCKING_S,
     profile_file,
     services_profile,

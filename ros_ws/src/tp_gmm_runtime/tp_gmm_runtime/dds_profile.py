@@ -10,7 +10,7 @@ named ``service``, which rmw_fastrtps reads for services: ros2/rmw_fastrtps#704)
 executor thread up to that long (the caller vanished, or its QoS cannot match).
 
 :func:`use_node_profile` points ``FASTRTPS_DEFAULT_PROFILES_FILE`` at it before
-``rclpy.init`` (:func:`tp_gmm_nodes.node_runtime.run_node` calls it for every node). A node
+``rclpy.init`` (:func:`tp_gmm_runtime.node_runtime.run_node` calls it for every node). A node
 that needs more (``wam_sim``: an 8 MiB shared-memory segment for camera images) gives its own
 profile file: Fast DDS reads one file, so the two are merged into one, written once into a
 cache folder. Nothing is set when the RMW is not Fast DDS, when a profile file is set
@@ -40,16 +40,16 @@ _NS = 'http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles'
 
 
 def services_profile() -> Path:
-    """The suite's profile file, in the source tree or in ``share/tp_gmm_nodes``."""
+    """The suite's profile file, in the source tree or in ``share/tp_gmm_runtime``."""
     here = Path(__file__).resolve().parent
     candidates = [here.parent / SERVICES_PROFILE]
-    # colcon install: <prefix>/lib/pythonX.Y/site-packages/tp_gmm_nodes -> <prefix>/share/...
-    candidates += [p / 'share' / 'tp_gmm_nodes' / SERVICES_PROFILE for p in here.parents]
+    # colcon install: <prefix>/lib/pythonX.Y/site-packages/tp_gmm_runtime -> <prefix>/share/...
+    candidates += [p / 'share' / 'tp_gmm_runtime' / SERVICES_PROFILE for p in here.parents]
     for path in candidates:
         if path.is_file():
             return path
-    raise FileNotFoundError(f'{SERVICES_PROFILE} of tp_gmm_nodes is in neither the source tree '
-                            'nor share/tp_gmm_nodes')
+    raise FileNotFoundError(f'{SERVICES_PROFILE} of tp_gmm_runtime is in neither the source tree '
+                            'nor share/tp_gmm_runtime')
 
 
 def _merged(base: Path, extra: Path) -> bytes:
@@ -66,12 +66,12 @@ def _merged(base: Path, extra: Path) -> bytes:
 
 def profile_file(extra: str | os.PathLike[str] | None = None) -> Path:
     """The file a node loads: the suite's profile, or it merged with ``extra``'s profiles
-    (written once, atomically, into ``<tmp>/tp_gmm_nodes_<uid>/``, named by its content)."""
+    (written once, atomically, into ``<tmp>/tp_gmm_runtime_<uid>/``, named by its content)."""
     base = services_profile()
     if extra is None:
         return base
     data = _merged(base, Path(extra))
-    folder = Path(tempfile.gettempdir()) / f'tp_gmm_nodes_{os.getuid()}'
+    folder = Path(tempfile.gettempdir()) / f'tp_gmm_runtime_{os.getuid()}'
     folder.mkdir(exist_ok=True)
     path = folder / f'fastdds_{Path(extra).stem}_{hashlib.sha256(data).hexdigest()[:12]}.xml'
     if not path.is_file():

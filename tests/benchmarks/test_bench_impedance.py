@@ -6,7 +6,7 @@ import math
 import numpy as np
 import pytest
 
-from wam_sim_bridge.bench_impedance import (
+from bench_impedance import (
     Rig,
     compliance_where_demos_vary,
     damping_from_overshoot,

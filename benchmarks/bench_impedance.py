@@ -1,10 +1,10 @@
 """Benchmark of the simulated WAM's 6-D impedance: measured, not assumed.
 
-``python -m wam_sim_bridge.bench_impedance [--output results/impedance_benchmark.json]``
+``python benchmarks/bench_impedance.py [--output results/impedance_benchmark.json]``
 (``make bench-impedance``)
 
-In PyBullet, with the driver's controller (:class:`~.controller.ImpedanceController`) and the
-plant's joint friction:
+In PyBullet, with the driver's controller
+(:class:`wam_sim_bridge.controller.ImpedanceController`) and the plant's joint friction:
 
 * **stiffness**: a known external force (8 N) and torque (1 N m) at the tool point along each
   principal axis of a rotated anisotropic ``K`` (200/800/1500 N/m) and ``K_r`` (10/25/40
@@ -44,11 +44,10 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from tp_gmm_core import quaternion as quat
-
-from .controller import ImpedanceController, ImpedanceTarget
-from .kinematics import pin_down_rotation, rotation_error
-from .scene import RobotState, WamScene
-from .wam_model import HOME_JOINTS
+from wam_sim_bridge.controller import ImpedanceController, ImpedanceTarget
+from wam_sim_bridge.kinematics import pin_down_rotation, rotation_error
+from wam_sim_bridge.scene import RobotState, WamScene
+from wam_sim_bridge.wam_model import HOME_JOINTS
 
 __all__ = ['Rig', 'compliance_where_demos_vary', 'damping_from_overshoot', 'dough_tracking',
            'main',
@@ -338,9 +337,8 @@ def _reproduce(model: Any, dough: Any) -> NDArray[np.float64]:
     """Tool point minus commanded attractor (N, 3) over one reproduction for ``dough``."""
     from tp_gmm_core.frames import rotation_to_quaternion, yaw_rotation
     from tp_gmm_nodes import reproduction as rp
-
-    from .command import pack_impedance_command_v2, parse_impedance_command
-    from .sim import Mode, SimConfig, WamSimulation
+    from wam_sim_bridge.command import pack_impedance_command_v2, parse_impedance_command
+    from wam_sim_bridge.sim import Mode, SimConfig, WamSimulation
     sim = WamSimulation(SimConfig(dough=dough))
     try:
         cfg = rp.ReproducerConfig(control_rate=250.0)   # a tick every second control step
