@@ -4,7 +4,7 @@ PYTHON ?= python3
 VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
-PKGS := ros_ws/src/tp_gmm_core ros_ws/src/tp_gmm_runtime ros_ws/src/tp_gmm_nodes ros_ws/src/wam_sim_bridge
+PKGS := ros_ws/src/tp_gmm_core ros_ws/src/tp_gmm_runtime ros_ws/src/tp_gmm_nodes ros_ws/src/wam_sim_bridge ros_ws/src/tp_gmm_examples
 PKG_FILES := $(foreach p,$(PKGS),$(p)/setup.py $(p)/setup.cfg $(p)/package.xml)
 # ament_index lookups (share/<pkg>) need a prefix; the venv is the prefix of the pip-installed ROS.
 export AMENT_PREFIX_PATH := $(CURDIR)/$(VENV)
@@ -87,35 +87,35 @@ test-faults: $(STAMP)
 	$(PY) -m pytest -m faults $(PYTEST_ARGS)
 
 demo: $(STAMP)
-	$(PY) -m tp_gmm_nodes.demo_pipeline all $(DEMO_ARGS)
+	$(PY) -m tp_gmm_examples.demo_pipeline all $(DEMO_ARGS)
 
 example-place: $(STAMP)
-	$(PY) -m tp_gmm_nodes.example_place $(EXAMPLE_ARGS)
+	$(PY) -m tp_gmm_examples.example_place $(EXAMPLE_ARGS)
 
 train: $(STAMP)
-	$(PY) -m tp_gmm_nodes.demo_pipeline train --bag-dir $(BAGS) --model $(MODEL)
+	$(PY) -m tp_gmm_examples.demo_pipeline train --bag-dir $(BAGS) --model $(MODEL)
 
 reproduce: $(STAMP)
 	test -f $(MODEL) || $(MAKE) train
-	$(PY) -m tp_gmm_nodes.demo_pipeline reproduce --model $(MODEL) $(DEMO_ARGS)
+	$(PY) -m tp_gmm_examples.demo_pipeline reproduce --model $(MODEL) $(DEMO_ARGS)
 
 bench-core: $(STAMP)
-	$(VENV)/bin/tp-gmm-bench-core
+	$(PY) benchmarks/bench_core.py
 
 bench-paper: $(STAMP)
-	$(VENV)/bin/tp-gmm-bench-paper $(BENCH_ARGS)
+	$(PY) benchmarks/bench_paper.py $(BENCH_ARGS)
 
 bench-place: $(STAMP)
-	$(VENV)/bin/tp-gmm-bench-place
+	$(PY) benchmarks/bench_place.py
 
 bench-steering: $(STAMP)
-	$(VENV)/bin/tp-gmm-bench-steering $(BENCH_ARGS)
+	$(PY) benchmarks/bench_steering.py $(BENCH_ARGS)
 
 bench-selection: $(STAMP)
 	PYTHONPATH=tests/support $(PY) -m bench_selection $(BENCH_ARGS)
 
 bench-sim: $(STAMP)
-	$(PY) -m wam_sim_bridge.bench_sim
+	$(PY) benchmarks/bench_sim.py
 
 bench-impedance: $(STAMP)
 	$(PY) benchmarks/bench_impedance.py --output results/impedance_benchmark.json
@@ -124,7 +124,7 @@ bench-detector: $(STAMP)
 	PYTHONPATH=tests/support $(PY) -m bench_detector
 
 bench-reproducer: $(STAMP)
-	$(PY) -m tp_gmm_nodes.bench_reproducer --rate 1000 --seconds 30 $(BENCH_ARGS)
+	$(PY) benchmarks/bench_reproducer.py --rate 1000 --seconds 30 $(BENCH_ARGS)
 
 build: $(STAMP)
 	cd ros_ws && source ../$(VENV)/bin/activate && colcon build

@@ -451,7 +451,7 @@ def _report(r: dict[str, Any]) -> str:
 
 def main(argv: Sequence[str] | None = None) -> None:
     """Run every measurement, print the table, write the JSON (see the module doc)."""
-    from tp_gmm_core._bench import write_json
+    from _bench import write_json
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument('--output', type=Path, default=DEFAULT_OUTPUT,
                         help=f'JSON file of the results (default {DEFAULT_OUTPUT})')

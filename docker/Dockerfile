@@ -53,4 +53,4 @@ ENTRYPOINT ["/entrypoint.sh"]
 STOPSIGNAL SIGINT
 # Every node its own process, started by the operator script (see docker/compose.yaml for
 # one container per node instead).
-CMD ["/ws/install/tp_gmm_nodes/lib/tp_gmm_nodes/demo_pipeline"]
+CMD ["/ws/install/tp_gmm_examples/lib/tp_gmm_examples/demo_pipeline"]

@@ -83,5 +83,5 @@ services:
     <<: *node
     profiles: ["operator"]
     stop_signal: SIGINT
-    command: ["/ws/install/tp_gmm_nodes/lib/tp_gmm_nodes/demo_pipeline", "--attach",
+    command: ["/ws/install/tp_gmm_examples/lib/tp_gmm_examples/demo_pipeline", "--attach",
               "--data-root", "/data", "--bag-dir", "bags/compose"]

@@ -153,7 +153,8 @@ def test_license_is_the_apache_2_0_text_package_xml_names():
     text = (REPO / 'LICENSE').read_text()
     assert 'Apache License' in text and 'Version 2.0, January 2004' in text
     assert 'END OF TERMS AND CONDITIONS' in text and len(text.splitlines()) == 202
-    for pkg in ('tp_gmm_core', 'tp_gmm_nodes', 'wam_sim_bridge'):
+    for pkg in ('tp_gmm_core', 'tp_gmm_runtime', 'tp_gmm_nodes', 'wam_sim_bridge',
+                'tp_gmm_examples'):
         root = ET.parse(SRC / pkg / 'package.xml').getroot()
         assert [e.text for e in root.iter('license')] == ['Apache-2.0'], pkg
         assert "license='Apache-2.0'" in (SRC / pkg / 'setup.py').read_text(), pkg

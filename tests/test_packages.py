@@ -1,6 +1,7 @@
-"""The four packages are real ament_python packages: colcon builds them, their executables
+"""The five packages are real ament_python packages: colcon builds them, their executables
 start, their package.xml declares what they import, and they import in layers: the nodes and the
-simulated driver side by side over the core's maths and the shared node runtime."""
+simulated driver side by side over the core's maths and the shared node runtime, the
+applications (tp_gmm_examples, and benchmarks/ outside the packages) above them."""
 from __future__ import annotations
 
 import ast
@@ -17,12 +18,13 @@ from colcon_build import install_environment
 
 REPO = Path(__file__).resolve().parents[1]
 SRC = REPO / 'ros_ws' / 'src'
-PACKAGES = ['tp_gmm_core', 'tp_gmm_runtime', 'tp_gmm_nodes', 'wam_sim_bridge']
+PACKAGES = ['tp_gmm_core', 'tp_gmm_runtime', 'tp_gmm_nodes', 'wam_sim_bridge', 'tp_gmm_examples']
 LIBRARIES = {'tp_gmm_runtime'}
 """Packages without executables of their own."""
 LAYERS = {'tp_gmm_core': set(), 'tp_gmm_runtime': {'tp_gmm_core'},
           'tp_gmm_nodes': {'tp_gmm_core', 'tp_gmm_runtime'},
-          'wam_sim_bridge': {'tp_gmm_core', 'tp_gmm_runtime'}}
+          'wam_sim_bridge': {'tp_gmm_core', 'tp_gmm_runtime'},
+          'tp_gmm_examples': {'tp_gmm_core', 'tp_gmm_runtime', 'tp_gmm_nodes', 'wam_sim_bridge'}}
 """What each package may import of the suite: no arrow up, the nodes and the simulator unaware
 of each other (a real driver replaces the simulator, a robot PC runs the nodes without it)."""
 

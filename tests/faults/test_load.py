@@ -47,7 +47,7 @@ LOAD_PUBLISHER = Path(__file__).resolve().parents[1] / 'support' / 'load_publish
 
 
 def test_reproducer_keeps_up_with_1khz_frames_for_30_s(ros_domain, tmp_path):
-    from tp_gmm_nodes.bench_reproducer import run
+    from bench_reproducer import run
     result = run(rate=1000.0, seconds=30.0, domain=ros_domain, work=tmp_path)
     print('\n'.join(result.lines()))
     assert result.alive, result.output[-3000:]

@@ -14,7 +14,7 @@ pytestmark = [pytest.mark.ros, pytest.mark.sim, pytest.mark.slow]
 
 
 def test_demo_teaches_trains_reproduces_and_reports(tmp_path, ros_domain):
-    res = subprocess.run([sys.executable, '-m', 'tp_gmm_nodes.demo_pipeline', '--data-root',
+    res = subprocess.run([sys.executable, '-m', 'tp_gmm_examples.demo_pipeline', '--data-root',
                           str(tmp_path),
                           '--domain', str(ros_domain)], capture_output=True, text=True,
                           timeout=600)

@@ -21,11 +21,11 @@ from std_msgs.msg import MultiArrayDimension
 from tp_gmm_core import TPGMM, model_from_bytes, model_io
 from tp_gmm_core.frames import yaw_rotation
 from tp_gmm_core.tasks import Dough, dataset_from_demos, dough_rolling_demo
-from tp_gmm_nodes import messages, qos
 from tp_gmm_nodes.dough_vision.detection import REJECTION_REASONS
 from tp_gmm_nodes.dough_vision.tracking import DoughTracker
 from tp_gmm_nodes.reproduction import tool_orientation
 from tp_gmm_nodes.trainer import model_message
+from tp_gmm_runtime import messages, qos
 from wam_sim_bridge import command, wam_sim
 from wam_sim_bridge.sim import Mode
 

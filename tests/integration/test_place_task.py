@@ -4,11 +4,11 @@ The three-frame approach-and-place task, configured only by ``config/place/place
 (its own topic names: ``/arm/tool_pose``, ``/fixture/pose``, ``/target/pose``, commands on
 ``/arm/impedance_command``), through the real ``demo_recorder``, ``trainer`` and
 ``reproducer`` processes, driven by the worked example's own operator
-(:func:`tp_gmm_nodes.example_place.run`) with fewer demonstrations and situations and the
+(:func:`tp_gmm_examples.example_place.run`) with fewer demonstrations and situations and the
 demonstrations published as fast as the recorder acknowledges.
 
 Tolerances, from ``make bench-place``'s figures for the same M and K
-(``tp-gmm-bench-place --n-demos 5 --n-components 10``: 10 seeds x 5 new situations, K = 10
+(``benchmarks/bench_place.py --n-demos 5 --n-components 10``: 10 seeds x 5 new situations, K = 10
 as in the parameters file), per situation and against the nominal motion:
 
 * position error, mean over the motion: 48.1 +- 3.3 mm over seeds, largest of the 50
@@ -31,7 +31,7 @@ from __future__ import annotations
 import pytest
 
 from tp_gmm_core import read_header
-from tp_gmm_nodes.example_place import parse_args, run
+from tp_gmm_examples.example_place import parse_args, run
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 

@@ -3,7 +3,7 @@
 The three-frame approach-and-place task of ``config/place/place_task.yaml`` with the
 ``wam_sim`` process in its place scene as the arm (its topics remapped to the file's
 ``/arm/...``), driven by the worked example's own operator
-(:func:`tp_gmm_nodes.example_place.run`, ``--driver sim``, its default) with 5
+(:func:`tp_gmm_examples.example_place.run`, ``--driver sim``, its default) with 5
 demonstrations of the simulated teacher and one new situation, the target moved during the
 movement. What is asserted is **measured**: the tool poses the simulator published and where
 the object ended up in PyBullet.
@@ -31,7 +31,7 @@ import pytest
 
 from tp_gmm_core import quaternion as quat
 from tp_gmm_core import read_header
-from tp_gmm_nodes.example_place import parse_args, run
+from tp_gmm_examples.example_place import parse_args, run
 
 pytestmark = [pytest.mark.ros, pytest.mark.sim, pytest.mark.slow]
 

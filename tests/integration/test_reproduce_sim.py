@@ -14,8 +14,8 @@ from pathlib import Path
 import pytest
 
 from tp_gmm_core.tasks import Dough
-from tp_gmm_nodes.demo_pipeline import TRAIN_DOUGHS, Pipeline, Situation
-from tp_gmm_nodes.demo_report import evaluate
+from tp_gmm_examples.demo_pipeline import TRAIN_DOUGHS, Pipeline, Situation
+from tp_gmm_examples.demo_report import evaluate
 from tp_gmm_nodes.training import TrainingConfig, train
 
 pytestmark = [pytest.mark.ros, pytest.mark.sim, pytest.mark.slow]

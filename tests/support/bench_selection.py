@@ -34,7 +34,6 @@ import numpy as np
 
 from tp_gmm_core import PoseTPGMM, select_n_components
 from tp_gmm_core import quaternion as quat
-from tp_gmm_core._bench import write_json
 from tp_gmm_core.retrieval import RobotState
 from tp_gmm_core.selection import DEFAULT_CANDIDATES
 from tp_gmm_core.tasks import (
@@ -46,6 +45,8 @@ from tp_gmm_core.tasks import (
     new_place_situations,
     place_dataset_from_demos,
 )
+
+from _bench import write_json
 
 PLACE_DURATION = 10.0
 """Seconds of a place demonstration (the task's default)."""

@@ -193,8 +193,9 @@ def test_noisy_demonstrations_still_get_enough_components_to_roll_in_new_situati
     import dataclasses
 
     from tp_gmm_core import tasks
-    from tp_gmm_core._bench import dough_frames
     from tp_gmm_core.metrics import elongation_score
+
+    from _bench import dough_frames
     task_ss, demo_ss, new_ss = np.random.SeedSequence([0, 10]).spawn(3)
     task = tasks.DOUGH_TASK_FAMILY.sample(np.random.default_rng(task_ss))
     task = dataclasses.replace(task, variability=3 * task.variability)

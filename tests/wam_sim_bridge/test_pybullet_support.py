@@ -4,7 +4,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from wam_sim_bridge import bench_sim, pybullet_support
+from wam_sim_bridge import pybullet_support
+
+import bench_sim
 
 
 class _Logger:

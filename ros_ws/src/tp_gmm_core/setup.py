@@ -30,17 +30,12 @@ setup(
     zip_safe=False,
     maintainer='TP-GMM suite maintainers',
     maintainer_email='maintainers@tp-gmm-suite.invalid',
-    description='TP-GMM, GMR, baselines and benchmarks (pure numpy).',
+    description='TP-GMM, GMR, baselines, metrics and tasks (pure numpy).',
     license='Apache-2.0',
     extras_require={'test': ['pytest']},
     entry_points={
         'console_scripts': [
             'tp-gmm = tp_gmm_core.cli:main',
-            'tp-gmm-bench-core = tp_gmm_core.bench_core:main',
-            'tp-gmm-bench-paper = tp_gmm_core.bench_paper:main',
-            'tp-gmm-bench-situations = tp_gmm_core.bench_situations:main',
-            'tp-gmm-bench-place = tp_gmm_core.bench_place:main',
-            'tp-gmm-bench-steering = tp_gmm_core.bench_steering:main',
         ],
     },
 )

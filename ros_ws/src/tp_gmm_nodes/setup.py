@@ -41,7 +41,6 @@ setup(
             'reproducer = tp_gmm_nodes.reproducer:main',
             'live_view = tp_gmm_nodes.live_view:main',
             'cartesian_adapter = tp_gmm_nodes.cartesian_adapter:main',
-            'demo_pipeline = tp_gmm_nodes.demo_pipeline:main',
         ],
     },
 )

@@ -6,8 +6,8 @@
 Starts ``wam_sim`` (when ``use_sim``), ``dough_detector``, ``demo_recorder``, ``trainer`` and
 ``reproducer`` with the parameter files of ``share/<pkg>/config``. Drive it with the
 services (``/demo_recorder/start|stop``, ``/wam_sim/teach``, ``/trainer/train``,
-``/reproducer/start|stop``) or with ``ros2 run tp_gmm_nodes demo_pipeline --attach``.
-Without ``ros2 launch``: ``python -m tp_gmm_nodes.demo_pipeline`` starts the same processes.
+``/reproducer/start|stop``) or with ``ros2 run tp_gmm_examples demo_pipeline --attach``.
+Without ``ros2 launch``: ``python -m tp_gmm_examples.demo_pipeline`` starts the same processes.
 
 ``wam_sim_bridge`` is needed only with ``use_sim:=true``: every package share directory is
 found by a ``FindPackageShare`` substitution, which ``ros2 launch`` resolves when the action

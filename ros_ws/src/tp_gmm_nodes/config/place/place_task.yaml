@@ -3,7 +3,7 @@
 # the three nodes; each reads its own section and the shared /** one. Use with:
 #   python -m tp_gmm_nodes.<node> --ros-args --params-file config/place/place_task.yaml
 #   ros2 run tp_gmm_nodes <node> --ros-args --params-file $(ros2 pkg prefix tp_gmm_nodes)/share/tp_gmm_nodes/config/place/place_task.yaml
-# `make example-place` (python -m tp_gmm_nodes.example_place) runs them with this file, and
+# `make example-place` (python -m tp_gmm_examples.example_place) runs them with this file, and
 # reads the topic names it publishes and listens to from it.
 /**:
   ros__parameters:
