@@ -54,6 +54,16 @@ def test_package_manifest_and_layout(pkg):
     assert bool(_console_scripts(pkg)) == (pkg not in LIBRARIES)
 
 
+@pytest.mark.parametrize('pkg', ['tp_gmm_core', 'tp_gmm_runtime'])
+def test_the_bottom_floor_holds_no_application(pkg):
+    """The core's maths and the shared runtime plot nothing and time nothing: figures and
+    benchmarks are applications (benchmarks/, tp_gmm_examples)."""
+    assert 'matplotlib' not in _imported_modules(pkg)
+    apps = sorted(p.name for p in (SRC / pkg / pkg).rglob('*.py')
+                  if p.stem.startswith(('bench', '_bench', 'demo', 'example')))
+    assert not apps, f'{pkg} holds applications: {apps}'
+
+
 @pytest.mark.parametrize('pkg', PACKAGES)
 def test_packages_import_only_the_layers_below(pkg):
     suite = set(PACKAGES) - {pkg}
