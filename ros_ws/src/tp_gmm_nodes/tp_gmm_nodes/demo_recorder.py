@@ -21,6 +21,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from std_srvs.srv import Trigger
 
 from tp_gmm_runtime.node_runtime import ConfiguredNode, run_node
+from tp_gmm_runtime.queued import take_queued
 
 from .bag_io import make_qos
 from .recording import Recorder, RecorderConfig, find_interrupted_bags
@@ -65,6 +66,7 @@ class DemoRecorder(ConfiguredNode, name='demo_recorder', config=RecorderConfig):
         self.topic_names = [self.resolve_topic_name(t) for t in c.topics]
         self._raw_subs: dict[str, Any] = {}
         self._refused: set[str] = set()
+        self._take_failed = False       # the private take's fallback, logged once
         self.recorder = Recorder(c.bag_dir, data_root=c.data_root, prefix=c.bag_prefix,
                                  flush_interval=c.flush_interval, topics=self.topic_names,
                                  log=self._log)
@@ -139,25 +141,18 @@ class DemoRecorder(ConfiguredNode, name='demo_recorder', config=RecorderConfig):
         self.recorder.on_message(topic, data, self.get_clock().now().nanoseconds)
 
     def _drain(self) -> int:
-        """Take every message already queued on the subscriptions (before start and stop).
-
-        The executor takes one message per subscription per round, so when a service request
-        is served, messages received earlier may still be queued: on stop they belong in the
-        bag, on start they are from before the demonstration (dropped, latched ones cached).
-        Uses rclpy's take call, as its executor does.
-        """
+        """Take every message already queued on the subscriptions (before start and stop):
+        on stop they belong in the bag, on start they are from before the demonstration
+        (dropped, latched ones cached). See :mod:`tp_gmm_runtime.queued`."""
         taken = 0
         for topic, sub in self._raw_subs.items():
-            for _ in range(100_000):
-                try:
-                    with sub.handle:
-                        item = sub.handle.take_message(sub.msg_type, sub.raw)
-                except Exception:
-                    break
-                if item is None:
-                    break
-                self._on_raw(topic, item[0])
-                taken += 1
+            result = take_queued(sub)
+            for data in result.messages:
+                self._on_raw(topic, data)
+            taken += len(result.messages)
+            if result.fallback is not None and not self._take_failed:
+                self._take_failed = True
+                self.get_logger().warning(f'{topic}: {result.fallback}')
         return taken
 
     # -------------------------------------------------------------- services

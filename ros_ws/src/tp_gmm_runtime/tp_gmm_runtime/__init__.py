@@ -7,7 +7,9 @@
 * :mod:`.dds_profile`: the suite's Fast DDS profile (``config/fastdds_services.xml``);
 * :mod:`.qos`: the QoS profiles, defined once;
 * :mod:`.messages`: the message layouts of ``docs/interfaces.md`` (products, impedance
-  commands, steering, markers) between numpy arrays and standard ROS messages.
+  commands, steering, markers) between numpy arrays and standard ROS messages;
+* :mod:`.queued`: the suite's one use of rclpy internals (messages queued on a subscription,
+  taken now), with its fallback.
 
 It imports the core's maths (``tp_gmm_core``) and ROS, nothing of the nodes or the simulator.
 """
