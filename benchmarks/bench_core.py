@@ -32,6 +32,7 @@ from collections.abc import Callable, Sequence
 import numpy as np
 from numpy.typing import NDArray
 
+from tp_gmm_core._em_data import _PreparedData
 from tp_gmm_core.gmm import logsumexp
 from tp_gmm_core.tasks import (
     Dough,
@@ -40,7 +41,7 @@ from tp_gmm_core.tasks import (
     dough_rolling_demo,
     task_frames,
 )
-from tp_gmm_core.tpgmm import TPGMM, _PreparedData
+from tp_gmm_core.tpgmm import TPGMM
 
 __all__ = ['compare_e_steps', 'letter_demos', 'main']
 

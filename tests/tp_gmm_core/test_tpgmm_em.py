@@ -6,9 +6,9 @@ import pytest
 from sklearn.mixture import GaussianMixture as SkGaussianMixture
 
 from tp_gmm_core import TPGMM
+from tp_gmm_core._em_data import _PreparedData
 from tp_gmm_core.frames import yaw_rotation
 from tp_gmm_core.tasks import Dough, task_frames
-from tp_gmm_core.tpgmm import _PreparedData
 
 
 @pytest.mark.parametrize('init', ['time', 'kmeans'])
@@ -140,12 +140,12 @@ def test_time_varying_frames_are_accepted_and_products_follow_them(dough_data):
 
 def test_per_run_and_per_datapoint_e_steps_agree(dough_data, monkeypatch):
     """Constant frames are handled one run at a time, time-varying ones per datapoint."""
-    import tp_gmm_core.tpgmm as tpgmm_module
+    import tp_gmm_core._em_data as em_data_module
     X, A, b, lengths = dough_data
     model = TPGMM(6).fit(X, A, b, lengths=lengths)
     params = (model.priors_, model.means_, model.covariances_)
     by_run = _PreparedData(X, A, b, chunk_size=150)                  # chunks split runs
-    monkeypatch.setattr(tpgmm_module, '_LONG_RUN', 10 ** 9)
+    monkeypatch.setattr(em_data_module, '_LONG_RUN', 10 ** 9)
     by_point = _PreparedData(X, A, b, chunk_size=150)
     assert by_run.long_runs and not by_point.long_runs
     np.testing.assert_allclose(by_point.local_t, by_run.local_t, rtol=0, atol=1e-14)

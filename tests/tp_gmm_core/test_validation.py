@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from tp_gmm_core import TPGMM, EmptyComponentError
-from tp_gmm_core.tpgmm import _PreparedData
+from tp_gmm_core._em_data import _PreparedData
 
 
 def _corrupt(dough_data, what):

@@ -33,6 +33,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from . import _em as em
 from . import quaternion as quat
+from ._frame_mixture import _FrameMixtureModel
 from ._linalg import symmetrized
 from ._validation import (
     as_float_array,
@@ -54,7 +55,6 @@ from .riemannian import (
     weighted_covariance,
     weighted_mean,
 )
-from .tpgmm import _FrameMixtureModel
 
 __all__ = ['DIM_NAMES', 'N_EUCLIDEAN', 'OUTPUT_NAMES', 'PoseTPGMM', 'covariance_in_base_axes',
            'validate_pose_frames']

@@ -40,7 +40,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Iterator, Mapping, Sequence
-from typing import Any, ClassVar, Literal
+from typing import Any, Literal
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -54,152 +54,32 @@ from ._em import (
     run_em,
     time_bin_labels,
 )
-from ._linalg import fast_inv, solve_into, symmetrized
+from ._em_data import (
+    _log_prob_per_frame,
+    _log_prob_product,
+    _mean_log_norm,
+    _mT,
+    _normalise_in_place,
+    _PreparedData,
+)
+from ._frame_mixture import E_STEPS, OBJECTIVES, Params, _FrameMixtureModel
+from ._linalg import fast_inv, symmetrized
 from ._validation import (
     as_float_array,
     check_choice,
-    check_positive_int,
-    check_priors,
     check_random_state,
     check_spd,
-    check_stored_array,
     cholesky,
 )
-from .base import TaskParameterizedModel, model_options
-from .gmm import GMR_COVARIANCES, GaussianMixture, logsumexp
+from .base import model_options
+from .gmm import GaussianMixture, logsumexp
 from .model_io import register_model_type
-from .products import EuclideanProducts, euclidean_product
-from .products import frame_relevance as frame_relevance_weights
-from .retrieval import frame_runs as _frame_runs
+from .stepper import ReproductionStepper
 
 __all__ = ['E_STEPS', 'OBJECTIVES', 'TPGMM', 'ReproductionStepper', 'kmeans']
 
-_LOG_2PI = float(np.log(2.0 * np.pi))
-
-OBJECTIVES = {
-    'per_frame': 'mean over datapoints of log sum_i pi_i prod_j N(xi | A_j Z^mu_ij + b_j, '
-                 'A_j Z^Sigma_ij A_j^T) exp(-reg_covar tr(Z^Sigma_ij^-1) / 2)',
-    'product': 'mean over datapoints of log sum_i pi_i N(xi | mu_i, Sigma_i), the Eq. 5 '
-               "products at the datapoint's frames",
-}
-"""What ``fit`` maximises for each E-step (per datapoint, in nats); the model header stores it
-as ``fit.objective``. Both are densities of ``xi`` in the coordinates of the data, so the
-per-frame one includes ``-sum_j log|det A_j|``."""
-
-E_STEPS = ('product', 'per_frame')
-"""The E-steps ``fit`` offers (the paper's first); see :data:`OBJECTIVES`."""
-
-if hasattr(np.ndarray, 'mT'):   # numpy >= 2: a view without np.swapaxes' Python overhead
-    def _mT(a: NDArray[np.float64]) -> NDArray[np.float64]:
-        return a.mT
-else:  # pragma: no cover - numpy 1.x
-    def _mT(a: NDArray[np.float64]) -> NDArray[np.float64]:
-        return np.swapaxes(a, -1, -2)
-
-# Runs of identical frames at least this long (on average) are handled one run at a time
-# with matrix products; shorter ones (time-varying frames) datapoint by datapoint.
-_LONG_RUN = 64
 
 Callback = Callable[[int, float], None]
-Params = tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]
-
-
-@model_options
-class _FrameMixtureModel(TaskParameterizedModel):
-    """What :class:`TPGMM` and :class:`~tp_gmm_core.pose_tpgmm.PoseTPGMM` share: K components
-    with a Gaussian in each of the P frames (``priors_`` (K,), ``means_`` (K, P, ...),
-    ``covariances_`` (K, P, ...)), fitted by EM with one of :data:`E_STEPS` over data
-    prepared in chunks of ``chunk_size`` datapoints, and stored as those three arrays."""
-
-    # The Eq. 5 kernel of the model's manifold and the dimensions frame relevance weighs
-    # (positions only); not options.
-    _PRODUCTS: ClassVar[type] = EuclideanProducts
-    _RELEVANCE_DIMS: ClassVar[slice] = slice(1, None)
-
-    # The options both have (documented by each), after the common ones.
-    e_step: Literal['product', 'per_frame'] = 'product'
-    chunk_size: int = 8192
-    verbose: int = 0
-    warm_start: bool = False
-
-    def _check_options(self) -> None:
-        super()._check_options()
-        check_positive_int(self.chunk_size, 'chunk_size')
-        check_choice(self.e_step, 'e_step', E_STEPS)
-        if not isinstance(self.warm_start, (bool, np.bool_)):
-            raise ValueError(f'warm_start must be True or False, got {self.warm_start!r}')
-
-    def _products_kernel(self, frame_relevance: float = 0.0) -> Any:
-        """The products kernel (``_PRODUCTS``) of the fitted parameters (:meth:`_derived`),
-        with frames weighed by their relevance (:func:`~tp_gmm_core.products.frame_relevance`,
-        over the dimensions ``_RELEVANCE_DIMS``) if ``frame_relevance`` > 0."""
-        if not frame_relevance:
-            return self._derived('products', lambda: self._PRODUCTS(self.means_,
-                                                                    self.covariances_))
-
-        def weighted() -> Any:
-            weights = frame_relevance_weights(self.covariances_, frame_relevance,
-                                              self._RELEVANCE_DIMS)
-            return self._PRODUCTS(self.means_, self.covariances_, frame_weights=weights)
-        return self._derived(f'products-relevance-{frame_relevance!r}', weighted)
-
-    def _warm_start_params(self, n_frames: int, n_dims: int) -> Params | None:
-        """The fitted parameters EM continues from (``warm_start`` and fitted), checked against
-        K, P, D of the data; None for a fit from an initialisation."""
-        if not (self.warm_start and hasattr(self, 'means_')):
-            return None
-        k, p, d = self.dims
-        if (k, p, d) != (self.n_components, n_frames, n_dims):
-            raise ValueError(f'warm_start: the fitted model has K = {k}, P = {p}, D = {d}; '
-                             f'n_components is {self.n_components} and the data has '
-                             f'P = {n_frames}, D = {n_dims}; match them or set warm_start=False')
-        return self.priors_, self.means_, self.covariances_
-
-    def _derived(self, name: str, build: Callable[[], Any]) -> Any:
-        """Derived state (a product kernel, per-frame mixtures), by one rule: rebuilt whenever
-        ``priors_``, ``means_`` or ``covariances_`` is another array than the one it was built
-        from (assigning a fitted array after ``fit`` or ``load`` invalidates every derived
-        state at once; like every mixture here, fitted arrays are not modified in place)."""
-        key = (self.priors_, self.means_, self.covariances_)
-        cache = self.__dict__.setdefault('_derived_state', {})
-        kept = cache.get(name)
-        if kept is None or any(x is not y for x, y in zip(kept[0], key)):
-            kept = cache[name] = (key, build())
-        return kept[1]
-
-    def __getstate__(self) -> dict[str, Any]:
-        # Derived state is rebuilt on demand: a copy (copy, deepcopy, joblib) need not carry it.
-        state = dict(self.__dict__)
-        state.pop('_derived_state', None)
-        return state
-
-    def _mixture_state(self) -> tuple[dict[str, Any], dict[str, NDArray[np.float64]]]:
-        """The header's ``fit`` entries and the arrays: the mixture's and the EM result's."""
-        fit_info, em_arrays = self._em_state()
-        arrays = {'priors': self.priors_, 'means': self.means_, 'covariances': self.covariances_,
-                  **em_arrays}
-        return fit_info, arrays
-
-    @staticmethod
-    def _stored_mixture(arrays: Mapping[str, NDArray[np.float64]], n_components: int,
-                        means_shape: tuple[int, ...], covariances_shape: tuple[int, ...],
-                        where: str) -> Params:
-        """Priors (checked), means and covariances of a model file, of the given shapes."""
-        priors = check_stored_array(arrays, 'priors', (n_components,), where)
-        means = check_stored_array(arrays, 'means', means_shape, where)
-        covs = check_stored_array(arrays, 'covariances', covariances_shape, where)
-        check_priors(priors)
-        return priors, means, covs
-
-    @classmethod
-    def _from_mixture(cls, header: Mapping[str, Any], arrays: Mapping[str, NDArray[np.float64]],
-                      params: Params) -> Any:
-        """A model of the header's options with the checked ``params`` and the EM result."""
-        model = cls._from_header(header)
-        # Kept bit-for-bit as stored: a loaded model reproduces exactly what the saved one did.
-        model.priors_, model.means_, model.covariances_ = params
-        model._restore_em_result(header, arrays)
-        return model
 
 
 @register_model_type
@@ -645,222 +525,3 @@ _GMR_ORDERS = ('product-gmr', 'gmr-product')
 # Fitted scalars written to the header's "fit" object besides lower_bound (attribute name + '_').
 _FIT_SCALARS = ('best_iteration', 'log_likelihood_product', 'log_likelihood_per_frame',
                 'log_det_frames')
-
-
-def _normalise_in_place(log_prob: NDArray[np.float64]) -> float:
-    """Turn ``log(pi_i p_i(xi_n))`` (K, N) into responsibilities; returns the mean log-norm."""
-    top = log_prob.max(axis=0)
-    log_prob -= top
-    np.exp(log_prob, out=log_prob)
-    total = log_prob.sum(axis=0)
-    log_prob /= total
-    return float(np.mean(np.log(total) + top))
-
-
-def _mean_log_norm(log_prob: NDArray[np.float64]) -> float:
-    """Mean over datapoints of ``log sum_i exp(log_prob[i, n])`` for (K, N)."""
-    return float(np.mean(logsumexp(log_prob, axis=0)))
-
-
-def _frame_matrix(A: NDArray[np.float64], b: NDArray[np.float64], *, guard: bool,
-                  ) -> NDArray[np.float64]:
-    """``[A^-1 b | A^-1]`` ([S,] P, D, D+1) by one batched solve ``A^-1 [b | I]``.
-
-    ``guard=False`` for frames known to be invertible (a singular one would also warn).
-    """
-    rhs = np.empty((*b.shape, b.shape[-1] + 1))
-    rhs[..., 1:] = np.eye(b.shape[-1])
-    rhs[..., 0] = b
-    out = np.empty_like(rhs)
-    if guard:
-        with np.errstate(invalid='ignore', divide='ignore', over='ignore'):
-            solve_into(A, rhs, out)
-    else:
-        solve_into(A, rhs, out)
-    return out
-
-
-def _log_prob_per_frame(data: _PreparedData, priors: NDArray[np.float64],
-                        means: NDArray[np.float64], chol: NDArray[np.float64],
-                        chol_inv: NDArray[np.float64], noise: float) -> NDArray[np.float64]:
-    """``log pi_i + sum_j [log N(local_nj | Z^mu_ij, Z^Sigma_ij) - noise tr(Z^Sigma_ij^-1) / 2]``
-    (K, N), in the frames' local coordinates (no ``log|det A|`` term)."""
-    k, p, d = means.shape
-    # Rows (i, d) of L_ij^-1 for each frame j: one (K D x D) @ (D x n) product per frame
-    # whitens every datapoint for every component.
-    rows = chol_inv.transpose(1, 0, 2, 3).reshape(p, k * d, d)
-    offset = np.matmul(chol_inv, means[..., None]).transpose(1, 0, 2, 3).reshape(p, k * d, 1)
-    half_log_det = np.log(np.diagonal(chol, axis1=-2, axis2=-1)).sum(axis=(1, 2))   # (K,)
-    const = np.log(priors) - half_log_det - 0.5 * p * d * _LOG_2PI
-    if noise:   # E_eps of the Mahalanobis term: tr(Z^Sigma^-1) = ||L^-1||_F^2
-        const -= 0.5 * noise * np.square(chol_inv).sum(axis=(1, 2, 3))
-    out = np.empty((k, data.n))
-    for sl in data.chunks():
-        m = sl.stop - sl.start
-        z = np.matmul(rows, data.local_t[:, :, sl], out=data.work('whitened', p, k * d)[..., :m])
-        z -= offset
-        z *= z
-        _minus_half_sum_plus(z.reshape(p, k, d, m), (0, 2), const, out[:, sl])
-    return out
-
-
-def _minus_half_sum_plus(z: NDArray[np.float64], axis: tuple[int, ...], const: NDArray[np.float64],
-                         out: NDArray[np.float64]) -> None:
-    """``out[...] = const[:, None] - z.sum(axis) / 2`` without temporaries."""
-    np.sum(z, axis=axis, out=out)
-    out *= -0.5
-    out += const[:, None]
-
-
-def _log_prob_product(data: _PreparedData, priors: NDArray[np.float64],
-                      means: NDArray[np.float64],
-                      chol_inv: NDArray[np.float64]) -> NDArray[np.float64]:
-    """``log pi_i + log N(xi_n | mu_i, Sigma_i)`` (K, N) of the Eq. 5 product at each frame."""
-    k, _, d = means.shape
-    log_pi = np.log(priors)
-    whitened = (chol_inv @ means[..., None])[..., 0]
-    out = np.empty((k, data.n))
-    for sl in data.chunks():
-        first, last = int(data.run[sl.start]), int(data.run[sl.stop - 1]) + 1
-        prod = euclidean_product(means, chol_inv, data.A_runs[first:last, None],
-                                 data.b_runs[first:last, None], whitened_means=whitened)
-        r_t = np.swapaxes(prod.chol_precision, -1, -2)                    # Lambda = R R^T
-        mu = prod.mean[..., None]                                          # (S, K, D, 1)
-        const = log_pi + np.log(np.diagonal(r_t, axis1=-2, axis2=-1)).sum(-1) - 0.5 * d * _LOG_2PI
-        if data.long_runs:   # few runs: one (K D x D) @ (D x n_s) product per run
-            rows = r_t.reshape(-1, k * d, d)                               # R_i^T stacked
-            offsets = np.matmul(r_t, mu).reshape(-1, k * d, 1)
-            for s in range(first, last):
-                start = max(int(data.run_starts[s]), sl.start)
-                stop = min(int(data.run_starts[s + 1]), sl.stop)
-                z = np.matmul(rows[s - first], data.X[start:stop].T,
-                              out=data.work('run_z', k * d)[:, :stop - start])
-                z -= offsets[s - first]
-                z *= z
-                _minus_half_sum_plus(z.reshape(k, d, -1), (1,), const[s - first],
-                                     out[:, start:stop])
-        else:                # time-varying frames: every datapoint has its own products
-            loc = data.run[sl] - first
-            diff = data.X[sl][:, None, :, None] - mu[loc]                  # (n, K, D, 1)
-            z = np.matmul(r_t[loc], diff)[..., 0]
-            out[:, sl] = (const[loc] - 0.5 * np.einsum('nkd,nkd->nk', z, z)).T
-    return out
-
-
-class _PreparedData:
-    """Datapoints with their frames grouped in runs and projected into every frame."""
-
-    def __init__(self, X: NDArray[np.float64], A: NDArray[np.float64], b: NDArray[np.float64],
-                 chunk_size: int) -> None:
-        self.X = X
-        self.n, self.d = X.shape
-        self.p = A.shape[1]
-        self.chunk_size = chunk_size
-        self._work: dict[str, NDArray[np.float64]] = {}
-        self.run, self.A_runs, self.b_runs = _frame_runs(A, b)
-        n_runs = self.A_runs.shape[0]
-        self.run_starts = np.searchsorted(self.run, np.arange(n_runs + 1))  # (S+1,), n last
-        self.long_runs = self.n >= _LONG_RUN * n_runs
-        self.frame_runs = _frame_matrix(self.A_runs, self.b_runs, guard=False)   # [A^-1 b | A^-1]
-        self.A_inv_runs = self.frame_runs[..., 1:]
-        log_det = np.linalg.slogdet(self.A_runs)[1].sum(axis=1)             # (S,)
-        self.mean_log_det_a = float(np.diff(self.run_starts) @ log_det) / self.n
-        local_b = self.frame_runs[..., :1]                                  # (S, P, D, 1)
-        self.local_t = np.empty((self.p, self.d, self.n))                   # A_j^-1 (xi - b_j)
-        if self.long_runs:
-            for s in range(n_runs):
-                rows = slice(int(self.run_starts[s]), int(self.run_starts[s + 1]))
-                self.local_t[:, :, rows] = np.matmul(self.A_inv_runs[s], X[rows].T) - local_b[s]
-        else:
-            for sl in self.chunks():
-                r = self.run[sl]
-                local = np.matmul(self.A_inv_runs[r], X[sl][:, None, :, None]) - local_b[r]
-                self.local_t[:, :, sl] = local[..., 0].transpose(1, 2, 0)
-
-    def work(self, name: str, *shape: int) -> NDArray[np.float64]:
-        """A work array ``(*shape, chunk length)`` allocated once per name and reused.
-
-        Large temporaries allocated anew at every EM step cost more in page faults than
-        their arithmetic (measured: 2 x 300 kB per M-step tripled its time at N = 800).
-        """
-        full = (*shape, min(self.chunk_size, self.n))
-        buf = self._work.get(name)
-        if buf is None or buf.shape != full:
-            buf = self._work[name] = np.empty(full)
-        return buf
-
-    @property
-    def local(self) -> NDArray[np.float64]:
-        """The datapoints in every frame, (N, P, D)."""
-        return np.ascontiguousarray(self.local_t.transpose(2, 0, 1))
-
-    def chunks(self) -> Iterator[slice]:
-        for start in range(0, self.n, self.chunk_size):
-            yield slice(start, min(start + self.chunk_size, self.n))
-
-
-class ReproductionStepper:
-    """Eq. 5 products and Eq. 3 GMR at one time, for frames that may move at every tick.
-
-    Made by :meth:`TPGMM.stepper`; equal to ``model.reproduce([t], A, b)`` for one step.
-    ``stepper(t, A, b)`` computes the products for new frames (the model's Eq. 5 kernel,
-    :mod:`tp_gmm_core.products`) and conditions them on ``t``; ``stepper(t)`` conditions the
-    last frames' products on a new time (the regression's parts are kept with them).
-
-    Parameters
-    ----------
-    model : TPGMM
-        A fitted model.
-    covariance : {'eq3', 'total'}
-        See :meth:`GaussianMixture.condition`.
-    validate : bool
-        Check each new set of frames (finiteness, condition number) and each time (finite).
-        ``False`` skips the frame checks, for frames validated on arrival.
-
-    The returned arrays are new for every call; use one stepper per thread.
-    """
-
-    def __init__(self, model: TPGMM, *, covariance: Literal['eq3', 'total'] = 'eq3',
-                 validate: bool = True) -> None:
-        check_choice(covariance, 'covariance', GMR_COVARIANCES)
-        model._check_fitted()
-        self.model, self.covariance, self.validate = model, covariance, bool(validate)
-        self.n_components, self.n_frames, self.n_dims = model.dims
-        self.products: GaussianMixture | None = None
-
-    def set_frames(self, A: ArrayLike, b: ArrayLike) -> None:
-        """Compute the products for frames ``A`` (P, D, D), ``b`` (P, D).
-
-        Raises
-        ------
-        ValueError
-            On a wrong shape, NaN/inf or a singular ``A`` (checked with ``validate=True``);
-            the previous frames are kept then.
-        """
-        A = np.asarray(A, dtype=np.float64)
-        b = np.asarray(b, dtype=np.float64)
-        p, d = self.n_frames, self.n_dims
-        if A.shape != (p, d, d) or b.shape != (p, d):
-            raise ValueError(f'frames must be A (P, D, D) = ({p}, {d}, {d}) and b (P, D) = '
-                             f'({p}, {d}); got A {A.shape}, b {b.shape}')
-        self.products = self.model.product(A, b, validate=self.validate)
-
-    def __call__(self, t: float, A: ArrayLike | None = None, b: ArrayLike | None = None,
-                 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        """GMR at time ``t``: ``(mean (D-1,), covariance (D-1, D-1))``.
-
-        With ``A`` and ``b`` the frames are set first (:meth:`set_frames`); without, the
-        last frames' products are reused.
-        """
-        if A is not None or b is not None:
-            if A is None or b is None:
-                raise ValueError('give both A and b, or neither to reuse the last frames')
-            self.set_frames(A, b)
-        elif self.products is None:
-            raise ValueError('no frames yet: call stepper(t, A, b) first')
-        t = float(t)
-        if not math.isfinite(t):
-            raise ValueError(f't must be finite, got {t}')
-        assert self.products is not None
-        mean, cov = self.products.condition([0], t, covariance=self.covariance)
-        return mean[0], cov[0]

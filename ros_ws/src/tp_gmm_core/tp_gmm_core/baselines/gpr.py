@@ -58,7 +58,7 @@ from ..base import TaskParameterizedModel, model_options
 from ..frames import validate_frames
 from ..gmm import GaussianMixture
 from ..model_io import register_model_type
-from ..tpgmm import _frame_runs
+from ..retrieval import frame_runs as _frame_runs
 from ._common import (
     TaskParameterEncoder,
     fit_gmm_restarts,

@@ -23,12 +23,12 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from .._em_data import _PreparedData
 from .._validation import check_random_state, check_stored_array
 from ..base import TaskParameterizedModel, model_options
 from ..gmm import GaussianMixture
 from ..model_io import register_model_type
 from ..retrieval import check_time_decoupled, gmr_then_product
-from ..tpgmm import _PreparedData
 from ._common import (
     fit_gmm_restarts,
     stored_mixtures,

@@ -36,7 +36,7 @@ from .._validation import check_number, check_random_state, check_spd, check_sto
 from ..base import TaskParameterizedModel, model_options
 from ..gmm import GaussianMixture
 from ..model_io import register_model_type
-from ..tpgmm import _frame_runs
+from ..retrieval import frame_runs as _frame_runs
 from ._common import (
     TaskParameterEncoder,
     gmm_e_step,
