@@ -34,7 +34,7 @@ from numpy.typing import ArrayLike, NDArray
 from . import quaternion as quat
 from ._linalg import fast_inv
 from ._validation import as_float_array, check_spd
-from .riemannian import _block_diagonal, reduced_product
+from .riemannian.products import _block_diagonal, reduced_product
 
 __all__ = ['EuclideanProducts', 'PoseProducts', 'Product', 'euclidean_product',
            'frame_relevance', 'precision_factor']
