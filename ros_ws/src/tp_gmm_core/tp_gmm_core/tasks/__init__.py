@@ -2,7 +2,8 @@
 
 * :mod:`tp_gmm_core.tasks.dough`: the paper's task, rolling out a pizza dough (Section IV),
   with P = 2 frames (robot base, dough). Its names are re-exported here, so
-  ``from tp_gmm_core.tasks import Dough`` keeps working.
+  ``from tp_gmm_core.tasks import Dough`` keeps working; its situations (the demonstrated area,
+  the doughs drawn inside and outside it) are :mod:`tp_gmm_core.tasks.dough_situations`.
 * :mod:`tp_gmm_core.tasks.approach_place`: approach an object, pick it and place it on a
   target, with P = 3 frames (robot base, object, target) and the tool orientation set by
   them (datapoints ``[t, x, y, z, qx, qy, qz, qw]`` for :class:`tp_gmm_core.PoseTPGMM`).
@@ -17,5 +18,7 @@ from .approach_place import *  # noqa: F403
 from .approach_place import __all__ as _place_all
 from .dough import *  # noqa: F403 - the dough task is the package's default namespace
 from .dough import __all__ as _dough_all
+from .dough_situations import *  # noqa: F403
+from .dough_situations import __all__ as _situations_all
 
-__all__ = list(_dough_all) + list(_place_all)
+__all__ = list(_dough_all) + list(_situations_all) + list(_place_all)

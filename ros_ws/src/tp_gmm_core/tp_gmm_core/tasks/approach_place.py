@@ -35,15 +35,8 @@ from numpy.typing import NDArray
 from .. import quaternion as quat
 from ..frames import object_frame, robot_frame
 from ._worktop import WorktopFrame
-from .dough import (
-    _check_count,
-    _check_ranges,
-    _min_jerk,
-    _smooth_noise,
-    _spread_positions,
-    _spread_yaws,
-    _teacher_clock,
-)
+from .dough import _min_jerk, _smooth_noise, _teacher_clock
+from .dough_situations import _check_count, _check_ranges, _spread_positions, _spread_yaws
 
 __all__ = [
     'PLACE_AREA',
