@@ -39,8 +39,11 @@ newest matters to a view)."""
 SENSOR = _keep_last(5, ReliabilityPolicy.BEST_EFFORT, DurabilityPolicy.VOLATILE)
 """Camera images and camera info: best effort (a late image is worthless)."""
 
-COLLECT = _keep_last(1000, ReliabilityPolicy.RELIABLE, DurabilityPolicy.VOLATILE)
-"""An operator or a test collecting every message of a topic (e.g. the 500 Hz tool poses)."""
+COLLECT = _keep_last(5000, ReliabilityPolicy.RELIABLE, DurabilityPolicy.VOLATILE)
+"""An operator or a test collecting every message of a topic (e.g. the 500 Hz tool poses):
+10 s of them, since the reader's history is all that is kept while the collecting process's
+executor waits (with 1000, a collector starved of the GIL for 4 s kept 1995 of 3000,
+``tests/faults/test_collector_starved.py``)."""
 
 COLLECT_BEST_EFFORT = _keep_last(100, ReliabilityPolicy.BEST_EFFORT, DurabilityPolicy.VOLATILE)
 """The same for best-effort topics (camera images)."""
