@@ -10,6 +10,12 @@ Checked on the bag: every tool pose of the demonstration, without a gap in the s
 stamps, up to the last one published before the teach service answered. Without the deeper
 history this failed (1500 of 5000 missing after the freeze); with it the recorder catches up
 from the simulator's retransmissions.
+
+The second test stops the recorder for the demonstration's end instead and calls its stop the
+moment it runs again, as an operator does once the teach service answers: messages published
+before the stop request but not yet delivered (the retransmissions) still belong in the bag.
+The stop waits for them (until every streaming topic delivers a message published after the
+request, at most ``stop_grace``); without that wait the bag ended early.
 """
 from __future__ import annotations
 
@@ -34,17 +40,29 @@ FROZEN_POSES = 2000
 """Tool poses the simulator publishes while the recorder is stopped (4 s at 500 Hz)."""
 
 
-def test_a_recorder_starved_mid_demonstration_keeps_every_tool_pose(processes, ros_context,
-                                                                     tmp_path):
+def _start(processes, tmp_path):
     sim = processes.start('wam_sim', node_command('wam_sim_bridge.wam_sim', params={
         'camera_enabled': False, 'teach_duration': TEACH_S, 'control_rate': RATE}))
     recorder = processes.start('demo_recorder', node_command('tp_gmm_nodes.demo_recorder', params={
         'data_root': str(tmp_path), 'topics': ['/wam/tool_pose']}))
+    assert sim.wait_for_output('wam_sim ready', 180), sim.output()
+    assert wait_for(lambda: 'subscribed to /wam/tool_pose' in recorder.output(),
+                    120), recorder.output()
+    return sim, recorder
+
+
+def _bag_stamps(tmp_path, stopped):
+    bags = sorted((tmp_path / 'bags').iterdir())
+    assert len(bags) == 1, (bags, stopped.message)
+    return np.array([m.msg.header.stamp.sec + 1e-9 * m.msg.header.stamp.nanosec
+                     for m in read_bag(bags[0], ['/wam/tool_pose']).topic('/wam/tool_pose')])
+
+
+def test_a_recorder_starved_mid_demonstration_keeps_every_tool_pose(processes, ros_context,
+                                                                     tmp_path):
+    sim, recorder = _start(processes, tmp_path)
     client = RosClient(ros_context, 'starved_recorder_test')
     try:
-        assert sim.wait_for_output('wam_sim ready', 180), sim.output()
-        assert wait_for(lambda: 'subscribed to /wam/tool_pose' in recorder.output(),
-                        120), recorder.output()
         seen = client.collect('/wam/tool_pose', PoseStamped)
         assert wait_for(lambda: len(seen) > 0, 60)
         started = client.call(Trigger, '/demo_recorder/start')
@@ -67,13 +85,42 @@ def test_a_recorder_starved_mid_demonstration_keeps_every_tool_pose(processes, r
         assert stopped.success, stopped.message
     finally:
         client.close()
-    bags = sorted((tmp_path / 'bags').iterdir())
-    assert len(bags) == 1, (bags, stopped.message)
-    stamps = np.array([m.msg.header.stamp.sec + 1e-9 * m.msg.header.stamp.nanosec
-                       for m in read_bag(bags[0], ['/wam/tool_pose']).topic('/wam/tool_pose')])
+    stamps = _bag_stamps(tmp_path, stopped)
     steps = np.diff(stamps)
     print(f'{len(stamps)} tool poses in the bag over {stamps[-1] - stamps[0]:.2f} s simulated; '
           f'largest gap {steps.max() * 1e3:.1f} ms; {stopped.message}')
     assert steps.max() < 1.5 / RATE, f'a gap of {steps.max():.3f} s in the recorded tool poses'
     assert stamps[-1] >= last_published - 1.5 / RATE, (stamps[-1], last_published)
     assert len(stamps) > TEACH_S * RATE
+
+
+def test_a_stop_right_after_a_starved_end_keeps_the_messages_still_in_flight(processes,
+                                                                            ros_context,
+                                                                            tmp_path):
+    sim, recorder = _start(processes, tmp_path)
+    client = RosClient(ros_context, 'starved_stop_test')
+    try:
+        seen = client.collect('/wam/tool_pose', PoseStamped)
+        assert wait_for(lambda: len(seen) > 0, 60)
+        started = client.call(Trigger, '/demo_recorder/start')
+        assert started.success, started.message
+        first = len(seen)
+        assert wait_for(lambda: len(seen) - first >= 1000, 120)       # 2 s recorded normally
+        recorder.signal(signal.SIGSTOP)
+        try:
+            frozen_from = len(seen)
+            assert wait_for(lambda: len(seen) - frozen_from >= FROZEN_POSES, 300), len(seen)
+        finally:
+            recorder.signal(signal.SIGCONT)
+        last_published = sim_time(seen.last)       # before the stop request
+        stopped = client.call(Trigger, '/demo_recorder/stop', timeout=120)
+        assert stopped.success, stopped.message
+    finally:
+        client.close()
+    stamps = _bag_stamps(tmp_path, stopped)
+    steps = np.diff(stamps)
+    behind = 1e3 * (last_published - stamps[-1])
+    print(f'{len(stamps)} tool poses in the bag, the last {behind:.1f} ms before the last one '
+          f'published before the stop; {stopped.message}')
+    assert steps.max() < 1.5 / RATE, f'a gap of {steps.max():.3f} s in the recorded tool poses'
+    assert stamps[-1] >= last_published - 1.5 / RATE, (stamps[-1], last_published)

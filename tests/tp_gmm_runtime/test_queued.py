@@ -33,7 +33,8 @@ def test_the_private_take_takes_every_queued_message_in_order(node):
     sub = _queued(node, 3)
     taken = []
     assert wait_for(lambda: taken.extend(take_queued(sub).messages) or len(taken) == 3, 30)
-    assert all(isinstance(m, bytes) and f'm{i}'.encode() in m for i, m in enumerate(taken))
+    assert all(isinstance(m, bytes) and f'm{i}'.encode() in m for i, (m, _) in enumerate(taken))
+    assert all(info['source_timestamp'] <= info['received_timestamp'] for _, info in taken)
     assert take_queued(sub) == ([], None)
 
 

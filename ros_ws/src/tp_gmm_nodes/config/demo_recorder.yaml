@@ -12,7 +12,8 @@ demo_recorder:
     # TransformStamped poses), and the same topics in the trainer's tool_pose_topic/frame_topics.
     topics: ["/wam/tool_pose", "/wam/joint_states", "/dough/pose"]
     bag_prefix: demo              # bags are <bag_prefix>_YYYYmmdd_HHMMSS_NNN
-    qos_depth: 2000               # KEEP_LAST depth of every subscription (4 s at 500 Hz)
+    qos_depth: 10000              # KEEP_LAST depth of every subscription (20 s at 500 Hz)
+    stop_grace: 3.0               # s a stop waits at most for messages still in flight
     flush_interval: 0.5           # s; a crash loses at most this much of the open bag
     discovery_period: 0.5         # s between looks for publishers of topics not yet subscribed
     record_latched: true          # write the last message of latched topics at each bag start

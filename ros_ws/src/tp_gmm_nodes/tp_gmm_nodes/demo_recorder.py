@@ -15,18 +15,25 @@ from __future__ import annotations
 
 import importlib
 import sys
+import time
 from typing import Any
 
+from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.task import Future
 from std_srvs.srv import Trigger
 
 from tp_gmm_runtime.node_runtime import ConfiguredNode, run_node
 from tp_gmm_runtime.queued import take_queued
 
 from .bag_io import make_qos
-from .recording import Recorder, RecorderConfig, find_interrupted_bags
+from .recording import Recorder, RecorderConfig, StopBarrier, find_interrupted_bags
 
 __all__ = ['DemoRecorder', 'main']
+
+
+_POLL_S = 0.01
+"""Seconds between two looks while a stop waits for late messages."""
 
 
 def _message_class(msgtype: str) -> Any:
@@ -67,11 +74,16 @@ class DemoRecorder(ConfiguredNode, name='demo_recorder', config=RecorderConfig):
         self._raw_subs: dict[str, Any] = {}
         self._refused: set[str] = set()
         self._take_failed = False       # the private take's fallback, logged once
+        self._delivered: set[str] = set()  # topics that delivered a message into this bag
+        self._barrier: StopBarrier | None = None  # set while a stop waits for late messages
         self.recorder = Recorder(c.bag_dir, data_root=c.data_root, prefix=c.bag_prefix,
                                  flush_interval=c.flush_interval, topics=self.topic_names,
                                  log=self._log)
         self.create_service(Trigger, '~/start', self._on_start)
-        self.create_service(Trigger, '~/stop', self._on_stop)
+        # Its own group: the stop is a coroutine that waits while the subscriptions and the
+        # timer of the default group deliver the late messages.
+        self.create_service(Trigger, '~/stop', self._on_stop,
+                            callback_group=MutuallyExclusiveCallbackGroup())
         self.create_timer(c.discovery_period, self._discover)
         self.create_timer(c.flush_interval, self.recorder.flush)
         for bag in find_interrupted_bags(self.recorder.bag_dir):
@@ -132,12 +144,17 @@ class DemoRecorder(ConfiguredNode, name='demo_recorder', config=RecorderConfig):
         latched = latched and self.config.record_latched
         self.recorder.add_topic(topic, msgtype, offered_qos=offered, latched=latched)
         self._raw_subs[topic] = self.create_subscription(
-            cls, topic, lambda data, t=topic: self._on_raw(t, data), qos, raw=True)
+            cls, topic, lambda data, info, t=topic: self._on_raw(t, data, info), qos, raw=True)
         self.get_logger().info(f'subscribed to {topic} ({msgtype}, '
                                f'{qos.reliability.name.lower()}, '
                                f'{qos.durability.name.lower()}, depth {qos.depth})')
 
-    def _on_raw(self, topic: str, data: bytes) -> None:
+    def _on_raw(self, topic: str, data: bytes, info: Any) -> None:
+        if self.recorder.recording:
+            self._delivered.add(topic)
+        if self._barrier is not None and not self._barrier.admit(
+                topic, int(info['source_timestamp'])):
+            return                      # published after the stop request: not this bag's
         self.recorder.on_message(topic, data, self.get_clock().now().nanoseconds)
 
     def _drain(self) -> int:
@@ -147,8 +164,8 @@ class DemoRecorder(ConfiguredNode, name='demo_recorder', config=RecorderConfig):
         taken = 0
         for topic, sub in self._raw_subs.items():
             result = take_queued(sub)
-            for data in result.messages:
-                self._on_raw(topic, data)
+            for data, info in result.messages:
+                self._on_raw(topic, data, info)
             taken += len(result.messages)
             if result.fallback is not None and not self._take_failed:
                 self._take_failed = True
@@ -162,12 +179,53 @@ class DemoRecorder(ConfiguredNode, name='demo_recorder', config=RecorderConfig):
         response.success, response.message = self.recorder.start(
             self.get_clock().now().nanoseconds
         )
+        self._delivered = set()
         return self._report(response)
 
-    def _on_stop(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
+    async def _on_stop(self, request: Trigger.Request,
+                       response: Trigger.Response) -> Trigger.Response:
+        """Close the bag once the messages published before the request are in it
+        (:class:`~tp_gmm_nodes.recording.StopBarrier`, at most ``stop_grace``): a coroutine, so
+        the executor delivers them meanwhile."""
         self._drain()
+        late = ''
+        if self.recorder.recording:
+            late = await self._wait_for_late_messages()
         response.success, response.message = self.recorder.stop()
+        if response.success and late:
+            response.message += late
         return self._report(response)
+
+    async def _wait_for_late_messages(self) -> str:
+        """Let the streaming topics deliver what was published before now; '' or a note."""
+        streaming = [t for t in self._delivered
+                     if t in self._raw_subs and not self.recorder.topics[t].latched
+                     and self.count_publishers(t) > 0]
+        self._barrier = barrier = StopBarrier(time.time_ns(), streaming)
+        began = time.monotonic()
+        try:
+            self._drain()
+            while not barrier.done and time.monotonic() < began + self.config.stop_grace:
+                await self._tick()
+                self._drain()
+        finally:
+            self._barrier = None
+        waited = time.monotonic() - began
+        if barrier.done:
+            return (f'; waited {1e3 * waited:.0f} ms for messages in flight'
+                    if waited > 0.05 else '')
+        return (f'; no message of {", ".join(sorted(barrier.pending))} published after the stop '
+                f'arrived within stop_grace ({self.config.stop_grace:g} s): if still publishing, '
+                'the bag may end early')
+
+    async def _tick(self) -> None:
+        """Yield to the executor for one short period (a timer completes the future)."""
+        done = Future()
+        timer = self.create_timer(_POLL_S, lambda: done.done() or done.set_result(True))
+        try:
+            await done
+        finally:
+            self.destroy_timer(timer)
 
     def close(self) -> None:
         """Take what is queued and close the open bag (run_node calls it when the node stops)."""

@@ -15,7 +15,7 @@ Bags go to ``<bag_dir>/<prefix>_YYYYmmdd_HHMMSS_NNN`` (:func:`~tp_gmm_nodes.bag_
 from __future__ import annotations
 
 import os
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -35,7 +35,7 @@ from .bag_io import (
 from .bag_io.names import check_prefix
 from .paths import data_root_path, display_path, resolve_under_root
 
-__all__ = ['DEFAULT_TOPICS', 'Recorder', 'RecorderConfig', 'TopicRegistration',
+__all__ = ['DEFAULT_TOPICS', 'Recorder', 'RecorderConfig', 'StopBarrier', 'TopicRegistration',
            'find_interrupted_bags']
 
 DEFAULT_TOPICS = ('/wam/tool_pose', '/wam/joint_states', '/dough/pose')
@@ -60,9 +60,16 @@ class RecorderConfig(NodeConfig):
                                   check=_topics)
     bag_prefix: str = parameter('demo', 'Bag names are <bag_prefix>_YYYYmmdd_HHMMSS_NNN '
                                         '(local time, NNN increasing).', check=check_prefix)
-    qos_depth: int = parameter(2000, 'History depth of every subscription (KEEP_LAST): 4 s of a '
-                                     '500 Hz topic.',
+    qos_depth: int = parameter(10000, 'History depth of every subscription (KEEP_LAST): 20 s of '
+                                      'a 500 Hz topic (all that is kept while the recorder gets '
+                                      'no CPU).',
                                ge=1)
+    stop_grace: float = parameter(3.0, 'Seconds a stop waits at most for messages published '
+                                       'before it but not delivered yet (a recorder that lagged): '
+                                       'until every streaming topic delivers one published after '
+                                       'the stop request (a recorder starved for 4 s caught up in '
+                                       '1-2 s; a publisher that fell silent costs this wait).',
+                              ge=0)
     flush_interval: float = parameter(0.5, 'Seconds between flushes of the open bag to the file: '
                                            'a crash loses at most this much.', gt=0)
     discovery_period: float = parameter(0.5, 'Seconds between looks for publishers of topics '
@@ -104,6 +111,34 @@ def find_interrupted_bags(bag_dir: str | os.PathLike[str]) -> list[BagSummary]:
             except BagError:
                 continue
     return out
+
+
+class StopBarrier:
+    """Which messages still belong in a bag whose stop was requested at ``request_ns``.
+
+    DDS delivers a reliable writer's samples in order, so once a topic delivers a message
+    published (``source_timestamp``, the publisher's clock) at or after the request, every
+    message it published before has arrived. A stop therefore records the messages published
+    before the request that arrive after it (a recorder that lagged: retransmissions, queued
+    samples) and ends when every ``streaming`` topic has delivered one published after it.
+    Clocks of other machines may be offset: the node bounds the wait (``stop_grace``).
+    """
+
+    def __init__(self, request_ns: int, streaming: Iterable[str]) -> None:
+        self.request_ns = int(request_ns)
+        self.pending = set(streaming)
+
+    def admit(self, topic: str, source_ns: int) -> bool:
+        """Whether a message of ``topic`` published at ``source_ns`` goes into the bag."""
+        if source_ns < self.request_ns:
+            return True
+        self.pending.discard(topic)
+        return False
+
+    @property
+    def done(self) -> bool:
+        """Every streaming topic has delivered a message published after the request."""
+        return not self.pending
 
 
 class Recorder:

@@ -22,8 +22,10 @@ _LIMIT = 100_000
 
 
 class Taken(NamedTuple):
-    """What :func:`take_queued` took: the messages (serialized bytes for a raw subscription)
-    and, if the private call failed, its one-line reason (None otherwise)."""
+    """What :func:`take_queued` took: ``(message, info)`` pairs as the executor passes them to
+    a callback (the message serialized for a raw subscription; ``info`` the dict with
+    ``source_timestamp`` and ``received_timestamp``, ns) and, if the private call failed,
+    its one-line reason (None otherwise)."""
 
     messages: list[Any]
     fallback: str | None
@@ -50,5 +52,5 @@ def take_queued(subscription: Any, *,
                                    'messages are left to the executor')
         if item is None:
             break
-        messages.append(item[0])
+        messages.append((item[0], item[1]))
     return Taken(messages, None)
