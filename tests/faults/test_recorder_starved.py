@@ -51,6 +51,25 @@ def _start(processes, tmp_path):
     return sim, recorder
 
 
+def _record(client):
+    """The test's own collector of the tool poses, streaming; the recorder started."""
+    seen = client.collect('/wam/tool_pose', PoseStamped)
+    assert wait_for(lambda: len(seen) > 0, 60)
+    started = client.call(Trigger, '/demo_recorder/start')
+    assert started.success, started.message
+    return seen
+
+
+def _freeze(recorder, seen) -> None:
+    """The recorder stopped (SIGSTOP) while the simulator publishes FROZEN_POSES tool poses."""
+    recorder.signal(signal.SIGSTOP)
+    try:
+        frozen_from = len(seen)
+        assert wait_for(lambda: len(seen) - frozen_from >= FROZEN_POSES, 300), len(seen)
+    finally:
+        recorder.signal(signal.SIGCONT)
+
+
 def _bag_stamps(tmp_path, stopped):
     bags = sorted((tmp_path / 'bags').iterdir())
     assert len(bags) == 1, (bags, stopped.message)
@@ -63,21 +82,13 @@ def test_a_recorder_starved_mid_demonstration_keeps_every_tool_pose(processes, r
     sim, recorder = _start(processes, tmp_path)
     client = RosClient(ros_context, 'starved_recorder_test')
     try:
-        seen = client.collect('/wam/tool_pose', PoseStamped)
-        assert wait_for(lambda: len(seen) > 0, 60)
-        started = client.call(Trigger, '/demo_recorder/start')
-        assert started.success, started.message
+        seen = _record(client)
         answers: list = []
         teach = threading.Thread(target=lambda: answers.append(
             client.call(Trigger, '/wam_sim/teach', timeout=TEACH_S * 30 + 60)))
         teach.start()
         assert wait_for(lambda: 'teacher demonstration started' in sim.output(), 60)
-        recorder.signal(signal.SIGSTOP)
-        try:
-            frozen_from = len(seen)
-            assert wait_for(lambda: len(seen) - frozen_from >= FROZEN_POSES, 300), len(seen)
-        finally:
-            recorder.signal(signal.SIGCONT)
+        _freeze(recorder, seen)
         teach.join(timeout=TEACH_S * 30 + 90)
         assert answers and answers[0].success, answers
         last_published = sim_time(seen.last)
@@ -100,18 +111,10 @@ def test_a_stop_right_after_a_starved_end_keeps_the_messages_still_in_flight(pro
     sim, recorder = _start(processes, tmp_path)
     client = RosClient(ros_context, 'starved_stop_test')
     try:
-        seen = client.collect('/wam/tool_pose', PoseStamped)
-        assert wait_for(lambda: len(seen) > 0, 60)
-        started = client.call(Trigger, '/demo_recorder/start')
-        assert started.success, started.message
+        seen = _record(client)
         first = len(seen)
         assert wait_for(lambda: len(seen) - first >= 1000, 120)       # 2 s recorded normally
-        recorder.signal(signal.SIGSTOP)
-        try:
-            frozen_from = len(seen)
-            assert wait_for(lambda: len(seen) - frozen_from >= FROZEN_POSES, 300), len(seen)
-        finally:
-            recorder.signal(signal.SIGCONT)
+        _freeze(recorder, seen)
         last_published = sim_time(seen.last)       # before the stop request
         stopped = client.call(Trigger, '/demo_recorder/stop', timeout=120)
         assert stopped.success, stopped.message
