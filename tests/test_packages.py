@@ -54,6 +54,41 @@ def test_package_manifest_and_layout(pkg):
     assert bool(_console_scripts(pkg)) == (pkg not in LIBRARIES)
 
 
+@pytest.mark.parametrize('pkg', PACKAGES)
+def test_every_relative_import_names_a_module_that_exists(pkg):
+    """Also those inside functions, which importing the package does not run (a module moved
+    into a subpackage kept ``from .demonstrations import ...`` in a function: the live view
+    then showed no demonstrations, and only the demo's scene check noticed)."""
+    missing = []
+    for path in sorted((SRC / pkg / pkg).rglob('*.py')):
+        for node in ast.walk(ast.parse(path.read_text(), str(path))):
+            if not (isinstance(node, ast.ImportFrom) and node.level):
+                continue
+            base = path.parent.joinpath(*[os.pardir] * (node.level - 1)).resolve()
+            names = [node.module] if node.module else [a.name for a in node.names]
+            for name in names:
+                target = base.joinpath(*name.split('.'))
+                found = target.with_suffix('.py').is_file() or (target / '__init__.py').is_file()
+                if not found and not (node.module is None and _defined_in(base, name)):
+                    missing.append(f'{path.relative_to(SRC)}:{node.lineno} {name}')
+    assert not missing, missing
+
+
+def _defined_in(package: Path, name: str) -> bool:
+    """``name`` is bound in ``package/__init__.py``, imported or assigned there (``from . import
+    name`` of a re-export or of ``__version__``)."""
+    init = package / '__init__.py'
+    if not init.is_file():
+        return False
+    bound = set()
+    for n in ast.walk(ast.parse(init.read_text())):
+        if isinstance(n, ast.ImportFrom):
+            bound |= {a.asname or a.name for a in n.names}
+        elif isinstance(n, ast.Assign):
+            bound |= {t.id for t in n.targets if isinstance(t, ast.Name)}
+    return name in bound
+
+
 @pytest.mark.parametrize('pkg', ['tp_gmm_core', 'tp_gmm_runtime'])
 def test_the_bottom_floor_holds_no_application(pkg):
     """The core's maths and the shared runtime plot nothing and time nothing: figures and

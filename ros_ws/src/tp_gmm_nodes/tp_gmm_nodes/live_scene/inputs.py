@@ -192,7 +192,7 @@ def demonstration_paths(model: Any, data_root: Path) -> tuple[list[NDArray[np.fl
     if not bags or not isinstance(folder, str):
         return [], ('demonstrations not shown: the model holds none and its header names no '
                     'bags (trained outside the trainer)')
-    from .demonstrations import load_demonstrations
+    from ..demonstrations import load_demonstrations
     root = Path(data_root)
 
     def where(name: str) -> Path | None:
