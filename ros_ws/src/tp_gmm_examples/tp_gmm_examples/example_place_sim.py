@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import math
 import threading
+import time
 from collections.abc import Callable
 from typing import Any
 
@@ -72,8 +73,10 @@ class SimDriver:
     command (``commands``: rows ``[sent, x, y, z, qx, qy, qz, qw]``, ``sent`` the DDS source
     timestamp, system clock) and every measured tool pose (``tool``: rows
     ``[sent, stamp, x, y, z, qx, qy, qz, qw]``, ``stamp`` simulated time), kept while
-    recording (:meth:`follow_from` .. :meth:`idle`); the same interface as the stand-in
-    driver's."""
+    recording (:meth:`follow_from` .. :meth:`idle`) and published since :meth:`follow_from`
+    (a starved operator still receives a backlog of before it: counted, it made the bag of a
+    demonstration look 345 tool poses short beside two busy processes); the same interface as
+    the stand-in driver's."""
 
     def __init__(self, client: Any, config: PlaceTaskConfig) -> None:
         from geometry_msgs.msg import PoseStamped
@@ -85,13 +88,14 @@ class SimDriver:
         self.commands: list[list[float]] = []
         self.tool: list[list[float]] = []
         self.recording = False
+        self.since_ns = 0       # what was published before follow_from is not recorded
         client.node.create_subscription(Float64MultiArray, config.command_topic,
                                         self._on_command, RELIABLE)
         client.node.create_subscription(PoseStamped, config.tool_topic, self._on_tool, COLLECT)
 
     def _on_command(self, msg: Any, info: Any) -> None:
         from tp_gmm_runtime.messages import decode_impedance
-        if not self.recording:
+        if not self.recording or info['source_timestamp'] < self.since_ns:
             return
         try:
             cmd = decode_impedance(msg)
@@ -102,7 +106,7 @@ class SimDriver:
             self.commands.append([info['source_timestamp'] * 1e-9, *cmd.position, *q])
 
     def _on_tool(self, msg: Any, info: Any) -> None:
-        if not self.recording:
+        if not self.recording or info['source_timestamp'] < self.since_ns:
             return
         from tp_gmm_runtime.messages import pose_to_arrays, stamp_to_seconds
         p, q = pose_to_arrays(msg)
@@ -115,6 +119,7 @@ class SimDriver:
         ``q`` are not used)."""
         with self.lock:
             self.commands, self.tool = [], []
+            self.since_ns = time.time_ns()      # the publishers' clock (DDS source timestamps)
             self.recording = True
 
     def idle(self) -> list[list[float]]:
