@@ -19,7 +19,12 @@ REPO = Path(__file__).resolve().parents[2]
 
 
 def test_sigint_during_training_stops_the_nodes_without_a_traceback(tmp_path, ros_domain):
-    shutil.copytree(REPO / 'bags' / 'sample', tmp_path / 'bags' / 'sample')
+    # The sample's 4 bags three times over: the training takes several times the ~4 s of the
+    # sample alone, so that the signal lands inside it (with the 4 bags, an idle host once
+    # finished the training before the signal, and the demo rightly exited 0).
+    for bag in sorted((REPO / 'bags' / 'sample').iterdir()):
+        for copy in range(3):
+            shutil.copytree(bag, tmp_path / 'bags' / 'sample' / f'{bag.name}_{copy}')
     proc = subprocess.Popen(
         [sys.executable, '-u', '-m', 'tp_gmm_examples.demo_pipeline', 'train', '--data-root',
          str(tmp_path), '--bag-dir', 'bags/sample', '--domain', str(ros_domain)],
