@@ -18,6 +18,10 @@ pytestmark = [pytest.mark.ros]
 REPO = Path(__file__).resolve().parents[2]
 
 
+def _default_sigint() -> None:
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def test_sigint_during_training_stops_the_nodes_without_a_traceback(tmp_path, ros_domain):
     # The sample's 4 bags three times over: the training takes several times the ~4 s of the
     # sample alone, so that the signal lands inside it (with the 4 bags, an idle host once
@@ -28,7 +32,11 @@ def test_sigint_during_training_stops_the_nodes_without_a_traceback(tmp_path, ro
     proc = subprocess.Popen(
         [sys.executable, '-u', '-m', 'tp_gmm_examples.demo_pipeline', 'train', '--data-root',
          str(tmp_path), '--bag-dir', 'bags/sample', '--domain', str(ros_domain)],
-        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=os.environ.copy())
+        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=os.environ.copy(),
+        # As a terminal starts it: a suite started in the background (`make test &`, nohup)
+        # has SIGINT ignored, the child would inherit that and Python then installs no
+        # KeyboardInterrupt for it (the demo ran to its end and exited 0).
+        preexec_fn=_default_sigint)
     lines: list[str] = []
     started = threading.Event()
 
